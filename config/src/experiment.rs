@@ -1,0 +1,314 @@
+//! An experiment: `config/experiments/*.toml` — the support schedule, the parameter bounds of
+//! the paper's Table 1, trial timing, the optimiser's settings and the seed.
+
+use serde::{Deserialize, Serialize};
+
+use crate::ConfigError;
+use crate::robot::RobotConfig;
+use crate::validate::Check;
+
+/// The number of controller parameters the optimiser tunes (x0..x4 of Table 1).
+pub const PARAM_COUNT: usize = 5;
+
+/// The names of the five parameters, in order.
+pub const PARAM_NAMES: [&str; PARAM_COUNT] = ["h_mm", "kp1", "kv1", "kp2", "kv2"];
+
+/// One experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentConfig {
+    /// Short name, used for run directories (e.g. `reducing-support`).
+    pub name: String,
+    /// One line for reports.
+    pub description: String,
+    /// Seed of everything random in a run (optimiser design, sensor noise).
+    pub seed: u64,
+    /// The support schedule: blocks of trials at one support height, in order.
+    pub schedule: Vec<ScheduleBlock>,
+    /// The search box of the five parameters.
+    pub bounds: ParameterBounds,
+    /// How long each phase of a trial lasts.
+    pub timing: TrialTiming,
+    /// The Bayesian optimiser.
+    pub optimizer: OptimizerSettings,
+    /// The paper's figures of merit.
+    pub evaluation: Evaluation,
+}
+
+/// A block of the schedule: `trials` trials at `support_cm`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleBlock {
+    /// How many trials, at least 1.
+    pub trials: u32,
+    /// Height of the support above the ground, cm, or `"none"` (no rope: the robot can fall).
+    pub support_cm: Support,
+}
+
+/// The support height of a trial.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Support {
+    /// The rope goes taut when the robot's belly drops below this height, cm.
+    Height(f64),
+    /// The word `"none"`: no rope at all.
+    Word(SupportWord),
+}
+
+/// The only word allowed for a support height.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SupportWord {
+    /// No rope.
+    None,
+}
+
+impl Support {
+    /// The height in metres, or `None` when there is no rope.
+    pub fn height_m(self) -> Option<f64> {
+        match self {
+            Support::Height(cm) => Some(cm / 100.0),
+            Support::Word(SupportWord::None) => None,
+        }
+    }
+}
+
+impl std::fmt::Display for Support {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Support::Height(cm) => write!(f, "{cm}"),
+            Support::Word(SupportWord::None) => write!(f, "\"none\""),
+        }
+    }
+}
+
+/// The search box of Table 1; each entry is `[lo, hi]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParameterBounds {
+    /// x0: hopping height h, mm (paper: [60, 120]).
+    #[serde(deserialize_with = "interval")]
+    pub h_mm: [f64; 2],
+    /// x1: pitch position gain kp1 (paper: [-1, 1]).
+    #[serde(deserialize_with = "interval")]
+    pub kp1: [f64; 2],
+    /// x2: pitch rate gain kv1 (paper: [-1, 1]).
+    #[serde(deserialize_with = "interval")]
+    pub kv1: [f64; 2],
+    /// x3: roll position gain kp2 (paper: [-1, 1]).
+    #[serde(deserialize_with = "interval")]
+    pub kp2: [f64; 2],
+    /// x4: roll rate gain kv2 (paper: [-1, 1]).
+    #[serde(deserialize_with = "interval")]
+    pub kv2: [f64; 2],
+}
+
+impl ParameterBounds {
+    /// The five intervals in parameter order x0..x4.
+    pub fn as_array(&self) -> [[f64; 2]; PARAM_COUNT] {
+        [self.h_mm, self.kp1, self.kv1, self.kp2, self.kv2]
+    }
+
+    /// Whether `x` lies inside the box (bounds included).
+    pub fn contains(&self, x: &[f64; PARAM_COUNT]) -> bool {
+        self.as_array()
+            .iter()
+            .zip(x)
+            .all(|([lo, hi], v)| v.is_finite() && *lo <= *v && *v <= *hi)
+    }
+}
+
+/// Read a `[lo, hi]` pair, refusing any other count (serde's fixed arrays would silently drop
+/// extra elements).
+fn interval<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<[f64; 2], D::Error> {
+    let values = Vec::<f64>::deserialize(deserializer)?;
+    match values.as_slice() {
+        [lo, hi] => Ok([*lo, *hi]),
+        other => Err(serde::de::Error::invalid_length(
+            other.len(),
+            &"an interval of two numbers [lo, hi]",
+        )),
+    }
+}
+
+/// How long each phase of a trial lasts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialTiming {
+    /// Standing still at the new support height before the trot, s.
+    pub settle_s: f64,
+    /// The trot whose gauge readings give the fitness, s (paper: 15).
+    pub trot_s: f64,
+    /// Standing after the trot, s.
+    pub rest_s: f64,
+}
+
+/// The kernel of the Gaussian process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Kernel {
+    /// Matérn 5/2 with one lengthscale per input.
+    Matern52,
+    /// Squared exponential with one lengthscale per input.
+    SquaredExponential,
+}
+
+/// How the UCB exploration weight is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KappaSchedule {
+    /// A constant `kappa`.
+    Constant,
+    /// The GP-UCB beta_t schedule of Srinivas et al.
+    GpUcb,
+}
+
+/// The initial space-filling design.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InitialDesign {
+    /// Scrambled Sobol points.
+    Sobol,
+    /// Latin hypercube.
+    LatinHypercube,
+}
+
+/// Settings of the Bayesian optimiser.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OptimizerSettings {
+    /// The GP kernel.
+    pub kernel: Kernel,
+    /// UCB exploration weight (default 2.576).
+    pub kappa: f64,
+    /// Constant kappa or the GP-UCB schedule.
+    pub kappa_schedule: KappaSchedule,
+    /// How the first points are chosen.
+    pub initial_design: InitialDesign,
+    /// How many points the initial design has.
+    pub initial_points: u32,
+    /// Whether the support height is a context input of the GP (beyond the paper).
+    pub support_context: bool,
+    /// Random restarts of the hyperparameter fit.
+    pub hyper_restarts: u32,
+    /// Quasi-random candidates for maximising the acquisition.
+    pub candidates: u32,
+}
+
+/// The paper's figures of merit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Evaluation {
+    /// P2 is the best of the first this-many trials (paper: 50).
+    pub p2_trials: u32,
+    /// Whether a P3 trial re-runs P2's parameters at the final support height.
+    pub p3: bool,
+}
+
+impl ExperimentConfig {
+    /// The total number of scheduled trials.
+    pub fn trial_count(&self) -> u32 {
+        self.schedule.iter().map(|b| b.trials).sum()
+    }
+
+    /// The support of trial `index` (0-based), or `None` past the end of the schedule.
+    pub fn support_of_trial(&self, index: u32) -> Option<Support> {
+        let mut start = 0u32;
+        for block in &self.schedule {
+            if index < start + block.trials {
+                return Some(block.support_cm);
+            }
+            start += block.trials;
+        }
+        None
+    }
+
+    /// The support of the last block (where P3 is evaluated).
+    pub fn final_support(&self) -> Option<Support> {
+        self.schedule.last().map(|b| b.support_cm)
+    }
+
+    /// Second loading step: every rule an experiment file must keep, given the robot it runs on.
+    pub(crate) fn validate(&self, check: &Check, robot: &RobotConfig) -> Result<(), ConfigError> {
+        if self.name.trim().is_empty() {
+            return Err(check.fail("name", "\"\"", "must not be empty"));
+        }
+        if !self
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            return Err(check.fail(
+                "name",
+                format!("{:?}", self.name),
+                "may hold only ASCII letters, digits, '-' and '_' (it names directories)",
+            ));
+        }
+        if self.schedule.is_empty() {
+            return Err(check.fail("schedule", "[]", "must have at least one block"));
+        }
+        let max_cm = robot.robot.extended_height_m * 100.0;
+        for (i, block) in self.schedule.iter().enumerate() {
+            if block.trials == 0 {
+                return Err(check.fail(&format!("schedule[{i}].trials"), 0, "must be >= 1"));
+            }
+            if let Support::Height(cm) = block.support_cm {
+                check.within(&format!("schedule[{i}].support_cm"), cm, 0.0, max_cm)?;
+            }
+        }
+        let total = self.trial_count();
+        check.within_int("schedule", u64::from(total), 1, 10_000)?;
+
+        for (name, range) in PARAM_NAMES.iter().zip(self.bounds.as_array()) {
+            check.interval(&format!("bounds.{name}"), range)?;
+        }
+        let [hlo, hhi] = self.bounds.h_mm;
+        check.within("bounds.h_mm[0]", hlo, 0.0, 300.0)?;
+        check.within("bounds.h_mm[1]", hhi, 0.0, 300.0)?;
+
+        let t = &self.timing;
+        check.non_negative("timing.settle_s", t.settle_s)?;
+        check.positive("timing.trot_s", t.trot_s)?;
+        check.non_negative("timing.rest_s", t.rest_s)?;
+        if t.trot_s < 2.0 * robot.controller.gait_period_s {
+            return Err(check.fail(
+                "timing.trot_s",
+                t.trot_s,
+                format!(
+                    "must last at least two gait periods ({} s)",
+                    2.0 * robot.controller.gait_period_s
+                ),
+            ));
+        }
+
+        let o = &self.optimizer;
+        check.positive("optimizer.kappa", o.kappa)?;
+        check.within_int(
+            "optimizer.initial_points",
+            u64::from(o.initial_points),
+            1,
+            1000,
+        )?;
+        check.within_int(
+            "optimizer.hyper_restarts",
+            u64::from(o.hyper_restarts),
+            1,
+            100,
+        )?;
+        check.within_int(
+            "optimizer.candidates",
+            u64::from(o.candidates),
+            10,
+            1_000_000,
+        )?;
+
+        let e = &self.evaluation;
+        check.within_int(
+            "evaluation.p2_trials",
+            u64::from(e.p2_trials),
+            1,
+            u64::from(total),
+        )?;
+        Ok(())
+    }
+}

@@ -1,0 +1,145 @@
+//! Slimdog's configuration.
+//!
+//! The TOML files beside this crate are the only place where the robot's and the experiments'
+//! numbers live. Loading is two steps: serde parses the text into typed structs (wrong types,
+//! missing keys and unknown keys are errors), then `validate` checks every rule. Either step's
+//! error names the file, the key, the value and the rule:
+//!
+//! ```text
+//! config/experiments/x.toml: schedule[2].support_cm = -3: must be within 0..=63
+//! ```
+//!
+//! The default files are embedded in the binary too, so the programs run from any directory.
+
+mod error;
+mod experiment;
+mod robot;
+mod validate;
+
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+
+pub use error::ConfigError;
+pub use experiment::{
+    Evaluation, ExperimentConfig, InitialDesign, KappaSchedule, Kernel, OptimizerSettings,
+    PARAM_COUNT, PARAM_NAMES, ParameterBounds, ScheduleBlock, Support, SupportWord, TrialTiming,
+};
+pub use robot::{
+    ControllerConfig, GRAVITY_M_S2, GaugeConfig, ImuConfig, Joint, Leg, LegGeometry, RigConfig,
+    RobotBody, RobotConfig, SERVO_COUNT, SerialConfig, ServoCalibration, ServoModel, SimConfig,
+};
+
+use validate::Check;
+
+/// The default robot description, `config/slimdog.toml`, as shipped.
+pub const DEFAULT_ROBOT_TOML: &str = include_str!("../slimdog.toml");
+
+/// The shipped experiments, by name: (name, file text).
+pub const EMBEDDED_EXPERIMENTS: [(&str, &str); 3] = [
+    (
+        "minimum-support",
+        include_str!("../experiments/minimum-support.toml"),
+    ),
+    (
+        "reducing-support",
+        include_str!("../experiments/reducing-support.toml"),
+    ),
+    ("no-support", include_str!("../experiments/no-support.toml")),
+];
+
+/// Parse `text` (from `file`, for messages) into `T`, with the key path and line of any error.
+fn parse<T: DeserializeOwned>(file: &Path, text: &str) -> Result<T, ConfigError> {
+    let position = |span: Option<std::ops::Range<usize>>| -> (usize, usize) {
+        match span {
+            Some(span) => {
+                let before = &text[..span.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                (line, column)
+            }
+            None => (0, 0),
+        }
+    };
+    let deserializer = match toml::Deserializer::parse(text) {
+        Ok(d) => d,
+        Err(e) => {
+            let (line, column) = position(e.span());
+            return Err(ConfigError::Parse {
+                file: file.to_path_buf(),
+                line,
+                column,
+                key: ".".to_string(),
+                message: e.message().to_string(),
+            });
+        }
+    };
+    serde_path_to_error::deserialize(deserializer).map_err(|e| {
+        let key = e.path().to_string();
+        let inner = e.into_inner();
+        let (line, column) = position(inner.span());
+        ConfigError::Parse {
+            file: file.to_path_buf(),
+            line,
+            column,
+            key,
+            message: inner.message().to_string(),
+        }
+    })
+}
+
+fn read(file: &Path) -> Result<String, ConfigError> {
+    std::fs::read_to_string(file).map_err(|source| ConfigError::Read {
+        file: file.to_path_buf(),
+        source,
+    })
+}
+
+impl RobotConfig {
+    /// Parse and validate a robot description given as text; `file` names it in messages.
+    pub fn from_toml_str(file: &Path, text: &str) -> Result<Self, ConfigError> {
+        let robot: RobotConfig = parse(file, text)?;
+        robot.validate(&Check::new(file))?;
+        Ok(robot)
+    }
+
+    /// Read, parse and validate a robot description.
+    pub fn load(file: &Path) -> Result<Self, ConfigError> {
+        Self::from_toml_str(file, &read(file)?)
+    }
+
+    /// The shipped `config/slimdog.toml`.
+    pub fn embedded_default() -> Result<Self, ConfigError> {
+        Self::from_toml_str(Path::new("config/slimdog.toml"), DEFAULT_ROBOT_TOML)
+    }
+}
+
+impl ExperimentConfig {
+    /// Parse and validate an experiment given as text, for `robot`; `file` names it in messages.
+    pub fn from_toml_str(
+        file: &Path,
+        text: &str,
+        robot: &RobotConfig,
+    ) -> Result<Self, ConfigError> {
+        let experiment: ExperimentConfig = parse(file, text)?;
+        experiment.validate(&Check::new(file), robot)?;
+        Ok(experiment)
+    }
+
+    /// Read, parse and validate an experiment for `robot`.
+    pub fn load(file: &Path, robot: &RobotConfig) -> Result<Self, ConfigError> {
+        Self::from_toml_str(file, &read(file)?, robot)
+    }
+
+    /// One of the shipped experiments by name (`minimum-support`, `reducing-support`,
+    /// `no-support`).
+    pub fn embedded(name: &str, robot: &RobotConfig) -> Option<Result<Self, ConfigError>> {
+        EMBEDDED_EXPERIMENTS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(n, text)| {
+                let file = PathBuf::from(format!("config/experiments/{n}.toml"));
+                Self::from_toml_str(&file, text, robot)
+            })
+    }
+}

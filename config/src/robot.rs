@@ -1,0 +1,577 @@
+//! The robot description: `config/slimdog.toml`.
+//!
+//! Units are in the key names (`_m`, `_kg`, `_rad`, `_us`, `_hz`, ...). Angles are radians,
+//! lengths metres; the body frame is x forward, y left, z up.
+
+use serde::{Deserialize, Serialize};
+
+use crate::ConfigError;
+use crate::validate::Check;
+
+/// Standard gravity in m/s², used to turn the robot's mass into its weight.
+pub const GRAVITY_M_S2: f64 = 9.81;
+
+/// Everything about the robot, its sensors, its rig and the programs that drive it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    /// Masses and outer dimensions.
+    pub robot: RobotBody,
+    /// Leg geometry and segment masses.
+    pub geometry: LegGeometry,
+    /// The hobby servo model shared by all twelve joints.
+    pub servo_model: ServoModel,
+    /// Calibration of each of the twelve servos.
+    pub servos: Vec<ServoCalibration>,
+    /// The IMU (MPU6050-class).
+    pub imu: ImuConfig,
+    /// The strain gauge on the support (HX711-class ADC).
+    pub gauge: GaugeConfig,
+    /// The support rig: platform and elastic rope.
+    pub rig: RigConfig,
+    /// The serial link between the PC and the microcontroller.
+    pub serial: SerialConfig,
+    /// The 200 Hz controller.
+    pub controller: ControllerConfig,
+    /// The physics simulation of the robot.
+    pub sim: SimConfig,
+}
+
+/// Masses and outer dimensions of the robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotBody {
+    /// A name for logs and reports.
+    pub name: String,
+    /// Total mass, body and legs, in kg (Slimdog: 2.1).
+    pub total_mass_kg: f64,
+    /// Mass of the body alone (frame, battery, electronics), kg.
+    pub body_mass_kg: f64,
+    /// Body length along x, m (Slimdog: 0.485).
+    pub body_length_m: f64,
+    /// Overall width along y, m (Slimdog: 0.42).
+    pub body_width_m: f64,
+    /// Thickness of the body box along z, m.
+    pub body_thickness_m: f64,
+    /// Height of the body's top with the legs fully extended, m (Slimdog: 0.63).
+    pub extended_height_m: f64,
+}
+
+/// Geometry of one leg (all four are alike, mirrored left/right and front/rear).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LegGeometry {
+    /// Distance of the hip axes from the body centre along x, m (front +, rear -).
+    pub hip_x_m: f64,
+    /// Distance of the hip-roll axes from the body centre along y, m (left +, right -).
+    pub hip_y_m: f64,
+    /// Lateral offset from the hip-roll axis to the plane of the leg, m (outwards).
+    pub hip_offset_m: f64,
+    /// Upper leg, hip pitch axis to knee axis, m.
+    pub upper_leg_m: f64,
+    /// Lower leg, knee axis to foot centre, m.
+    pub lower_leg_m: f64,
+    /// Radius of the round foot, m.
+    pub foot_radius_m: f64,
+    /// Mass of the hip bracket (hip-roll to hip-pitch), kg.
+    pub hip_mass_kg: f64,
+    /// Mass of the upper leg including the knee servo, kg.
+    pub upper_leg_mass_kg: f64,
+    /// Mass of the lower leg and foot, kg.
+    pub lower_leg_mass_kg: f64,
+}
+
+/// The hobby position servo (35 kg·cm class) shared by all joints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoModel {
+    /// Stall torque, N·m (35 kg·cm = 3.43 N·m).
+    pub stall_torque_nm: f64,
+    /// No-load speed, rad/s: the available torque falls linearly to zero at this speed.
+    pub no_load_speed_rad_s: f64,
+    /// Shortest pulse the servo accepts, µs.
+    pub pulse_min_us: f64,
+    /// Longest pulse the servo accepts, µs.
+    pub pulse_max_us: f64,
+    /// Dead band of the servo's position loop, µs of pulse width.
+    pub deadband_us: f64,
+    /// Proportional gain of the servo's internal position loop, N·m/rad.
+    pub position_gain_nm_per_rad: f64,
+    /// Damping of the servo's internal position loop, N·m·s/rad.
+    pub damping_nm_s_per_rad: f64,
+    /// Rate at which the pulse is refreshed to the servos, Hz (Arduino Servo library: 50;
+    /// PCA9685-class drivers: 240-330).
+    pub refresh_hz: f64,
+}
+
+/// Which leg.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Leg {
+    /// Front left.
+    FL,
+    /// Front right.
+    FR,
+    /// Rear left.
+    RL,
+    /// Rear right.
+    RR,
+}
+
+impl Leg {
+    /// The four legs in the order used everywhere (joint index = 3 * leg + joint).
+    pub const ALL: [Leg; 4] = [Leg::FL, Leg::FR, Leg::RL, Leg::RR];
+
+    /// Index 0..4 in [`Leg::ALL`].
+    pub fn index(self) -> usize {
+        match self {
+            Leg::FL => 0,
+            Leg::FR => 1,
+            Leg::RL => 2,
+            Leg::RR => 3,
+        }
+    }
+}
+
+/// Which joint of a leg.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Joint {
+    /// Hip roll (abduction), about the body x axis.
+    HipRoll,
+    /// Hip pitch, about the leg's y axis.
+    HipPitch,
+    /// Knee, about the leg's y axis.
+    Knee,
+}
+
+impl Joint {
+    /// The three joints in order.
+    pub const ALL: [Joint; 3] = [Joint::HipRoll, Joint::HipPitch, Joint::Knee];
+
+    /// Index 0..3 in [`Joint::ALL`].
+    pub fn index(self) -> usize {
+        match self {
+            Joint::HipRoll => 0,
+            Joint::HipPitch => 1,
+            Joint::Knee => 2,
+        }
+    }
+}
+
+/// Number of servos (and joints) of the robot.
+pub const SERVO_COUNT: usize = 12;
+
+/// Calibration of one servo: pulse = neutral_us + direction * us_per_rad * (angle - neutral_rad).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ServoCalibration {
+    /// The leg this servo drives.
+    pub leg: Leg,
+    /// The joint this servo drives.
+    pub joint: Joint,
+    /// Output channel on the microcontroller, 0..12: the index of this pulse in the command frame.
+    pub channel: u8,
+    /// Pulse width at `neutral_rad`, µs.
+    pub neutral_us: f64,
+    /// Joint angle at the neutral pulse, rad.
+    pub neutral_rad: f64,
+    /// Pulse-width change per radian, µs/rad (180° over 2000 µs: 636.6).
+    pub us_per_rad: f64,
+    /// +1 or -1: whether a longer pulse turns the joint positive.
+    pub direction: i8,
+    /// Lowest allowed joint angle, rad.
+    pub min_rad: f64,
+    /// Highest allowed joint angle, rad.
+    pub max_rad: f64,
+}
+
+/// The IMU, an MPU6050-class part.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuConfig {
+    /// Output data rate, Hz (up to 1000).
+    pub sample_rate_hz: f64,
+    /// Accelerometer full scale, ±g: 2, 4, 8 or 16.
+    pub accel_range_g: f64,
+    /// Gyroscope full scale, ±°/s: 250, 500, 1000 or 2000.
+    pub gyro_range_dps: f64,
+    /// White noise of each accelerometer axis (standard deviation), m/s².
+    pub accel_noise_m_s2: f64,
+    /// White noise of each gyro axis (standard deviation), rad/s.
+    pub gyro_noise_rad_s: f64,
+    /// Standard deviation of the constant accelerometer bias drawn per run, m/s².
+    pub accel_bias_m_s2: f64,
+    /// Standard deviation of the constant gyro bias drawn per run, rad/s.
+    pub gyro_bias_rad_s: f64,
+}
+
+impl ImuConfig {
+    /// Accelerometer sensitivity, counts per m/s² (16-bit over ±range).
+    pub fn accel_counts_per_m_s2(&self) -> f64 {
+        32768.0 / (self.accel_range_g * GRAVITY_M_S2)
+    }
+
+    /// Gyro sensitivity, counts per rad/s (16-bit over ±range).
+    pub fn gyro_counts_per_rad_s(&self) -> f64 {
+        32768.0 / self.gyro_range_dps.to_radians()
+    }
+}
+
+/// The strain gauge between the platform and the rope, read by an HX711-class ADC.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GaugeConfig {
+    /// Samples per second: 10 or 80 (the HX711's two rates).
+    pub sample_rate_hz: f64,
+    /// Counts per newton of rope tension.
+    pub counts_per_newton: f64,
+    /// Reading with no load (tare), counts.
+    pub offset_counts: f64,
+    /// Noise of one reading (standard deviation), counts.
+    pub noise_counts: f64,
+    /// Rated load of the cell, N; the reading saturates beyond it.
+    pub full_scale_n: f64,
+}
+
+/// The support rig: a fixed platform, a strain gauge and an elastic rope to the robot's belly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RigConfig {
+    /// Height of the platform above the ground, m.
+    pub platform_height_m: f64,
+    /// Stiffness of the elastic rope once taut, N/m.
+    pub rope_stiffness_n_per_m: f64,
+    /// Damping of the rope while taut, N·s/m.
+    pub rope_damping_n_s_per_m: f64,
+}
+
+/// The serial link to the microcontroller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SerialConfig {
+    /// Device path, e.g. `/dev/ttyACM0`; empty when the simulator supplies its pseudo-terminal.
+    pub port: String,
+    /// Baud rate, 8N1 (default 1,000,000).
+    pub baud: u32,
+    /// Time to wait after opening the port before the hello, ms (Uno-class boards reset on DTR).
+    pub open_settle_ms: u64,
+}
+
+/// The controller: loop rate, gait and safety.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Loop rate, Hz (200).
+    pub rate_hz: f64,
+    /// Period of one full trot cycle (both diagonal pairs), s.
+    pub gait_period_s: f64,
+    /// Share of the cycle a leg spends in stance, 0..1.
+    pub duty_factor: f64,
+    /// Height of the hip-pitch axes above the ground in the standing pose, m.
+    pub stance_height_m: f64,
+    /// Largest joint speed the controller commands, rad/s (a rate limit on the setpoints).
+    pub max_joint_speed_rad_s: f64,
+    /// Time constant of the complementary attitude filter, s.
+    pub attitude_filter_tau_s: f64,
+    /// SCHED_FIFO priority of the loop thread, 1..99.
+    pub rt_priority: u8,
+    /// Consecutive stale ticks after which the controller makes a safe stop (4 = 20 ms at 200 Hz).
+    pub stale_limit_ticks: u32,
+    /// In lockstep, how long to wait for a sensor frame before the link counts as lost, s.
+    pub lockstep_timeout_s: f64,
+}
+
+impl ControllerConfig {
+    /// The control period, s.
+    pub fn period_s(&self) -> f64 {
+        1.0 / self.rate_hz
+    }
+}
+
+/// The physics simulation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Physics time step, s.
+    pub physics_dt_s: f64,
+    /// Solver iterations per step.
+    pub solver_iterations: u32,
+    /// Coulomb friction coefficient between feet and ground.
+    pub ground_friction: f64,
+    /// The device goes limp when no command has arrived for this long, ms.
+    pub watchdog_ms: f64,
+}
+
+impl RobotConfig {
+    /// The robot's weight, N.
+    pub fn weight_n(&self) -> f64 {
+        self.robot.total_mass_kg * GRAVITY_M_S2
+    }
+
+    /// The calibration of the servo of `leg`/`joint`.
+    pub fn servo(&self, leg: Leg, joint: Joint) -> Option<&ServoCalibration> {
+        self.servos
+            .iter()
+            .find(|s| s.leg == leg && s.joint == joint)
+    }
+
+    /// Second loading step: every rule a robot file must keep.
+    pub(crate) fn validate(&self, check: &Check) -> Result<(), ConfigError> {
+        let r = &self.robot;
+        check.positive("robot.total_mass_kg", r.total_mass_kg)?;
+        check.positive("robot.body_mass_kg", r.body_mass_kg)?;
+        check.positive("robot.body_length_m", r.body_length_m)?;
+        check.positive("robot.body_width_m", r.body_width_m)?;
+        check.positive("robot.body_thickness_m", r.body_thickness_m)?;
+        check.positive("robot.extended_height_m", r.extended_height_m)?;
+
+        let g = &self.geometry;
+        check.positive("geometry.hip_x_m", g.hip_x_m)?;
+        check.positive("geometry.hip_y_m", g.hip_y_m)?;
+        check.non_negative("geometry.hip_offset_m", g.hip_offset_m)?;
+        check.positive("geometry.upper_leg_m", g.upper_leg_m)?;
+        check.positive("geometry.lower_leg_m", g.lower_leg_m)?;
+        check.positive("geometry.foot_radius_m", g.foot_radius_m)?;
+        check.positive("geometry.hip_mass_kg", g.hip_mass_kg)?;
+        check.positive("geometry.upper_leg_mass_kg", g.upper_leg_mass_kg)?;
+        check.positive("geometry.lower_leg_mass_kg", g.lower_leg_mass_kg)?;
+        if g.hip_x_m > r.body_length_m / 2.0 {
+            return Err(check.fail(
+                "geometry.hip_x_m",
+                g.hip_x_m,
+                format!(
+                    "must be <= half the body length ({})",
+                    r.body_length_m / 2.0
+                ),
+            ));
+        }
+        let parts =
+            r.body_mass_kg + 4.0 * (g.hip_mass_kg + g.upper_leg_mass_kg + g.lower_leg_mass_kg);
+        if (parts - r.total_mass_kg).abs() > 0.01 * r.total_mass_kg {
+            return Err(check.fail(
+                "robot.total_mass_kg",
+                r.total_mass_kg,
+                format!(
+                    "must equal the body and the four legs within 1% (they add up to {parts:.4} kg)"
+                ),
+            ));
+        }
+        let extended = r.body_thickness_m / 2.0 + g.upper_leg_m + g.lower_leg_m + g.foot_radius_m;
+        if (extended - r.extended_height_m).abs() > 0.02 {
+            return Err(check.fail(
+                "robot.extended_height_m",
+                r.extended_height_m,
+                format!(
+                    "must match half the body thickness plus the legs and the foot within 2 cm (they give {extended:.4} m)"
+                ),
+            ));
+        }
+
+        let s = &self.servo_model;
+        check.positive("servo_model.stall_torque_nm", s.stall_torque_nm)?;
+        check.positive("servo_model.no_load_speed_rad_s", s.no_load_speed_rad_s)?;
+        check.within("servo_model.pulse_min_us", s.pulse_min_us, 400.0, 2600.0)?;
+        check.within("servo_model.pulse_max_us", s.pulse_max_us, 400.0, 2600.0)?;
+        if s.pulse_min_us >= s.pulse_max_us {
+            return Err(check.fail(
+                "servo_model.pulse_min_us",
+                s.pulse_min_us,
+                format!("must be < servo_model.pulse_max_us ({})", s.pulse_max_us),
+            ));
+        }
+        check.non_negative("servo_model.deadband_us", s.deadband_us)?;
+        check.positive(
+            "servo_model.position_gain_nm_per_rad",
+            s.position_gain_nm_per_rad,
+        )?;
+        check.non_negative("servo_model.damping_nm_s_per_rad", s.damping_nm_s_per_rad)?;
+        check.within("servo_model.refresh_hz", s.refresh_hz, 1.0, 1000.0)?;
+        self.validate_servos(check)?;
+
+        let i = &self.imu;
+        check.within("imu.sample_rate_hz", i.sample_rate_hz, 1.0, 1000.0)?;
+        check.one_of("imu.accel_range_g", i.accel_range_g, &[2.0, 4.0, 8.0, 16.0])?;
+        check.one_of(
+            "imu.gyro_range_dps",
+            i.gyro_range_dps,
+            &[250.0, 500.0, 1000.0, 2000.0],
+        )?;
+        check.non_negative("imu.accel_noise_m_s2", i.accel_noise_m_s2)?;
+        check.non_negative("imu.gyro_noise_rad_s", i.gyro_noise_rad_s)?;
+        check.non_negative("imu.accel_bias_m_s2", i.accel_bias_m_s2)?;
+        check.non_negative("imu.gyro_bias_rad_s", i.gyro_bias_rad_s)?;
+
+        let ga = &self.gauge;
+        check.one_of("gauge.sample_rate_hz", ga.sample_rate_hz, &[10.0, 80.0])?;
+        check.positive("gauge.counts_per_newton", ga.counts_per_newton)?;
+        check.within(
+            "gauge.offset_counts",
+            ga.offset_counts,
+            -8_388_608.0,
+            8_388_607.0,
+        )?;
+        check.non_negative("gauge.noise_counts", ga.noise_counts)?;
+        check.positive("gauge.full_scale_n", ga.full_scale_n)?;
+        if ga.offset_counts.abs() + ga.full_scale_n * ga.counts_per_newton > 8_388_607.0 {
+            return Err(check.fail(
+                "gauge.counts_per_newton",
+                ga.counts_per_newton,
+                "offset plus full scale must fit the HX711's 24-bit signed range",
+            ));
+        }
+
+        let rig = &self.rig;
+        check.positive("rig.platform_height_m", rig.platform_height_m)?;
+        if rig.platform_height_m <= r.extended_height_m {
+            return Err(check.fail(
+                "rig.platform_height_m",
+                rig.platform_height_m,
+                format!(
+                    "must be above the robot's extended height ({} m)",
+                    r.extended_height_m
+                ),
+            ));
+        }
+        check.positive("rig.rope_stiffness_n_per_m", rig.rope_stiffness_n_per_m)?;
+        check.non_negative("rig.rope_damping_n_s_per_m", rig.rope_damping_n_s_per_m)?;
+
+        check.within_int("serial.baud", u64::from(self.serial.baud), 300, 4_000_000)?;
+        check.within_int(
+            "serial.open_settle_ms",
+            self.serial.open_settle_ms,
+            0,
+            10_000,
+        )?;
+
+        let c = &self.controller;
+        check.within("controller.rate_hz", c.rate_hz, 1.0, 2000.0)?;
+        check.positive("controller.gait_period_s", c.gait_period_s)?;
+        if c.gait_period_s < 4.0 / c.rate_hz {
+            return Err(check.fail(
+                "controller.gait_period_s",
+                c.gait_period_s,
+                "must last at least four control periods",
+            ));
+        }
+        check.within("controller.duty_factor", c.duty_factor, 0.05, 0.95)?;
+        let leg_len = g.upper_leg_m + g.lower_leg_m + g.foot_radius_m;
+        check.within(
+            "controller.stance_height_m",
+            c.stance_height_m,
+            0.3 * leg_len,
+            leg_len,
+        )?;
+        check.positive("controller.max_joint_speed_rad_s", c.max_joint_speed_rad_s)?;
+        check.positive("controller.attitude_filter_tau_s", c.attitude_filter_tau_s)?;
+        check.within_int("controller.rt_priority", u64::from(c.rt_priority), 1, 99)?;
+        check.within_int(
+            "controller.stale_limit_ticks",
+            u64::from(c.stale_limit_ticks),
+            1,
+            1000,
+        )?;
+        check.positive("controller.lockstep_timeout_s", c.lockstep_timeout_s)?;
+
+        let sim = &self.sim;
+        check.within("sim.physics_dt_s", sim.physics_dt_s, 1e-5, 0.01)?;
+        let steps = c.period_s() / sim.physics_dt_s;
+        if (steps - steps.round()).abs() > 1e-6 {
+            return Err(check.fail(
+                "sim.physics_dt_s",
+                sim.physics_dt_s,
+                format!(
+                    "must divide the control period ({} s) into whole steps",
+                    c.period_s()
+                ),
+            ));
+        }
+        check.within_int(
+            "sim.solver_iterations",
+            u64::from(sim.solver_iterations),
+            1,
+            64,
+        )?;
+        check.within("sim.ground_friction", sim.ground_friction, 0.0, 5.0)?;
+        check.positive("sim.watchdog_ms", sim.watchdog_ms)?;
+        Ok(())
+    }
+
+    fn validate_servos(&self, check: &Check) -> Result<(), ConfigError> {
+        if self.servos.len() != SERVO_COUNT {
+            return Err(check.fail(
+                "servos",
+                format!("{} entries", self.servos.len()),
+                format!("must have exactly {SERVO_COUNT} entries, one per leg and joint"),
+            ));
+        }
+        let model = &self.servo_model;
+        for (i, s) in self.servos.iter().enumerate() {
+            let key = |k: &str| format!("servos[{i}].{k}");
+            if usize::from(s.channel) >= SERVO_COUNT {
+                return Err(check.fail(&key("channel"), s.channel, "must be within 0..=11"));
+            }
+            if let Some(j) = self.servos[..i].iter().position(|o| o.channel == s.channel) {
+                return Err(check.fail(
+                    &key("channel"),
+                    s.channel,
+                    format!("is already used by servos[{j}]"),
+                ));
+            }
+            if let Some(j) = self.servos[..i]
+                .iter()
+                .position(|o| o.leg == s.leg && o.joint == s.joint)
+            {
+                return Err(check.fail(
+                    &key("joint"),
+                    format!("{:?}/{:?}", s.leg, s.joint),
+                    format!("is already calibrated by servos[{j}]"),
+                ));
+            }
+            if s.direction != 1 && s.direction != -1 {
+                return Err(check.fail(&key("direction"), s.direction, "must be 1 or -1"));
+            }
+            check.within(
+                &key("neutral_us"),
+                s.neutral_us,
+                model.pulse_min_us,
+                model.pulse_max_us,
+            )?;
+            check.finite(&key("neutral_rad"), s.neutral_rad)?;
+            check.positive(&key("us_per_rad"), s.us_per_rad)?;
+            check.within(
+                &key("min_rad"),
+                s.min_rad,
+                -std::f64::consts::PI,
+                std::f64::consts::PI,
+            )?;
+            check.within(
+                &key("max_rad"),
+                s.max_rad,
+                -std::f64::consts::PI,
+                std::f64::consts::PI,
+            )?;
+            if s.min_rad >= s.max_rad {
+                return Err(check.fail(
+                    &key("min_rad"),
+                    s.min_rad,
+                    format!("must be < max_rad ({})", s.max_rad),
+                ));
+            }
+            for (k, angle) in [("min_rad", s.min_rad), ("max_rad", s.max_rad)] {
+                let pulse =
+                    s.neutral_us + f64::from(s.direction) * s.us_per_rad * (angle - s.neutral_rad);
+                if pulse < model.pulse_min_us - 1e-9 || pulse > model.pulse_max_us + 1e-9 {
+                    return Err(check.fail(
+                        &key(k),
+                        angle,
+                        format!(
+                            "maps to a pulse of {pulse:.1} µs, outside the servo's {}..={} µs",
+                            model.pulse_min_us, model.pulse_max_us
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,1 @@
+//! The Bayesian optimiser. Filled by the optimizer issue.

@@ -1,0 +1,13 @@
+//! Everything that crosses a process boundary in Slimdog, defined once.
+//!
+//! - [`wire`]: the serial frames between the PC and the robot's microcontroller (or the
+//!   simulator standing in for it), specified in `docs/PROTOCOL.md`;
+//! - [`link`]: whether a baud rate can carry the control loop;
+//! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names.
+
+pub mod link;
+#[cfg(feature = "shm")]
+pub mod shm;
+pub mod wire;
+
+pub use link::LinkBudget;

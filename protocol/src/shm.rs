@@ -1,0 +1,370 @@
+//! The shared-memory payloads of the iceoryx2 services, and their names.
+//!
+//! Every payload is a fixed-size `#[repr(C)]` type with no heap data inside (a `String` or `Vec`
+//! in shared memory is undefined behaviour) and an explicit `#[type_name]`, so that the same
+//! struct seen from two binaries opens the same service (without it iceoryx2 derives the name
+//! from the Rust type path). Change a payload's layout and you must bump the version in its
+//! type name.
+//!
+//! Booleans are `u8` (0 or 1) and enumerations `u32` codes, so the layout is the same from any
+//! language.
+
+use iceoryx2::prelude::*;
+
+use crate::wire::SERVO_COUNT;
+
+/// Number of controller parameters in a plan (h, kp1, kv1, kp2, kv2).
+pub const PARAM_COUNT: usize = 5;
+
+/// Number of legs.
+pub const LEG_COUNT: usize = 4;
+
+/// Where the controller is in a trial, in [`Telemetry::trial_phase`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum TrialPhase {
+    /// No trial: holding the standing pose and waiting for a plan.
+    Idle = 0,
+    /// Standing at the new support height before the trot.
+    Settle = 1,
+    /// Trotting in place; the fitness is measured over this phase.
+    Trot = 2,
+    /// Standing after the trot.
+    Rest = 3,
+    /// Safe stop: standing pose then servos disabled, until re-armed.
+    SafeStop = 4,
+}
+
+impl TrialPhase {
+    /// The phase of a code, if it is one.
+    pub fn from_code(code: u32) -> Option<Self> {
+        [
+            TrialPhase::Idle,
+            TrialPhase::Settle,
+            TrialPhase::Trot,
+            TrialPhase::Rest,
+            TrialPhase::SafeStop,
+        ]
+        .into_iter()
+        .find(|p| *p as u32 == code)
+    }
+}
+
+/// What a plan asks for, in [`TrialPlan::kind`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum PlanKind {
+    /// A trial of the search: evaluate these parameters and report the fitness.
+    Search = 0,
+    /// The paper's P3: re-run the best parameters of the first trials at the final support.
+    Replay = 1,
+    /// The experiment is over: hold the standing pose, then stop.
+    Done = 2,
+}
+
+impl PlanKind {
+    /// The kind of a code, if it is one.
+    pub fn from_code(code: u32) -> Option<Self> {
+        [PlanKind::Search, PlanKind::Replay, PlanKind::Done]
+            .into_iter()
+            .find(|p| *p as u32 == code)
+    }
+}
+
+/// One control tick, published by the controller every tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("slimdog.Telemetry.v1")]
+#[repr(C)]
+pub struct Telemetry {
+    /// Control tick since the controller started.
+    pub tick: u64,
+    /// Device time of the sensor frame used by this tick, µs (unwrapped to 64 bits).
+    pub device_time_us: u64,
+    /// Controller clock at the tick's deadline, µs.
+    pub deadline_us: u64,
+    /// Trial index, or -1 between trials.
+    pub trial: i32,
+    /// [`TrialPhase`] code.
+    pub trial_phase: u32,
+    /// Estimated roll, rad.
+    pub roll_rad: f32,
+    /// Estimated pitch, rad.
+    pub pitch_rad: f32,
+    /// Roll rate (about body x), rad/s.
+    pub roll_rate_rad_s: f32,
+    /// Pitch rate (about body y), rad/s.
+    pub pitch_rate_rad_s: f32,
+    /// Accelerometer, body frame, m/s².
+    pub accel_m_s2: [f32; 3],
+    /// Gyroscope, body frame, rad/s.
+    pub gyro_rad_s: [f32; 3],
+    /// Rope tension from the gauge, N.
+    pub gauge_force_n: f32,
+    /// Position in the trot cycle, 0..1.
+    pub gait_phase: f32,
+    /// Commanded joint angles, rad, index 3 * leg + joint (legs FL, FR, RL, RR; joints hip
+    /// roll, hip pitch, knee).
+    pub joint_cmd_rad: [f32; SERVO_COUNT],
+    /// Commanded pulse widths per channel, µs.
+    pub pulse_us: [u16; SERVO_COUNT],
+    /// Bit i set: leg i is in stance.
+    pub stance_mask: u8,
+    /// 1 when this tick's sensor frame was stale (reused).
+    pub stale: u8,
+    /// 1 when the gauge sample is new this tick.
+    pub gauge_new: u8,
+    /// 1 when the servos are enabled.
+    pub servos_enabled: u8,
+    /// Wake-up lateness of this tick, µs.
+    pub lateness_us: u32,
+    /// Compute time of the previous tick, µs.
+    pub compute_us: u32,
+    /// Stale ticks since start.
+    pub stale_total: u32,
+    /// Overrun ticks since start.
+    pub overruns_total: u32,
+    /// Rejected (NaN, saturated) sensor samples since start.
+    pub rejected_samples_total: u32,
+    /// Malformed frames received since start.
+    pub link_errors_total: u32,
+}
+
+/// The next trial, published by the optimizer.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("slimdog.TrialPlan.v1")]
+#[repr(C)]
+pub struct TrialPlan {
+    /// Trial index, 0-based.
+    pub trial: u32,
+    /// [`PlanKind`] code.
+    pub kind: u32,
+    /// Identifies the experiment and seed, so a controller never runs another run's plan.
+    pub run_id: u64,
+    /// x0..x4 of the paper's Table 1: h (mm), kp1, kv1, kp2, kv2.
+    pub params: [f64; PARAM_COUNT],
+    /// Support height above the ground, m (valid when `has_support` is 1).
+    pub support_height_m: f64,
+    /// 1 when there is a rope, 0 for no support at all.
+    pub has_support: u8,
+    /// Reserved, 0.
+    pub reserved: [u8; 7],
+    /// Standing before the trot, s.
+    pub settle_s: f64,
+    /// The trot, s.
+    pub trot_s: f64,
+    /// Standing after the trot, s.
+    pub rest_s: f64,
+}
+
+/// The outcome of one trial, published by the controller at the end of the trial.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("slimdog.EpisodeSummary.v1")]
+#[repr(C)]
+pub struct EpisodeSummary {
+    /// Trial index, as in the plan.
+    pub trial: u32,
+    /// [`PlanKind`] code, as in the plan.
+    pub kind: u32,
+    /// The plan's run id.
+    pub run_id: u64,
+    /// The parameters that ran.
+    pub params: [f64; PARAM_COUNT],
+    /// Support height, m (valid when `has_support` is 1).
+    pub support_height_m: f64,
+    /// 1 with a rope, 0 without.
+    pub has_support: u8,
+    /// 1 when the trot ran its full time; 0 when a safe stop cut it short.
+    pub completed: u8,
+    /// Reserved, 0.
+    pub reserved: [u8; 6],
+    /// The paper's fitness: percentage of the robot's weight it carried itself over the trot,
+    /// 100 * (1 - mean force / (m g)), clipped to 0..=100.
+    pub fitness_pct: f64,
+    /// The paper's literal form: the sum over gauge samples of 1 / force, 1/N.
+    pub inverse_force_sum: f64,
+    /// Mean rope force over the trot, N.
+    pub mean_force_n: f64,
+    /// Peak rope force over the trot, N.
+    pub peak_force_n: f64,
+    /// New gauge samples in the trot window.
+    pub gauge_samples: u32,
+    /// Control ticks in the trial.
+    pub ticks: u32,
+    /// Stale ticks in the trial.
+    pub stale_ticks: u32,
+    /// Overruns in the trial.
+    pub overruns: u32,
+    /// Safe stops in the trial.
+    pub safe_stops: u32,
+    /// Rejected sensor samples in the trial.
+    pub rejected_samples: u32,
+    /// Wake-up lateness percentiles over the trial, µs: p50, p99, p99.9, max.
+    pub lateness_us: [u32; 4],
+    /// Compute time percentiles over the trial, µs: p50, p99, p99.9, max.
+    pub compute_us: [u32; 4],
+    /// Device time at the start and end of the trot, µs.
+    pub trot_device_time_us: [u64; 2],
+}
+
+/// The simulator's ground truth, published every control period (the analogue of the paper's
+/// video analysis). The controller never reads it.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("slimdog.GroundTruth.v1")]
+#[repr(C)]
+pub struct GroundTruth {
+    /// Physics step count.
+    pub step: u64,
+    /// Device time, µs, on the same clock as the sensor frames (unwrapped).
+    pub device_time_us: u64,
+    /// Body centre position in the world, m (z up, ground at 0).
+    pub body_position_m: [f64; 3],
+    /// Body orientation, unit quaternion x, y, z, w.
+    pub body_orientation_xyzw: [f64; 4],
+    /// Body linear velocity in the world, m/s.
+    pub body_velocity_m_s: [f64; 3],
+    /// Body angular velocity in the world, rad/s.
+    pub body_angular_velocity_rad_s: [f64; 3],
+    /// Joint angles, rad, index 3 * leg + joint.
+    pub joint_angles_rad: [f32; SERVO_COUNT],
+    /// Height of the whole robot's centre of gravity above the ground, m.
+    pub cog_height_m: f64,
+    /// True rope tension, N.
+    pub rope_force_n: f64,
+    /// Support height, m (valid when `has_support` is 1).
+    pub support_height_m: f64,
+    /// 1 per foot in contact with the ground (FL, FR, RL, RR).
+    pub foot_contact: [u8; LEG_COUNT],
+    /// 1 with a rope.
+    pub has_support: u8,
+    /// 1 when the servos are enabled.
+    pub servos_enabled: u8,
+    /// Reserved, 0.
+    pub reserved: [u8; 2],
+}
+
+/// The services of one run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Service {
+    /// [`Telemetry`], every control tick.
+    Telemetry,
+    /// [`TrialPlan`], before each trial.
+    TrialPlan,
+    /// [`EpisodeSummary`], after each trial.
+    EpisodeSummary,
+    /// [`GroundTruth`], every control period of the simulator.
+    GroundTruth,
+}
+
+impl Service {
+    /// Every service.
+    pub const ALL: [Service; 4] = [
+        Service::Telemetry,
+        Service::TrialPlan,
+        Service::EpisodeSummary,
+        Service::GroundTruth,
+    ];
+
+    /// The last part of the service's name.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Service::Telemetry => "telemetry",
+            Service::TrialPlan => "trial-plan",
+            Service::EpisodeSummary => "episode-summary",
+            Service::GroundTruth => "ground-truth",
+        }
+    }
+}
+
+/// The longest instance name.
+pub const MAX_INSTANCE_LEN: usize = 64;
+
+/// Why an instance name is refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ServiceNameError {
+    /// Empty, too long, or with a character other than ASCII letters, digits, '-', '_', '.'.
+    #[error(
+        "service name: instance name {instance:?} is not allowed: use 1 to {MAX_INSTANCE_LEN} ASCII letters, digits, '-', '_' or '.'"
+    )]
+    BadInstance {
+        /// The refused instance name.
+        instance: String,
+    },
+    /// iceoryx2 refused the name.
+    #[error("service name: iceoryx2 refused {name:?}: {reason}")]
+    Refused {
+        /// The full name.
+        name: String,
+        /// iceoryx2's reason.
+        reason: String,
+    },
+}
+
+/// Check an instance name: 1 to 64 ASCII letters, digits, '-', '_' or '.'.
+pub fn validate_instance(instance: &str) -> Result<(), ServiceNameError> {
+    let ok = !instance.is_empty()
+        && instance.len() <= MAX_INSTANCE_LEN
+        && instance
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if ok {
+        Ok(())
+    } else {
+        Err(ServiceNameError::BadInstance {
+            instance: instance.to_string(),
+        })
+    }
+}
+
+/// The name of `service` for the run `instance`: `slimdog/<instance>/<service>`. Every process
+/// takes its service names from here, so two runs on one host never share a service.
+pub fn service_name_string(instance: &str, service: Service) -> Result<String, ServiceNameError> {
+    validate_instance(instance)?;
+    Ok(format!("slimdog/{instance}/{}", service.suffix()))
+}
+
+/// [`service_name_string`] as an iceoryx2 [`ServiceName`].
+pub fn service_name(instance: &str, service: Service) -> Result<ServiceName, ServiceNameError> {
+    let name = service_name_string(instance, service)?;
+    ServiceName::new(&name).map_err(|e| ServiceNameError::Refused {
+        name: name.clone(),
+        reason: format!("{e:?}"),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn service_names_carry_the_instance() {
+        assert_eq!(
+            service_name_string("exp-1", Service::Telemetry).unwrap(),
+            "slimdog/exp-1/telemetry"
+        );
+        assert_ne!(
+            service_name_string("a", Service::TrialPlan).unwrap(),
+            service_name_string("b", Service::TrialPlan).unwrap()
+        );
+        for bad in ["", "a/b", "with space", &"x".repeat(65)] {
+            assert!(
+                service_name_string(bad, Service::Telemetry).is_err(),
+                "{bad:?}"
+            );
+        }
+        for s in Service::ALL {
+            assert!(service_name("exp-1", s).is_ok());
+        }
+    }
+
+    #[test]
+    fn codes_round_trip() {
+        for p in [TrialPhase::Idle, TrialPhase::Trot, TrialPhase::SafeStop] {
+            assert_eq!(TrialPhase::from_code(p as u32), Some(p));
+        }
+        assert_eq!(TrialPhase::from_code(99), None);
+        for k in [PlanKind::Search, PlanKind::Replay, PlanKind::Done] {
+            assert_eq!(PlanKind::from_code(k as u32), Some(k));
+        }
+        assert_eq!(PlanKind::from_code(7), None);
+    }
+}

@@ -1,0 +1,1 @@
+//! Slimdog as math. Filled by the controller issue.

@@ -1,0 +1,1 @@
+//! The 200 Hz controller. Filled by the controller issue.

@@ -1,0 +1,1 @@
+//! The Rerun bridge. Filled by the viewer-bridge issue.
