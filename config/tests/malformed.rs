@@ -1,6 +1,8 @@
 //! Malformed configuration files: each gets one clear error that names the file, the key, the
 //! value and the rule.
 
+#![allow(clippy::unwrap_used)] // test helpers panic on failure by design
+
 use std::path::Path;
 
 use slimdog_config::{

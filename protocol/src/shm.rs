@@ -244,7 +244,7 @@ pub struct GroundTruth {
 
 /// The services of one run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum Service {
+pub enum ServiceKind {
     /// [`Telemetry`], every control tick.
     Telemetry,
     /// [`TrialPlan`], before each trial.
@@ -255,22 +255,22 @@ pub enum Service {
     GroundTruth,
 }
 
-impl Service {
+impl ServiceKind {
     /// Every service.
-    pub const ALL: [Service; 4] = [
-        Service::Telemetry,
-        Service::TrialPlan,
-        Service::EpisodeSummary,
-        Service::GroundTruth,
+    pub const ALL: [ServiceKind; 4] = [
+        ServiceKind::Telemetry,
+        ServiceKind::TrialPlan,
+        ServiceKind::EpisodeSummary,
+        ServiceKind::GroundTruth,
     ];
 
     /// The last part of the service's name.
     pub fn suffix(self) -> &'static str {
         match self {
-            Service::Telemetry => "telemetry",
-            Service::TrialPlan => "trial-plan",
-            Service::EpisodeSummary => "episode-summary",
-            Service::GroundTruth => "ground-truth",
+            ServiceKind::Telemetry => "telemetry",
+            ServiceKind::TrialPlan => "trial-plan",
+            ServiceKind::EpisodeSummary => "episode-summary",
+            ServiceKind::GroundTruth => "ground-truth",
         }
     }
 }
@@ -317,13 +317,16 @@ pub fn validate_instance(instance: &str) -> Result<(), ServiceNameError> {
 
 /// The name of `service` for the run `instance`: `slimdog/<instance>/<service>`. Every process
 /// takes its service names from here, so two runs on one host never share a service.
-pub fn service_name_string(instance: &str, service: Service) -> Result<String, ServiceNameError> {
+pub fn service_name_string(
+    instance: &str,
+    service: ServiceKind,
+) -> Result<String, ServiceNameError> {
     validate_instance(instance)?;
     Ok(format!("slimdog/{instance}/{}", service.suffix()))
 }
 
 /// [`service_name_string`] as an iceoryx2 [`ServiceName`].
-pub fn service_name(instance: &str, service: Service) -> Result<ServiceName, ServiceNameError> {
+pub fn service_name(instance: &str, service: ServiceKind) -> Result<ServiceName, ServiceNameError> {
     let name = service_name_string(instance, service)?;
     ServiceName::new(&name).map_err(|e| ServiceNameError::Refused {
         name: name.clone(),
@@ -338,20 +341,20 @@ mod tests {
     #[test]
     fn service_names_carry_the_instance() {
         assert_eq!(
-            service_name_string("exp-1", Service::Telemetry).unwrap(),
+            service_name_string("exp-1", ServiceKind::Telemetry).unwrap(),
             "slimdog/exp-1/telemetry"
         );
         assert_ne!(
-            service_name_string("a", Service::TrialPlan).unwrap(),
-            service_name_string("b", Service::TrialPlan).unwrap()
+            service_name_string("a", ServiceKind::TrialPlan).unwrap(),
+            service_name_string("b", ServiceKind::TrialPlan).unwrap()
         );
         for bad in ["", "a/b", "with space", &"x".repeat(65)] {
             assert!(
-                service_name_string(bad, Service::Telemetry).is_err(),
+                service_name_string(bad, ServiceKind::Telemetry).is_err(),
                 "{bad:?}"
             );
         }
-        for s in Service::ALL {
+        for s in ServiceKind::ALL {
             assert!(service_name("exp-1", s).is_ok());
         }
     }
