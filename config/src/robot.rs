@@ -99,6 +99,8 @@ pub struct ServoModel {
     pub position_gain_nm_per_rad: f64,
     /// Damping of the servo's internal position loop, N·m·s/rad.
     pub damping_nm_s_per_rad: f64,
+    /// Damping of a disabled (limp) servo: gearbox and motor drag, N·m·s/rad.
+    pub limp_damping_nm_s_per_rad: f64,
     /// Rate at which the pulse is refreshed to the servos, Hz (Arduino Servo library: 50;
     /// PCA9685-class drivers: 240-330).
     pub refresh_hz: f64,
@@ -385,6 +387,7 @@ impl RobotConfig {
             s.position_gain_nm_per_rad,
         )?;
         check.non_negative("servo_model.damping_nm_s_per_rad", s.damping_nm_s_per_rad)?;
+        check.non_negative("servo_model.limp_damping_nm_s_per_rad", s.limp_damping_nm_s_per_rad)?;
         check.within("servo_model.refresh_hz", s.refresh_hz, 1.0, 1000.0)?;
         self.validate_servos(check)?;
 

@@ -1,1 +1,9 @@
-//! The simulated robot. Filled by the simulator issue.
+//! The simulated Slimdog: a rapier3d model of the robot on its rope ([`model`]), its sensors
+//! ([`sensors`]), the device side of the serial protocol as a firmware would run it
+//! ([`device`]), the pseudo-terminal link and its two clocks ([`link`]), and the self-test
+//! ([`selftest`]).
+
+pub mod device;
+pub mod model;
+pub mod sensors;
+pub mod selftest;
