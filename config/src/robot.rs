@@ -296,8 +296,10 @@ impl ControllerConfig {
 pub struct SimConfig {
     /// Physics time step, s.
     pub physics_dt_s: f64,
-    /// Solver iterations per step.
+    /// Solver iterations (rapier's substeps) per step.
     pub solver_iterations: u32,
+    /// Projected Gauss-Seidel iterations inside each solver iteration.
+    pub internal_pgs_iterations: u32,
     /// Coulomb friction coefficient between feet and ground.
     pub ground_friction: f64,
     /// The device goes limp when no command has arrived for this long, ms.
@@ -387,7 +389,10 @@ impl RobotConfig {
             s.position_gain_nm_per_rad,
         )?;
         check.non_negative("servo_model.damping_nm_s_per_rad", s.damping_nm_s_per_rad)?;
-        check.non_negative("servo_model.limp_damping_nm_s_per_rad", s.limp_damping_nm_s_per_rad)?;
+        check.non_negative(
+            "servo_model.limp_damping_nm_s_per_rad",
+            s.limp_damping_nm_s_per_rad,
+        )?;
         check.within("servo_model.refresh_hz", s.refresh_hz, 1.0, 1000.0)?;
         self.validate_servos(check)?;
 
@@ -491,6 +496,12 @@ impl RobotConfig {
         check.within_int(
             "sim.solver_iterations",
             u64::from(sim.solver_iterations),
+            1,
+            64,
+        )?;
+        check.within_int(
+            "sim.internal_pgs_iterations",
+            u64::from(sim.internal_pgs_iterations),
             1,
             64,
         )?;

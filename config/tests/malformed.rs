@@ -385,7 +385,7 @@ fn robot_unknown_leg() {
 fn robot_dt_must_divide_the_period() {
     let text = edit(
         DEFAULT_ROBOT_TOML,
-        "physics_dt_s = 0.001",
+        "physics_dt_s = 0.0025",
         "physics_dt_s = 0.0015",
     );
     let msg = robot_error(&text);

@@ -275,6 +275,93 @@ impl ServiceKind {
     }
 }
 
+/// How every process opens a service's publish-subscribe pattern (the settings of whichever
+/// process creates it first must satisfy all the others, so they are defined once, here).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceSettings {
+    /// Samples a subscriber can hold before the oldest is overwritten.
+    pub subscriber_buffer: usize,
+    /// Samples a late subscriber receives on connecting.
+    pub history: usize,
+    /// Subscribers the service admits.
+    pub max_subscribers: usize,
+    /// Publishers the service admits (a restarted process needs a second slot while the dead
+    /// one's is reclaimed).
+    pub max_publishers: usize,
+}
+
+impl ServiceKind {
+    /// The settings of this service.
+    pub fn settings(self) -> ServiceSettings {
+        match self {
+            ServiceKind::Telemetry | ServiceKind::GroundTruth => ServiceSettings {
+                subscriber_buffer: 4096,
+                history: 0,
+                max_subscribers: 8,
+                max_publishers: 2,
+            },
+            // A controller that starts after the plan was sent still gets it.
+            ServiceKind::TrialPlan => ServiceSettings {
+                subscriber_buffer: 16,
+                history: 1,
+                max_subscribers: 8,
+                max_publishers: 2,
+            },
+            ServiceKind::EpisodeSummary => ServiceSettings {
+                subscriber_buffer: 256,
+                history: 0,
+                max_subscribers: 8,
+                max_publishers: 2,
+            },
+        }
+    }
+}
+
+/// Why a service could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum ShmError {
+    /// The name was refused.
+    #[error(transparent)]
+    Name(#[from] ServiceNameError),
+    /// iceoryx2 could not open or create the service.
+    #[error("iceoryx2: cannot open or create service {name:?}: {reason}")]
+    Open {
+        /// The service name.
+        name: String,
+        /// iceoryx2's reason.
+        reason: String,
+    },
+}
+
+/// Open (or create) the publish-subscribe service `kind` of run `instance` for payload `T`,
+/// with the settings every process uses.
+pub fn open_service<T>(
+    node: &Node<ipc::Service>,
+    instance: &str,
+    kind: ServiceKind,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    ShmError,
+>
+where
+    T: ZeroCopySend + std::fmt::Debug + 'static,
+{
+    let name = service_name(instance, kind)?;
+    let settings = kind.settings();
+    node.service_builder(&name)
+        .publish_subscribe::<T>()
+        .subscriber_max_buffer_size(settings.subscriber_buffer)
+        .history_size(settings.history)
+        .max_subscribers(settings.max_subscribers)
+        .max_publishers(settings.max_publishers)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| ShmError::Open {
+            name: name.to_string(),
+            reason: format!("{e:?}"),
+        })
+}
+
 /// The longest instance name.
 pub const MAX_INSTANCE_LEN: usize = 64;
 

@@ -109,7 +109,11 @@ impl Geometry {
         let pitch_l = [0.0, s * d, 0.0];
         let to_body = |p: Vec3| -> Vec3 {
             let (sa, ca) = a.sin_cos();
-            [h[0] + p[0], h[1] + p[1] * ca - p[2] * sa, h[2] + p[1] * sa + p[2] * ca]
+            [
+                h[0] + p[0],
+                h[1] + p[1] * ca - p[2] * sa,
+                h[2] + p[1] * sa + p[2] * ca,
+            ]
         };
         [to_body(pitch_l), to_body(knee_l), to_body(foot_l)]
     }
@@ -259,9 +263,8 @@ impl ServoMap {
                 joints.push(cal.clone());
             }
         }
-        let joints: [ServoCalibration; SERVO_COUNT] = joints
-            .try_into()
-            .map_err(|_| ServoMapError::Missing {
+        let joints: [ServoCalibration; SERVO_COUNT] =
+            joints.try_into().map_err(|_| ServoMapError::Missing {
                 leg: Leg::FL,
                 joint: Joint::HipRoll,
             })?;
@@ -276,7 +279,11 @@ impl ServoMap {
     /// to the limits.
     pub fn clamp_angle(&self, j: usize, angle: f64) -> f64 {
         let cal = &self.joints[j];
-        let a = if angle.is_nan() { cal.neutral_rad } else { angle };
+        let a = if angle.is_nan() {
+            cal.neutral_rad
+        } else {
+            angle
+        };
         a.clamp(cal.min_rad, cal.max_rad)
     }
 
@@ -375,7 +382,10 @@ mod tests {
                 }
             }
         }
-        assert!(checked > 2000, "the grid covers the workspace ({checked} points)");
+        assert!(
+            checked > 2000,
+            "the grid covers the workspace ({checked} points)"
+        );
     }
 
     #[test]
@@ -411,7 +421,10 @@ mod tests {
             let foot = geo.foot_position(leg, angles);
             assert!((foot[2] + r.controller.stance_height_m - geo.foot_radius).abs() < 1e-9);
             assert!(angles[0].abs() < 1e-9, "no roll standing");
-            assert!(angles[1] < 0.0 && angles[2] > 0.0, "knee forward: {angles:?}");
+            assert!(
+                angles[1] < 0.0 && angles[2] > 0.0,
+                "knee forward: {angles:?}"
+            );
         }
     }
 
@@ -428,10 +441,20 @@ mod tests {
             }
             for a in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY, -100.0, 100.0] {
                 let p = map.pulse_us(j, a);
-                assert!((map.pulse_min_us..=map.pulse_max_us).contains(&p), "{a} -> {p}");
-                let lo = map.pulse_us(j, cal.min_rad).min(map.pulse_us(j, cal.max_rad));
-                let hi = map.pulse_us(j, cal.min_rad).max(map.pulse_us(j, cal.max_rad));
-                assert!((lo..=hi).contains(&p), "{a} -> {p} outside the joint's calibrated range");
+                assert!(
+                    (map.pulse_min_us..=map.pulse_max_us).contains(&p),
+                    "{a} -> {p}"
+                );
+                let lo = map
+                    .pulse_us(j, cal.min_rad)
+                    .min(map.pulse_us(j, cal.max_rad));
+                let hi = map
+                    .pulse_us(j, cal.min_rad)
+                    .max(map.pulse_us(j, cal.max_rad));
+                assert!(
+                    (lo..=hi).contains(&p),
+                    "{a} -> {p} outside the joint's calibrated range"
+                );
             }
         }
         let q = Geometry::new(&r).standing_pose(r.controller.stance_height_m);

@@ -115,7 +115,10 @@ impl Device {
             next_refresh_s: 0.0,
             steps_per_period: steps.max(1),
             platform_height_m: robot.rig.platform_height_m,
-            pulse_range: (robot.servo_model.pulse_min_us, robot.servo_model.pulse_max_us),
+            pulse_range: (
+                robot.servo_model.pulse_min_us,
+                robot.servo_model.pulse_max_us,
+            ),
             control_periods: 0,
         })
     }
@@ -184,7 +187,7 @@ impl Device {
         }
         self.world.step();
         self.sensors.sample(&self.world);
-        if self.world.steps() % self.steps_per_period == 0 {
+        if self.world.steps().is_multiple_of(self.steps_per_period) {
             self.control_periods += 1;
         }
     }
@@ -282,7 +285,8 @@ impl Device {
                 Some(Frame::Sensor(self.sensor_frame(c.seq)))
             }
             Frame::SetSupport(s) => {
-                let height = (s.height_mm != NO_SUPPORT_MM).then(|| f64::from(s.height_mm) / 1000.0);
+                let height =
+                    (s.height_mm != NO_SUPPORT_MM).then(|| f64::from(s.height_mm) / 1000.0);
                 let ok = height.is_none_or(|h| h < self.platform_height_m);
                 if ok {
                     self.world.set_support(height);

@@ -4,6 +4,7 @@
 //! ([`selftest`]).
 
 pub mod device;
+pub mod link;
 pub mod model;
-pub mod sensors;
 pub mod selftest;
+pub mod sensors;

@@ -121,15 +121,24 @@ fn link_rotations(q: LegAngles) -> [Rotation; 3] {
 impl World {
     /// Build the world for `robot`, standing with joint angles `q0` (rad, joint index order) and
     /// the hips `hip_height_m` above the ground, with no rope.
-    pub fn new(robot: &RobotConfig, servo_map: ServoMap, q0: &[f64; SERVO_COUNT], hip_height_m: f64) -> Self {
+    pub fn new(
+        robot: &RobotConfig,
+        servo_map: ServoMap,
+        q0: &[f64; SERVO_COUNT],
+        hip_height_m: f64,
+    ) -> Self {
         let geometry = Geometry::new(robot);
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vector::new(0.0, 0.0, -slimdog_config::GRAVITY_M_S2 as f32);
         physics.integration_parameters.dt = robot.sim.physics_dt_s as f32;
         physics.integration_parameters.num_solver_iterations = robot.sim.solver_iterations as usize;
+        physics.integration_parameters.num_internal_pgs_iterations =
+            robot.sim.internal_pgs_iterations as usize;
 
-        let robot_groups = InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
-        let ground_groups = InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
+        let robot_groups =
+            InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
+        let ground_groups =
+            InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
 
         // Ground: a large fixed slab whose top face is z = 0.
         let ground = physics
@@ -151,7 +160,11 @@ impl World {
                 .can_sleep(false)
                 .additional_mass_properties(cuboid_mass(
                     r.body_mass_kg,
-                    [r.body_length_m, r.body_width_m - 2.0 * robot.geometry.hip_offset_m, r.body_thickness_m],
+                    [
+                        r.body_length_m,
+                        r.body_width_m - 2.0 * robot.geometry.hip_offset_m,
+                        r.body_thickness_m,
+                    ],
                 )),
         );
         let body_collider = ColliderBuilder::cuboid(
@@ -195,12 +208,20 @@ impl World {
                 } else {
                     Vector::new(across, across, along)
                 };
-                let origin = [base[0] + origins[k][0], base[1] + origins[k][1], base[2] + origins[k][2]];
+                let origin = [
+                    base[0] + origins[k][0],
+                    base[1] + origins[k][1],
+                    base[2] + origins[k][2],
+                ];
                 links[k] = physics.bodies.insert(
                     RigidBodyBuilder::dynamic()
                         .pose(Pose::from_parts(vec(origin), rots[k]))
                         .can_sleep(false)
-                        .additional_mass_properties(MassProperties::new(vec(coms[k]), m as f32, inertia)),
+                        .additional_mass_properties(MassProperties::new(
+                            vec(coms[k]),
+                            m as f32,
+                            inertia,
+                        )),
                 );
             }
             let foot_collider = ColliderBuilder::ball(g.foot_radius_m as f32)
@@ -208,14 +229,25 @@ impl World {
                 .density(0.0)
                 .friction(robot.sim.ground_friction as f32)
                 .collision_groups(robot_groups);
-            let foot = physics
-                .colliders
-                .insert_with_parent(foot_collider, links[2], &mut physics.bodies);
+            let foot =
+                physics
+                    .colliders
+                    .insert_with_parent(foot_collider, links[2], &mut physics.bodies);
 
             let anchors = [
                 (body, links[0], vec(hip), Vector::X),
-                (links[0], links[1], Vector::new(0.0, (s * g.hip_offset_m) as f32, 0.0), Vector::Y),
-                (links[1], links[2], Vector::new(0.0, 0.0, -g.upper_leg_m as f32), Vector::Y),
+                (
+                    links[0],
+                    links[1],
+                    Vector::new(0.0, (s * g.hip_offset_m) as f32, 0.0),
+                    Vector::Y,
+                ),
+                (
+                    links[1],
+                    links[2],
+                    Vector::new(0.0, 0.0, -g.upper_leg_m as f32),
+                    Vector::Y,
+                ),
             ];
             let mut joints = [ImpulseJointHandle::invalid(); 3];
             for (k, (parent, child, anchor, axis)) in anchors.into_iter().enumerate() {
@@ -228,7 +260,11 @@ impl World {
                     .contacts_enabled(false);
                 joints[k] = physics.impulse_joints.insert(parent, child, joint, true);
             }
-            legs.push(LegParts { links, joints, foot });
+            legs.push(LegParts {
+                links,
+                joints,
+                foot,
+            });
         }
 
         let model = &robot.servo_model;
@@ -328,7 +364,8 @@ impl World {
             let chain = [self.body, parts.links[0], parts.links[1], parts.links[2]];
             let axes = [Vector::X, Vector::Y, Vector::Y];
             for k in 0..3 {
-                let (Some(parent), Some(child)) = (bodies.get(chain[k]), bodies.get(chain[k + 1])) else {
+                let (Some(parent), Some(child)) = (bodies.get(chain[k]), bodies.get(chain[k + 1]))
+                else {
                     continue;
                 };
                 let rel = parent.rotation().inverse() * *child.rotation();
@@ -358,7 +395,8 @@ impl World {
         for (leg, parts) in self.legs.iter().enumerate() {
             for k in 0..3 {
                 let j = 3 * leg + k;
-                let Some(joint) = self.physics.impulse_joints.get_mut(parts.joints[k], false) else {
+                let Some(joint) = self.physics.impulse_joints.get_mut(parts.joints[k], false)
+                else {
                     continue;
                 };
                 match self.servos[j].target_rad {
@@ -369,13 +407,25 @@ impl World {
                         } else {
                             target
                         };
-                        let available = self.stall_torque * (1.0 - rates[j].abs() / self.no_load_speed).max(0.0);
-                        joint.data.set_motor_position(JointAxis::AngX, goal as f32, self.servo_gain, self.servo_damping);
-                        joint.data.set_motor_max_force(JointAxis::AngX, available as f32);
+                        let available = self.stall_torque
+                            * (1.0 - rates[j].abs() / self.no_load_speed).max(0.0);
+                        joint.data.set_motor_position(
+                            JointAxis::AngX,
+                            goal as f32,
+                            self.servo_gain,
+                            self.servo_damping,
+                        );
+                        joint
+                            .data
+                            .set_motor_max_force(JointAxis::AngX, available as f32);
                     }
                     None => {
-                        joint.data.set_motor_velocity(JointAxis::AngX, 0.0, self.limp_damping);
-                        joint.data.set_motor_max_force(JointAxis::AngX, self.stall_torque as f32);
+                        joint
+                            .data
+                            .set_motor_velocity(JointAxis::AngX, 0.0, self.limp_damping);
+                        joint
+                            .data
+                            .set_motor_max_force(JointAxis::AngX, self.stall_torque as f32);
                     }
                 }
             }
@@ -394,15 +444,24 @@ impl World {
     /// Apply the rope's force for this step: a spring-damper that pulls only while taut.
     fn apply_rope(&mut self) {
         let mut tension = 0.0;
-        if let (Some(support), Some((belly, belly_vel))) = (self.rope.support_height_m, self.belly()) {
+        if let (Some(support), Some((belly, belly_vel))) =
+            (self.rope.support_height_m, self.belly())
+        {
             let anchor = [0.0, 0.0, self.rope_anchor_z];
-            let d = [anchor[0] - belly[0], anchor[1] - belly[1], anchor[2] - belly[2]];
+            let d = [
+                anchor[0] - belly[0],
+                anchor[1] - belly[1],
+                anchor[2] - belly[2],
+            ];
             let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
             let rest = self.rope_anchor_z - support;
             if length > rest && length > 1e-9 {
                 let u = [d[0] / length, d[1] / length, d[2] / length];
-                let stretch_rate = -(u[0] * belly_vel[0] + u[1] * belly_vel[1] + u[2] * belly_vel[2]);
-                tension = (self.rope_stiffness * (length - rest) + self.rope_damping * stretch_rate).max(0.0);
+                let stretch_rate =
+                    -(u[0] * belly_vel[0] + u[1] * belly_vel[1] + u[2] * belly_vel[2]);
+                tension = (self.rope_stiffness * (length - rest)
+                    + self.rope_damping * stretch_rate)
+                    .max(0.0);
                 let force = vec([u[0] * tension, u[1] * tension, u[2] * tension]);
                 if let Some(body) = self.physics.bodies.get_mut(self.body) {
                     body.add_force_at_point(force, vec(belly), true);
@@ -425,8 +484,13 @@ impl World {
         self.time_s = self.steps as f64 * self.dt;
         if let Some(body) = self.physics.bodies.get(self.body) {
             let v = v3(body.linvel());
-            for i in 0..3 {
-                self.last_acceleration[i] = (v[i] - self.last_velocity[i]) / self.dt;
+            for ((a, new), old) in self
+                .last_acceleration
+                .iter_mut()
+                .zip(v)
+                .zip(self.last_velocity)
+            {
+                *a = (new - old) / self.dt;
             }
             self.last_velocity = v;
         }
@@ -440,7 +504,12 @@ impl World {
         let q = body.rotation();
         BodyState {
             position: v3(body.translation()),
-            orientation_xyzw: [f64::from(q.x), f64::from(q.y), f64::from(q.z), f64::from(q.w)],
+            orientation_xyzw: [
+                f64::from(q.x),
+                f64::from(q.y),
+                f64::from(q.z),
+                f64::from(q.w),
+            ],
             velocity: v3(body.linvel()),
             angular_velocity: v3(body.angvel()),
             acceleration: self.last_acceleration,

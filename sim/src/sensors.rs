@@ -56,8 +56,16 @@ impl Sensors {
     pub fn new(imu: &ImuConfig, gauge: &GaugeConfig, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (ab, gb) = (imu.accel_bias_m_s2, imu.gyro_bias_rad_s);
-        let accel_bias = [gauss(&mut rng, ab), gauss(&mut rng, ab), gauss(&mut rng, ab)];
-        let gyro_bias = [gauss(&mut rng, gb), gauss(&mut rng, gb), gauss(&mut rng, gb)];
+        let accel_bias = [
+            gauss(&mut rng, ab),
+            gauss(&mut rng, ab),
+            gauss(&mut rng, ab),
+        ];
+        let gyro_bias = [
+            gauss(&mut rng, gb),
+            gauss(&mut rng, gb),
+            gauss(&mut rng, gb),
+        ];
         Self {
             rng,
             imu: imu.clone(),
@@ -98,8 +106,10 @@ impl Sensors {
         let ka = self.imu.accel_counts_per_m_s2();
         let kg = self.imu.gyro_counts_per_rad_s();
         for i in 0..3 {
-            let accel = specific[i] + self.accel_bias[i] + gauss(&mut self.rng, self.imu.accel_noise_m_s2);
-            let gyro = omega[i] + self.gyro_bias[i] + gauss(&mut self.rng, self.imu.gyro_noise_rad_s);
+            let accel =
+                specific[i] + self.accel_bias[i] + gauss(&mut self.rng, self.imu.accel_noise_m_s2);
+            let gyro =
+                omega[i] + self.gyro_bias[i] + gauss(&mut self.rng, self.imu.gyro_noise_rad_s);
             self.readings.accel_raw[i] = to_i16(accel * ka);
             self.readings.gyro_raw[i] = to_i16(gyro * kg);
         }

@@ -1,0 +1,237 @@
+//! The serial link: the simulator opens a pseudo-terminal, keeps its master end, and publishes
+//! the path of the other end, which a controller opens with the serialport crate exactly as it
+//! would open `/dev/ttyACM0`. Two clocks drive the world: lockstep (one control period per
+//! command) and real time (physics paced by the monotonic clock).
+
+use std::io::{ErrorKind, Read, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use serialport::{SerialPort, TTYPort};
+use slimdog_config::RobotConfig;
+use slimdog_protocol::shm::{GroundTruth, ServiceKind, ShmError, open_service};
+
+use crate::device::{Clocking, Device, DeviceError, DeviceStats};
+
+/// Why serving the link failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LinkError {
+    /// The device could not be built.
+    #[error(transparent)]
+    Device(#[from] DeviceError),
+    /// The pseudo-terminal could not be opened.
+    #[error("slimdog-sim: cannot open a pseudo-terminal: {0}")]
+    Pty(#[source] serialport::Error),
+    /// The link file could not be written.
+    #[error("slimdog-sim: cannot write the link file {path}: {source}")]
+    LinkFile {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Writing to the pseudo-terminal failed.
+    #[error("slimdog-sim: cannot write to the pseudo-terminal {path}: {source}")]
+    Write {
+        /// The pty's path.
+        path: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The iceoryx2 node could not be created.
+    #[error("slimdog-sim: cannot create the iceoryx2 node: {0}")]
+    Node(String),
+    /// The ground-truth service could not be opened.
+    #[error("slimdog-sim: {0}")]
+    Shm(#[from] ShmError),
+    /// The ground-truth publisher could not be created.
+    #[error("slimdog-sim: cannot create the ground-truth publisher: {0}")]
+    Publisher(String),
+}
+
+/// How to serve.
+#[derive(Debug, Clone)]
+pub struct ServeOptions {
+    /// Lockstep or real time.
+    pub clocking: Clocking,
+    /// Seed of the sensor noise.
+    pub seed: u64,
+    /// Write the pty path here (atomically) once the link is up.
+    pub link_file: Option<PathBuf>,
+    /// Publish ground truth on `slimdog/<instance>/ground-truth`.
+    pub instance: Option<String>,
+}
+
+/// What a serve run did.
+#[derive(Debug, Clone, Copy)]
+pub struct ServeReport {
+    /// The device's counts.
+    pub stats: DeviceStats,
+    /// Simulated seconds.
+    pub simulated_s: f64,
+    /// Wall seconds.
+    pub wall_s: f64,
+    /// Ground-truth samples published.
+    pub truth_published: u64,
+}
+
+fn write_link_file(path: &Path, pty: &str) -> Result<(), LinkError> {
+    let err = |source| LinkError::LinkFile {
+        path: path.to_path_buf(),
+        source,
+    };
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, format!("{pty}\n")).map_err(err)?;
+    std::fs::rename(&tmp, path).map_err(err)
+}
+
+/// A ground-truth publisher, when an instance is given.
+struct Truth {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, GroundTruth, ()>,
+    published: u64,
+    failures: u64,
+}
+
+impl Truth {
+    fn publish(&mut self, sample: GroundTruth) {
+        match self.publisher.loan_uninit() {
+            Ok(s) => match s.write_payload(sample).send() {
+                Ok(_) => self.published += 1,
+                Err(_) => self.failures += 1,
+            },
+            Err(_) => self.failures += 1,
+        }
+        if self.failures == 1 {
+            tracing::warn!("slimdog-sim: a ground-truth sample could not be published");
+            self.failures += 1;
+        }
+    }
+}
+
+/// Open the pty, publish its path, and serve the device until a termination signal
+/// (SIGINT/SIGTERM, through iceoryx2's handler).
+pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport, LinkError> {
+    let mut device = Device::new(robot, options.clocking, options.seed)?;
+    let (mut master, slave) = TTYPort::pair().map_err(LinkError::Pty)?;
+    let pty = slave.name().unwrap_or_default();
+    // The slave end stays open here as well, so the master never reads EIO while no controller
+    // holds the port; a controller that goes away is noticed by the watchdog.
+    let _keep_slave = slave;
+
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| LinkError::Node(format!("{e:?}")))?;
+    let mut truth = match &options.instance {
+        Some(instance) => {
+            let service = open_service::<GroundTruth>(&node, instance, ServiceKind::GroundTruth)?;
+            let publisher = service
+                .publisher_builder()
+                .create()
+                .map_err(|e| LinkError::Publisher(format!("{e:?}")))?;
+            Some(Truth {
+                publisher,
+                published: 0,
+                failures: 0,
+            })
+        }
+        None => None,
+    };
+
+    println!("slimdog-sim: serial link at {pty}");
+    tracing::info!(
+        "slimdog-sim: {:?} mode, serial link at {pty}, ground truth {}",
+        options.clocking,
+        options
+            .instance
+            .as_deref()
+            .map_or("off".to_string(), |i| format!(
+                "on slimdog/{i}/ground-truth"
+            ))
+    );
+    if let Some(path) = &options.link_file {
+        write_link_file(path, &pty)?;
+    }
+
+    let start = Instant::now();
+    let mut buf = [0u8; 512];
+    let mut out = Vec::with_capacity(512);
+    let mut reported_bad = 0u64;
+    let mut last_report = Instant::now();
+    let period_s = robot.controller.period_s();
+    let mut next_truth_s = period_s;
+    let io_timeout = match options.clocking {
+        Clocking::Lockstep => Duration::from_millis(50),
+        Clocking::Realtime => Duration::from_micros(500),
+    };
+    let _ = master.set_timeout(io_timeout);
+    loop {
+        if node.wait(Duration::ZERO).is_err() {
+            tracing::info!("slimdog-sim: termination requested");
+            break;
+        }
+        match master.read(&mut buf) {
+            Ok(0) => {}
+            Ok(n) => {
+                out.clear();
+                let periods = device.on_bytes(&buf[..n], &mut out)?;
+                if !out.is_empty() {
+                    master.write_all(&out).map_err(|source| LinkError::Write {
+                        path: pty.clone(),
+                        source,
+                    })?;
+                }
+                if let (Clocking::Lockstep, true, Some(t)) =
+                    (options.clocking, periods > 0, truth.as_mut())
+                {
+                    t.publish(device.ground_truth());
+                }
+            }
+            Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {}
+            Err(e) if e.kind() == ErrorKind::Interrupted => {}
+            Err(e) => {
+                tracing::warn!("slimdog-sim: read from {pty} failed: {e}");
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+        if options.clocking == Clocking::Realtime {
+            let now = start.elapsed().as_secs_f64();
+            while device.world().time_s() + device.world().dt() <= now {
+                device.physics_step();
+                if device.world().time_s() + 1e-9 >= next_truth_s {
+                    next_truth_s += period_s;
+                    if let Some(t) = truth.as_mut() {
+                        t.publish(device.ground_truth());
+                    }
+                }
+            }
+        }
+        let bad = device.stats().bad_frames;
+        if bad != reported_bad && last_report.elapsed() >= Duration::from_secs(1) {
+            let d = device.decoder_stats();
+            tracing::warn!(
+                "slimdog-sim: {} bad frames dropped so far (overlong {}, cobs {}, too short {}, crc {}, unknown type {}, bad length {})",
+                bad,
+                d.overlong,
+                d.cobs,
+                d.too_short,
+                d.bad_crc,
+                d.unknown_type,
+                d.bad_length
+            );
+            reported_bad = bad;
+            last_report = Instant::now();
+        }
+    }
+    if let Some(path) = &options.link_file {
+        let _ = std::fs::remove_file(path);
+    }
+    Ok(ServeReport {
+        stats: device.stats(),
+        simulated_s: device.world().time_s(),
+        wall_s: start.elapsed().as_secs_f64(),
+        truth_published: truth.map_or(0, |t| t.published),
+    })
+}

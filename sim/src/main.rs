@@ -1,0 +1,100 @@
+//! `slimdog-sim`: the simulated Slimdog behind the serial protocol on a pseudo-terminal.
+//!
+//! ```text
+//! slimdog-sim [--mode lockstep|realtime] [--seed N] [--instance NAME] [--link-file PATH] [--robot PATH]
+//! slimdog-sim selftest [--json] [--seed N] [--robot PATH]
+//! ```
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand, ValueEnum};
+use slimdog_config::RobotConfig;
+use slimdog_sim::device::Clocking;
+use slimdog_sim::link::{ServeOptions, serve};
+
+/// The simulated Slimdog on its rope, speaking the robot's serial protocol on a pseudo-terminal.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// The robot description (default: the shipped config/slimdog.toml).
+    #[arg(long, global = true)]
+    robot: Option<PathBuf>,
+    /// Seed of the sensor noise.
+    #[arg(long, default_value_t = 1, global = true)]
+    seed: u64,
+    /// lockstep: each command advances the world one control period (deterministic, as fast as
+    /// the CPU allows); realtime: physics paced by the monotonic clock.
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    mode: Mode,
+    /// Publish ground truth on slimdog/<INSTANCE>/ground-truth.
+    #[arg(long)]
+    instance: Option<String>,
+    /// Write the path of the serial port to this file once it is open.
+    #[arg(long)]
+    link_file: Option<PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Mode {
+    Lockstep,
+    Realtime,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the physical self-checks of the model and print the measured figures.
+    Selftest {
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let cli = Cli::parse();
+    let robot = match &cli.robot {
+        Some(p) => RobotConfig::load(p)?,
+        None => RobotConfig::embedded_default()?,
+    };
+    match cli.command {
+        Some(Command::Selftest { json }) => {
+            let report = slimdog_sim::selftest::run(&robot, cli.seed).context("self-test")?;
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!("{}", serde_json::to_string_pretty(&report)?);
+            }
+        }
+        None => {
+            let options = ServeOptions {
+                clocking: match cli.mode {
+                    Mode::Lockstep => Clocking::Lockstep,
+                    Mode::Realtime => Clocking::Realtime,
+                },
+                seed: cli.seed,
+                link_file: cli.link_file,
+                instance: cli.instance,
+            };
+            let report = serve(&robot, &options)?;
+            tracing::info!(
+                "slimdog-sim: done: {:.1} s simulated in {:.1} s, {} commands, {} bad frames, {} ground-truth samples",
+                report.simulated_s,
+                report.wall_s,
+                report.stats.commands,
+                report.stats.bad_frames,
+                report.truth_published
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,311 @@
+//! The device side of the protocol and the physics, in process and in lockstep.
+
+#![allow(clippy::unwrap_used)] // test helpers panic on failure by design
+
+use slimdog_config::{RobotConfig, SERVO_COUNT};
+use slimdog_protocol::wire::*;
+use slimdog_robot::{Geometry, ServoMap};
+use slimdog_sim::device::{Clocking, Device};
+use slimdog_sim::selftest::{self, Driver};
+
+fn robot() -> RobotConfig {
+    RobotConfig::embedded_default().unwrap()
+}
+
+fn stand_pulses(robot: &RobotConfig) -> [u16; SERVO_COUNT] {
+    let q = Geometry::new(robot).standing_pose(robot.controller.stance_height_m);
+    ServoMap::new(robot).unwrap().pulses_for(&q)
+}
+
+fn sensor(frame: Option<Frame>) -> Sensor {
+    match frame {
+        Some(Frame::Sensor(s)) => s,
+        other => panic!("expected a sensor frame, got {other:?}"),
+    }
+}
+
+#[test]
+fn self_test_figures_hold() {
+    let r = selftest::run(&robot(), 1).unwrap();
+    assert!(r.limp_rope_share >= 0.9, "{r:?}");
+    assert!(r.stand_robot_share >= 0.95, "{r:?}");
+    assert!(
+        r.high_support_rope_share > 0.2 && r.high_support_rope_share < 1.0,
+        "at 47.5 cm the rope carries a clear part, not all: {r:?}"
+    );
+    assert!(r.max_foot_penetration_mm <= 5.0, "{r:?}");
+    assert!(r.lockstep_realtime_factor.is_finite() && r.lockstep_realtime_factor > 0.0);
+}
+
+/// Run a fixed script of frames through a fresh lockstep device and return every byte it sent.
+fn scripted_stream(seed: u64) -> Vec<u8> {
+    let robot = robot();
+    let stand = stand_pulses(&robot);
+    let mut device = Device::new(&robot, Clocking::Lockstep, seed).unwrap();
+    let mut out = Vec::new();
+    let mut buf = [0u8; MAX_WIRE_LEN];
+    let mut send = |device: &mut Device, f: Frame, out: &mut Vec<u8>| {
+        let n = encode(&f, &mut buf).unwrap();
+        device.on_bytes(&buf[..n], out).unwrap();
+    };
+    send(
+        &mut device,
+        Frame::Hello(Hello {
+            seq: 1,
+            protocol_version: 1,
+        }),
+        &mut out,
+    );
+    send(
+        &mut device,
+        Frame::SetSupport(SetSupport {
+            seq: 2,
+            height_mm: 390,
+        }),
+        &mut out,
+    );
+    send(
+        &mut device,
+        Frame::EnableServos(EnableServos { seq: 3, enable: 1 }),
+        &mut out,
+    );
+    for k in 0..400u16 {
+        let mut pulses = stand;
+        // Wiggle the knees so the stream has dynamics in it.
+        let wiggle = ((f64::from(k) * 0.1).sin() * 80.0) as i16;
+        for j in [2usize, 5, 8, 11] {
+            pulses[j] = (pulses[j] as i16 + wiggle) as u16;
+        }
+        send(
+            &mut device,
+            Frame::Command(Command {
+                seq: k,
+                flags: 0,
+                pulses_us: pulses,
+            }),
+            &mut out,
+        );
+    }
+    out
+}
+
+#[test]
+fn same_seed_and_commands_give_a_bit_identical_sensor_stream() {
+    let a = scripted_stream(7);
+    let b = scripted_stream(7);
+    assert!(a.len() > 400 * 20);
+    assert_eq!(a, b);
+    let c = scripted_stream(8);
+    assert_ne!(a, c, "another seed gives other noise");
+}
+
+#[test]
+fn answers_echo_sequence_numbers_and_device_time_advances_one_period() {
+    let robot = robot();
+    let mut d = Driver::new(&robot, 1).unwrap();
+    let ack = d
+        .send(Frame::Hello(Hello {
+            seq: 77,
+            protocol_version: 1,
+        }))
+        .unwrap();
+    assert!(matches!(
+        ack,
+        Some(Frame::HelloAck(HelloAck {
+            seq: 77,
+            servo_count: 12,
+            ..
+        }))
+    ));
+    d.send(Frame::EnableServos(EnableServos { seq: 78, enable: 1 }))
+        .unwrap();
+    for _ in 0..200 {
+        d.command(stand_pulses(&robot)).unwrap();
+    }
+    let s1 = sensor(d.command(stand_pulses(&robot)).unwrap());
+    let s2 = sensor(d.command(stand_pulses(&robot)).unwrap());
+    assert_eq!(s2.seq, s1.seq.wrapping_add(1));
+    assert_eq!(s2.device_time_us - s1.device_time_us, 5000);
+    assert_ne!(s1.flags & SENSOR_FLAG_IMU_NEW, 0);
+    // Standing still after a second, the accelerometer reads about +1 g on z (8192 counts per g at ±4 g).
+    assert!((s2.accel_raw[2] - 8192).abs() < 600, "{s2:?}");
+}
+
+#[test]
+fn gauge_samples_arrive_at_the_hx711_rate() {
+    let robot = robot();
+    let mut d = Driver::new(&robot, 1).unwrap();
+    d.setup(Some(0.475), true).unwrap();
+    let mut new = 0;
+    for _ in 0..200 {
+        let s = sensor(d.command(stand_pulses(&robot)).unwrap());
+        if s.flags & SENSOR_FLAG_GAUGE_NEW != 0 {
+            new += 1;
+        }
+    }
+    // 200 periods of 5 ms = 1 s at 80 samples/s.
+    assert!((79..=81).contains(&new), "{new} new gauge samples in 1 s");
+}
+
+#[test]
+fn garbage_is_counted_and_dropped_and_the_device_keeps_answering() {
+    let robot = robot();
+    let mut device = Device::new(&robot, Clocking::Lockstep, 1).unwrap();
+    let mut out = Vec::new();
+    device
+        .on_bytes(&[0x13, 0x37, 0xff, 0x00, 0x05, 0x01, 0x02, 0x00], &mut out)
+        .unwrap();
+    assert!(out.is_empty());
+    assert_eq!(device.stats().bad_frames, 2);
+    let mut buf = [0u8; MAX_WIRE_LEN];
+    let n = encode(
+        &Frame::Command(Command {
+            seq: 5,
+            flags: 0,
+            pulses_us: stand_pulses(&robot),
+        }),
+        &mut buf,
+    )
+    .unwrap();
+    // A truncated frame followed by a whole one: the truncated one is lost, the next answered.
+    let mut bytes = buf[..n / 2].to_vec();
+    bytes.push(0);
+    bytes.extend_from_slice(&buf[..n]);
+    device.on_bytes(&bytes, &mut out).unwrap();
+    let frames: Vec<_> = Decoder::new().feed(&out).collect();
+    assert_eq!(frames.len(), 1);
+    let Ok(Frame::Sensor(s)) = frames[0] else {
+        panic!("{frames:?}")
+    };
+    assert_eq!(s.seq, 5);
+    assert_eq!(s.rx_errors, 3);
+    // A device-to-host frame sent to the device is counted, not answered.
+    let n = encode(&Frame::Ack(Ack::default()), &mut buf).unwrap();
+    out.clear();
+    device.on_bytes(&buf[..n], &mut out).unwrap();
+    assert!(out.is_empty());
+    assert_eq!(device.stats().unexpected_frames, 1);
+}
+
+#[test]
+fn pulses_outside_the_servo_range_are_clamped_and_flagged() {
+    let robot = robot();
+    let mut d = Driver::new(&robot, 1).unwrap();
+    d.setup(None, true).unwrap();
+    let mut pulses = stand_pulses(&robot);
+    pulses[0] = 100;
+    pulses[1] = 9000;
+    let s = sensor(d.command(pulses).unwrap());
+    assert_ne!(s.flags & SENSOR_FLAG_PULSE_CLAMPED, 0);
+    assert_eq!(d.device.stats().clamped_pulses, 2);
+    let s = sensor(d.command(stand_pulses(&robot)).unwrap());
+    assert_eq!(s.flags & SENSOR_FLAG_PULSE_CLAMPED, 0);
+}
+
+#[test]
+fn watchdog_goes_limp_without_commands_and_hello_clears_it() {
+    let robot = robot();
+    let mut device = Device::new(&robot, Clocking::Realtime, 1).unwrap();
+    let mut out = Vec::new();
+    let mut buf = [0u8; MAX_WIRE_LEN];
+    let mut send = |device: &mut Device, f: Frame, out: &mut Vec<u8>| {
+        let n = encode(&f, &mut buf).unwrap();
+        out.clear();
+        device.on_bytes(&buf[..n], out).unwrap();
+        Decoder::new().feed(out).next().and_then(|r| r.ok())
+    };
+    send(
+        &mut device,
+        Frame::Hello(Hello {
+            seq: 1,
+            protocol_version: 1,
+        }),
+        &mut out,
+    );
+    send(
+        &mut device,
+        Frame::EnableServos(EnableServos { seq: 2, enable: 1 }),
+        &mut out,
+    );
+    let cmd = Frame::Command(Command {
+        seq: 3,
+        flags: 0,
+        pulses_us: stand_pulses(&robot),
+    });
+    send(&mut device, cmd, &mut out);
+    device.advance_to(0.05);
+    assert!(device.servos_enabled(), "within the 100 ms watchdog");
+    device.advance_to(0.2);
+    assert!(
+        !device.servos_enabled(),
+        "limp after 100 ms without a command"
+    );
+    assert_eq!(device.stats().watchdog_trips, 1);
+    let s = sensor(send(&mut device, cmd, &mut out));
+    assert_ne!(s.flags & SENSOR_FLAG_WATCHDOG, 0);
+    assert_eq!(
+        s.flags & SENSOR_FLAG_SERVOS_ENABLED,
+        0,
+        "not re-armed by a command"
+    );
+    send(
+        &mut device,
+        Frame::Hello(Hello {
+            seq: 4,
+            protocol_version: 1,
+        }),
+        &mut out,
+    );
+    let s = sensor(send(&mut device, cmd, &mut out));
+    assert_eq!(
+        s.flags & SENSOR_FLAG_WATCHDOG,
+        0,
+        "a hello clears the watchdog flag"
+    );
+}
+
+#[test]
+fn support_is_refused_above_the_platform_and_none_removes_the_rope() {
+    let robot = robot();
+    let mut d = Driver::new(&robot, 1).unwrap();
+    let a = d
+        .send(Frame::SetSupport(SetSupport {
+            seq: 9,
+            height_mm: 2000,
+        }))
+        .unwrap();
+    assert!(matches!(
+        a,
+        Some(Frame::Ack(Ack {
+            seq: 9,
+            status: ACK_REFUSED,
+            ..
+        }))
+    ));
+    let a = d
+        .send(Frame::SetSupport(SetSupport {
+            seq: 10,
+            height_mm: NO_SUPPORT_MM,
+        }))
+        .unwrap();
+    assert!(matches!(
+        a,
+        Some(Frame::Ack(Ack {
+            seq: 10,
+            status: ACK_OK,
+            ..
+        }))
+    ));
+    assert_eq!(d.device.world().rope().support_height_m, None);
+    // Limp with no rope: the robot falls and the rope carries nothing.
+    d.send(Frame::EnableServos(EnableServos { seq: 11, enable: 0 }))
+        .unwrap();
+    for _ in 0..400 {
+        d.command(stand_pulses(&robot)).unwrap();
+    }
+    assert_eq!(d.device.world().rope().tension_n, 0.0);
+    assert!(
+        d.device.world().body_state().position[2] < 0.3,
+        "the limp robot collapsed"
+    );
+}
