@@ -73,6 +73,9 @@ pub struct LegGeometry {
     pub lower_leg_m: f64,
     /// Radius of the round foot, m.
     pub foot_radius_m: f64,
+    /// Radius of a leg link's mass about its own long axis (servo, horn and bracket), m: sets
+    /// the links' inertia about that axis.
+    pub link_radius_m: f64,
     /// Mass of the hip bracket (hip-roll to hip-pitch), kg.
     pub hip_mass_kg: f64,
     /// Mass of the upper leg including the knee servo, kg.
@@ -336,6 +339,7 @@ impl RobotConfig {
         check.positive("geometry.upper_leg_m", g.upper_leg_m)?;
         check.positive("geometry.lower_leg_m", g.lower_leg_m)?;
         check.positive("geometry.foot_radius_m", g.foot_radius_m)?;
+        check.within("geometry.link_radius_m", g.link_radius_m, 0.001, 0.2)?;
         check.positive("geometry.hip_mass_kg", g.hip_mass_kg)?;
         check.positive("geometry.upper_leg_mass_kg", g.upper_leg_mass_kg)?;
         check.positive("geometry.lower_leg_mass_kg", g.lower_leg_mass_kg)?;

@@ -200,9 +200,9 @@ impl World {
             for k in 0..3 {
                 let m = masses[k];
                 let l = lengths[k];
-                // A slender rod: m l²/12 across, a thin core along.
+                // A rod: m l²/12 across, a solid cylinder of the link radius along.
                 let across = (m * l * l / 12.0) as f32;
-                let along = (m * 0.015 * 0.015 / 2.0) as f32;
+                let along = (m * g.link_radius_m * g.link_radius_m / 2.0) as f32;
                 let inertia = if k == 0 {
                     Vector::new(across, along, across)
                 } else {

@@ -26,6 +26,12 @@ pub struct SelfTest {
     pub max_foot_penetration_mm: f64,
     /// Body height while standing with the rope slack, m.
     pub stand_body_height_m: f64,
+    /// A scripted open-loop trot (diagonal pairs lift in turn at 2 Hz, support 39 cm): the
+    /// lowest body height after the first second, m.
+    pub scripted_trot_min_body_height_m: f64,
+    /// The same trot: how far any joint went past its limit, rad (0 when the solver keeps the
+    /// limits; a large value means the physics step is too coarse).
+    pub scripted_trot_max_limit_excess_rad: f64,
     /// Simulated seconds per wall second of physics plus the device side, lockstep.
     pub lockstep_realtime_factor: f64,
     /// Median wall time of one control period (physics and device side), µs.
@@ -153,6 +159,32 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
     d.setup(Some(0.475), true)?;
     let (high_support_rope_share, _, pen2) = d.hold(stand, 3.0, 1.0, period)?;
 
+    // A scripted trot: the diagonal pairs lift in turn, no attitude control.
+    let mut d = Driver::new(robot, seed)?;
+    d.setup(Some(0.39), true)?;
+    let (mut min_height, mut excess) = (f64::INFINITY, 0.0f64);
+    let lift_rad = 0.5;
+    for k in 0..1000u32 {
+        let t = f64::from(k) * period;
+        let mut q = geometry.standing_pose(robot.controller.stance_height_m);
+        let wave = (t * std::f64::consts::TAU * 2.0).sin();
+        for (leg, sign) in [(0usize, 1.0), (3, 1.0), (1, -1.0), (2, -1.0)] {
+            let lift = (wave * sign).max(0.0) * lift_rad;
+            q[3 * leg + 1] -= lift;
+            q[3 * leg + 2] += 2.0 * lift;
+        }
+        d.command(map.pulses_for(&q))?;
+        if t > 1.0 {
+            let w = d.device.world();
+            min_height = min_height.min(w.body_state().position[2]);
+            let (angles, _) = w.joint_states();
+            for (j, a) in angles.iter().enumerate() {
+                let cal = &map.joints[j];
+                excess = excess.max(cal.min_rad - a).max(a - cal.max_rad);
+            }
+        }
+    }
+
     // Speed: standing, lockstep, one period per command.
     let mut d = Driver::new(robot, seed)?;
     d.setup(Some(0.39), true)?;
@@ -174,6 +206,8 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
         high_support_rope_share,
         max_foot_penetration_mm: pen1.max(pen2) * 1000.0,
         stand_body_height_m,
+        scripted_trot_min_body_height_m: min_height,
+        scripted_trot_max_limit_excess_rad: excess,
         lockstep_realtime_factor: periods as f64 * period / wall,
         period_median_us: median * 1e6,
         optimized_build: !cfg!(debug_assertions),
