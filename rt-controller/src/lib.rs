@@ -1,1 +1,14 @@
-//! The 200 Hz controller. Filled by the controller issue.
+//! The 200 Hz controller: a fixed-rate loop on the PC that closes the loop through the serial
+//! port. The control law ([`law`]) and the estimator ([`estimator`]) are plain structs with pure
+//! steps; the [`runtime`] owns the [`clock`], the [`device`] and the loop; [`ipc`] connects it
+//! to the other processes over iceoryx2; [`rt`] sets up real-time scheduling.
+
+pub mod clock;
+pub mod device;
+pub mod episode;
+pub mod estimator;
+pub mod law;
+pub mod runtime;
+pub mod ipc;
+pub mod mock;
+pub mod rt;

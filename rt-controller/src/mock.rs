@@ -1,0 +1,300 @@
+//! A scripted device for timing and fault tests (never used by the product): it answers the
+//! controller's frames like a firmware would, at scripted latencies on a [`MockClock`]'s time,
+//! with optional stalls, lost answers and corrupted bytes, through the same framing and decoder
+//! as the serial link.
+//!
+//! [`MockClock`]: crate::clock::MockClock
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use slimdog_protocol::wire::{
+    ACK_OK, Ack, Decoder, Frame, FrameType, HelloAck, MAX_WIRE_LEN, PROTOCOL_VERSION,
+    SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_SERVOS_ENABLED, Sensor, encode,
+};
+
+use crate::clock::{MockClockHandle, Micros};
+use crate::device::{ByteLink, FramedDevice, LinkError};
+
+/// Decides, per command (0-based index), when its answer arrives: `Some(latency_us)` or `None`
+/// (never).
+pub type LatencyScript = Box<dyn FnMut(u64) -> Option<Micros>>;
+
+/// A deterministic generator for the scripts (SplitMix64).
+#[derive(Debug, Clone)]
+pub struct SplitMix(pub u64);
+
+impl SplitMix {
+    /// The next 64 random bits.
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// A uniform number in 0..1.
+    pub fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// The last frames the controller sent, newest last (a fixed ring, no allocation).
+#[derive(Debug, Clone, Default)]
+pub struct SentLog {
+    ring: [Option<Frame>; 8],
+    next: usize,
+    /// Frames sent in all.
+    pub count: u64,
+}
+
+impl SentLog {
+    fn push(&mut self, f: Frame) {
+        self.ring[self.next % 8] = Some(f);
+        self.next += 1;
+        self.count += 1;
+    }
+
+    /// The `n` newest frames, oldest first.
+    pub fn newest(&self, n: usize) -> Vec<Frame> {
+        let n = n.min(8).min(self.next);
+        (self.next - n..self.next)
+            .filter_map(|i| self.ring[i % 8])
+            .collect()
+    }
+}
+
+/// The scripted device's byte link.
+pub struct MockLink {
+    clock: MockClockHandle,
+    latency: LatencyScript,
+    corrupt_per_byte: f64,
+    rng: SplitMix,
+    stall: Option<(u64, Micros)>,
+    pending: VecDeque<(Micros, [u8; MAX_WIRE_LEN], usize)>,
+    rx: Decoder,
+    commands: u64,
+    /// Raw gauge reading the device reports, counts.
+    pub gauge_raw: i32,
+    /// Raw accelerometer the device reports.
+    pub accel_raw: [i16; 3],
+    /// Raw gyro the device reports.
+    pub gyro_raw: [i16; 3],
+    /// Every how many answers the gauge sample is new (HX711 at 80 Hz vs a 200 Hz loop: 2.5).
+    pub gauge_every: u64,
+    /// What the controller sent.
+    pub sent: SentLog,
+    /// Answers whose bytes were corrupted.
+    pub corrupted_answers: u64,
+    /// Commands that got no answer.
+    pub unanswered: u64,
+}
+
+impl std::fmt::Debug for MockLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("MockLink")
+            .field("commands", &self.commands)
+            .field("pending", &self.pending.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl MockLink {
+    /// A device on `clock` whose answers take the latencies of `latency`.
+    pub fn new(clock: MockClockHandle, latency: LatencyScript) -> Self {
+        Self {
+            clock,
+            latency,
+            corrupt_per_byte: 0.0,
+            rng: SplitMix(1),
+            stall: None,
+            pending: VecDeque::with_capacity(64),
+            rx: Decoder::new(),
+            commands: 0,
+            gauge_raw: 0,
+            // 1 g on z at ±4 g: 8192 counts.
+            accel_raw: [0, 0, 8192],
+            gyro_raw: [0; 3],
+            gauge_every: 1,
+            sent: SentLog::default(),
+            corrupted_answers: 0,
+            unanswered: 0,
+        }
+    }
+
+    /// Corrupt each answer byte with probability `p` (seeded).
+    pub fn with_corruption(mut self, p: f64, seed: u64) -> Self {
+        self.corrupt_per_byte = p;
+        self.rng = SplitMix(seed);
+        self
+    }
+
+    /// Writing command `index` (0-based) takes `us` of clock time (a stalled tick).
+    pub fn with_stall(mut self, index: u64, us: Micros) -> Self {
+        self.stall = Some((index, us));
+        self
+    }
+
+    /// The framed device over this link.
+    pub fn into_device(self) -> FramedDevice<MockLink> {
+        FramedDevice::new(self)
+    }
+
+    /// Commands received.
+    pub fn commands(&self) -> u64 {
+        self.commands
+    }
+
+    fn queue(&mut self, at: Micros, frame: &Frame) {
+        let mut buf = [0u8; MAX_WIRE_LEN];
+        let Ok(n) = encode(frame, &mut buf) else { return };
+        if self.corrupt_per_byte > 0.0 {
+            let mut hit = false;
+            for b in &mut buf[..n] {
+                if self.rng.next_f64() < self.corrupt_per_byte {
+                    *b ^= (self.rng.next_u64() % 255 + 1) as u8;
+                    hit = true;
+                }
+            }
+            if hit {
+                self.corrupted_answers += 1;
+            }
+        }
+        self.pending.push_back((at, buf, n));
+    }
+
+    fn answer(&mut self, frame: Frame) {
+        let now = self.clock.now_us();
+        match frame {
+            Frame::Hello(h) => self.queue(
+                now,
+                &Frame::HelloAck(HelloAck {
+                    seq: h.seq,
+                    protocol_version: PROTOCOL_VERSION,
+                    firmware_version: 0x4d00,
+                    servo_count: 12,
+                    device_time_us: now as u32,
+                }),
+            ),
+            Frame::EnableServos(e) => self.queue(
+                now,
+                &Frame::Ack(Ack {
+                    seq: e.seq,
+                    of_type: FrameType::EnableServos as u8,
+                    status: ACK_OK,
+                }),
+            ),
+            Frame::SetSupport(s) => self.queue(
+                now,
+                &Frame::Ack(Ack {
+                    seq: s.seq,
+                    of_type: FrameType::SetSupport as u8,
+                    status: ACK_OK,
+                }),
+            ),
+            Frame::Command(c) => {
+                let index = self.commands;
+                self.commands += 1;
+                if let Some((at, us)) = self.stall {
+                    if at == index {
+                        self.clock.advance_us(us);
+                    }
+                }
+                match (self.latency)(index) {
+                    Some(latency) => {
+                        let at = self.clock.now_us() + latency;
+                        let mut flags = SENSOR_FLAG_IMU_NEW | SENSOR_FLAG_SERVOS_ENABLED;
+                        if self.gauge_every > 0 && index.is_multiple_of(self.gauge_every) {
+                            flags |= SENSOR_FLAG_GAUGE_NEW;
+                        }
+                        let sensor = Sensor {
+                            seq: c.seq,
+                            device_time_us: at as u32,
+                            accel_raw: self.accel_raw,
+                            gyro_raw: self.gyro_raw,
+                            gauge_raw: self.gauge_raw,
+                            flags,
+                            rx_errors: 0,
+                        };
+                        self.queue(at, &Frame::Sensor(sensor));
+                    }
+                    None => self.unanswered += 1,
+                }
+            }
+            Frame::HelloAck(_) | Frame::Sensor(_) | Frame::Ack(_) => {}
+        }
+    }
+}
+
+impl ByteLink for MockLink {
+    fn write_bytes(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        for &b in bytes {
+            if let Some(Ok(frame)) = self.rx.push(b) {
+                self.sent.push(frame);
+                self.answer(frame);
+            }
+        }
+        Ok(())
+    }
+
+    fn read_bytes(&mut self, buf: &mut [u8], wait: Duration) -> Result<usize, LinkError> {
+        let mut now = self.clock.now_us();
+        let ready = self.pending.front().is_some_and(|(at, _, _)| *at <= now);
+        if !ready && !wait.is_zero() {
+            // Waiting moves mock time: to the next answer if it comes within the wait.
+            let limit = now + wait.as_micros() as Micros;
+            match self.pending.front() {
+                Some((at, _, _)) if *at <= limit => self.clock.set_us(*at),
+                _ => self.clock.set_us(limit),
+            }
+            now = self.clock.now_us();
+        }
+        let mut n = 0;
+        while let Some((at, bytes, len)) = self.pending.front() {
+            if *at > now || n + len > buf.len() {
+                break;
+            }
+            buf[n..n + len].copy_from_slice(&bytes[..*len]);
+            n += len;
+            self.pending.pop_front();
+        }
+        Ok(n)
+    }
+}
+
+/// A bus for tests: plans from a queue, counts of what was published, the last summary.
+#[derive(Debug, Default)]
+pub struct TestBus {
+    /// Plans to hand out, in order.
+    pub plans: VecDeque<slimdog_protocol::shm::TrialPlan>,
+    /// Telemetry samples published.
+    pub telemetry: u64,
+    /// The last telemetry sample.
+    pub last_telemetry: slimdog_protocol::shm::Telemetry,
+    /// Summaries published.
+    pub summaries: Vec<slimdog_protocol::shm::EpisodeSummary>,
+    /// Answer termination requests after this many polls (None: never).
+    pub terminate_after: Option<u64>,
+    polls: u64,
+}
+
+impl crate::runtime::Bus for TestBus {
+    fn poll_plan(&mut self) -> Option<slimdog_protocol::shm::TrialPlan> {
+        self.plans.pop_front()
+    }
+
+    fn publish_telemetry(&mut self, sample: &slimdog_protocol::shm::Telemetry) {
+        self.telemetry += 1;
+        self.last_telemetry = *sample;
+    }
+
+    fn publish_summary(&mut self, summary: &slimdog_protocol::shm::EpisodeSummary) {
+        self.summaries.push(*summary);
+    }
+
+    fn termination_requested(&mut self) -> bool {
+        self.polls += 1;
+        self.terminate_after.is_some_and(|n| self.polls > n)
+    }
+}
