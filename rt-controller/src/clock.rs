@@ -233,7 +233,11 @@ mod tests {
         assert_eq!(handle.now_us(), 5000);
         handle.advance_us(7000);
         clock.sleep_until_us(10_000);
-        assert_eq!(clock.now_us(), 12_000, "a past deadline does not move time back");
+        assert_eq!(
+            clock.now_us(),
+            12_000,
+            "a past deadline does not move time back"
+        );
     }
 
     #[test]

@@ -128,7 +128,9 @@ pub struct SerialLink {
 
 impl std::fmt::Debug for SerialLink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SerialLink").field("name", &self.name).finish()
+        f.debug_struct("SerialLink")
+            .field("name", &self.name)
+            .finish()
     }
 }
 
@@ -194,7 +196,14 @@ impl ByteLink for SerialLink {
         match self.port.read(buf) {
             Ok(0) => Err(self.error(std::io::Error::from(ErrorKind::UnexpectedEof))),
             Ok(n) => Ok(n),
-            Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted) => Ok(0),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    ErrorKind::TimedOut | ErrorKind::WouldBlock | ErrorKind::Interrupted
+                ) =>
+            {
+                Ok(0)
+            }
             Err(e) => Err(self.error(e)),
         }
     }

@@ -36,7 +36,12 @@ impl LatencyHistogram {
             return [0; 4];
         }
         let q = |x: f64| self.hist.value_at_quantile(x).min(u64::from(u32::MAX)) as u32;
-        [q(0.5), q(0.99), q(0.999), self.hist.max().min(u64::from(u32::MAX)) as u32]
+        [
+            q(0.5),
+            q(0.99),
+            q(0.999),
+            self.hist.max().min(u64::from(u32::MAX)) as u32,
+        ]
     }
 
     /// Number of values recorded.
@@ -163,7 +168,10 @@ mod tests {
         let r = m.result();
         assert_eq!(r.fitness_pct, 100.0);
         assert_eq!(r.samples, 1);
-        assert!((r.inverse_force_sum - 100.0).abs() < 1e-9, "floored at the noise level");
+        assert!(
+            (r.inverse_force_sum - 100.0).abs() < 1e-9,
+            "floored at the noise level"
+        );
         assert_eq!(FitnessMeter::new(20.0, 0.01).result().fitness_pct, 0.0);
     }
 

@@ -97,7 +97,11 @@ impl Estimator {
     /// Update with a sample `dt_s` after the previous one. Returns false (and counts) when the
     /// sample is rejected: any non-finite value, or `saturated`.
     pub fn update(&mut self, sample: &ImuSample, saturated: bool, dt_s: f64) -> bool {
-        let finite = sample.accel_m_s2.iter().chain(sample.gyro_rad_s.iter()).all(|v| v.is_finite());
+        let finite = sample
+            .accel_m_s2
+            .iter()
+            .chain(sample.gyro_rad_s.iter())
+            .all(|v| v.is_finite());
         let [ax, ay, az] = sample.accel_m_s2;
         let norm = (ax * ax + ay * ay + az * az).sqrt();
         if !finite || saturated || !dt_s.is_finite() || dt_s < 0.0 {
@@ -132,7 +136,8 @@ impl Estimator {
             p += w * (pitch_acc - p);
         }
         self.attitude.roll_rad = wrap(r);
-        self.attitude.pitch_rad = p.clamp(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2);
+        self.attitude.pitch_rad =
+            p.clamp(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2);
         true
     }
 }
@@ -150,7 +155,11 @@ mod tests {
     fn tilted(roll: f64, pitch: f64) -> ImuSample {
         // Specific force of a body at rest with this roll and pitch.
         ImuSample {
-            accel_m_s2: [-G * pitch.sin(), G * pitch.cos() * roll.sin(), G * pitch.cos() * roll.cos()],
+            accel_m_s2: [
+                -G * pitch.sin(),
+                G * pitch.cos() * roll.sin(),
+                G * pitch.cos() * roll.cos(),
+            ],
             gyro_rad_s: [0.0; 3],
         }
     }

@@ -6,7 +6,9 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_posix::signal::SignalHandler;
-use slimdog_protocol::shm::{EpisodeSummary, ServiceKind, ShmError, Telemetry, TrialPlan, open_service};
+use slimdog_protocol::shm::{
+    EpisodeSummary, ServiceKind, ShmError, Telemetry, TrialPlan, open_service,
+};
 
 use crate::runtime::Bus;
 
@@ -66,10 +68,11 @@ impl IpcBus {
             .publisher_builder()
             .create()
             .map_err(|e| port_err("telemetry publisher")(&e))?;
-        let summaries = open_service::<EpisodeSummary>(&node, instance, ServiceKind::EpisodeSummary)?
-            .publisher_builder()
-            .create()
-            .map_err(|e| port_err("episode-summary publisher")(&e))?;
+        let summaries =
+            open_service::<EpisodeSummary>(&node, instance, ServiceKind::EpisodeSummary)?
+                .publisher_builder()
+                .create()
+                .map_err(|e| port_err("episode-summary publisher")(&e))?;
         let plans = open_service::<TrialPlan>(&node, instance, ServiceKind::TrialPlan)?
             .subscriber_builder()
             .create()
@@ -116,7 +119,10 @@ impl Bus for IpcBus {
             .map(|s| s.write_payload(*summary).send().is_ok());
         if sent != Some(true) {
             self.summary_failures += 1;
-            tracing::error!("rt-controller: the summary of trial {} could not be published", summary.trial);
+            tracing::error!(
+                "rt-controller: the summary of trial {} could not be published",
+                summary.trial
+            );
         }
     }
 

@@ -94,10 +94,16 @@ impl TrotLaw {
     pub fn step(&self, t_s: f64, p: &Params, a: &Attitude) -> LawOutput {
         let t = if t_s.is_finite() { t_s.max(0.0) } else { 0.0 };
         let phase = (t / self.gait_period_s).fract();
-        let h = if p.h_m.is_finite() { p.h_m.max(0.0) } else { 0.0 };
+        let h = if p.h_m.is_finite() {
+            p.h_m.max(0.0)
+        } else {
+            0.0
+        };
         let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
-        let theta_pitch = -finite(p.kp1) * finite(a.pitch_rad) - finite(p.kv1) * finite(a.pitch_rate_rad_s);
-        let theta_roll = -finite(p.kp2) * finite(a.roll_rad) - finite(p.kv2) * finite(a.roll_rate_rad_s);
+        let theta_pitch =
+            -finite(p.kp1) * finite(a.pitch_rad) - finite(p.kv1) * finite(a.pitch_rate_rad_s);
+        let theta_roll =
+            -finite(p.kp2) * finite(a.roll_rad) - finite(p.kv2) * finite(a.roll_rate_rad_s);
         let mut joints = self.standing;
         let mut stance_mask = 0u8;
         for (leg, pair) in PAIR_OF_LEG.iter().enumerate() {
@@ -171,7 +177,10 @@ mod tests {
     #[test]
     fn diagonal_pairs_alternate_and_the_swing_peaks_at_h() {
         let (law, r) = law();
-        let p = Params { h_m: 0.08, ..Default::default() };
+        let p = Params {
+            h_m: 0.08,
+            ..Default::default()
+        };
         let a = Attitude::default();
         let geo = Geometry::new(&r);
         let period = r.controller.gait_period_s;
@@ -184,14 +193,29 @@ mod tests {
         let q = [out.joints_rad[3], out.joints_rad[4], out.joints_rad[5]];
         let foot = geo.foot_position(1, q);
         let stand = geo.standing_foot(1, r.controller.stance_height_m);
-        assert!((foot[2] - stand[2] - 0.08).abs() < 1e-9, "peak lift {}", foot[2] - stand[2]);
+        assert!(
+            (foot[2] - stand[2] - 0.08).abs() < 1e-9,
+            "peak lift {}",
+            foot[2] - stand[2]
+        );
     }
 
     #[test]
     fn stance_law_has_the_papers_signs() {
         let (law, _) = law();
-        let p = Params { h_m: 0.06, kp1: 0.5, kv1: 0.1, kp2: -0.3, kv2: 0.2 };
-        let a = Attitude { roll_rad: 0.1, pitch_rad: -0.2, roll_rate_rad_s: 1.0, pitch_rate_rad_s: 2.0 };
+        let p = Params {
+            h_m: 0.06,
+            kp1: 0.5,
+            kv1: 0.1,
+            kp2: -0.3,
+            kv2: 0.2,
+        };
+        let a = Attitude {
+            roll_rad: 0.1,
+            pitch_rad: -0.2,
+            roll_rate_rad_s: 1.0,
+            pitch_rate_rad_s: 2.0,
+        };
         let level = law.step(0.0, &p, &Attitude::default());
         let tilted = law.step(0.0, &p, &a);
         // FL (leg 0) is in stance at phase 0.

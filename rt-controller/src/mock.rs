@@ -13,7 +13,7 @@ use slimdog_protocol::wire::{
     SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_SERVOS_ENABLED, Sensor, encode,
 };
 
-use crate::clock::{MockClockHandle, Micros};
+use crate::clock::{Micros, MockClockHandle};
 use crate::device::{ByteLink, FramedDevice, LinkError};
 
 /// Decides, per command (0-based index), when its answer arrives: `Some(latency_us)` or `None`
@@ -148,7 +148,9 @@ impl MockLink {
 
     fn queue(&mut self, at: Micros, frame: &Frame) {
         let mut buf = [0u8; MAX_WIRE_LEN];
-        let Ok(n) = encode(frame, &mut buf) else { return };
+        let Ok(n) = encode(frame, &mut buf) else {
+            return;
+        };
         if self.corrupt_per_byte > 0.0 {
             let mut hit = false;
             for b in &mut buf[..n] {
@@ -276,7 +278,8 @@ pub struct TestBus {
     pub summaries: Vec<slimdog_protocol::shm::EpisodeSummary>,
     /// Answer termination requests after this many polls (None: never).
     pub terminate_after: Option<u64>,
-    polls: u64,
+    /// Termination polls so far.
+    pub polls: u64,
 }
 
 impl crate::runtime::Bus for TestBus {

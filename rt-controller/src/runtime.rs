@@ -18,8 +18,7 @@ use slimdog_protocol::shm::{EpisodeSummary, PlanKind, Telemetry, TrialPhase, Tri
 use slimdog_protocol::wire::{
     ACK_OK, COMMAND_FLAG_LIMP, Command, EnableServos, Frame, FrameType, Hello, NO_SUPPORT_MM,
     PROTOCOL_VERSION, SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_SERVOS_ENABLED,
-    SENSOR_FLAG_WATCHDOG, Sensor,
-    SetSupport,
+    SENSOR_FLAG_WATCHDOG, Sensor, SetSupport,
 };
 use slimdog_robot::{ServoMap, ServoMapError};
 
@@ -65,7 +64,9 @@ pub enum RuntimeError {
         budget: LinkBudget,
     },
     /// The device did not answer the hello.
-    #[error("rt-controller: no answer to hello from the device after {tries} tries: is the robot (or slimdog-sim) on the port?")]
+    #[error(
+        "rt-controller: no answer to hello from the device after {tries} tries: is the robot (or slimdog-sim) on the port?"
+    )]
     NoHello {
         /// Hellos sent.
         tries: u32,
@@ -88,7 +89,9 @@ pub enum RuntimeError {
     #[error(transparent)]
     Link(#[from] LinkError),
     /// A safe stop was made.
-    #[error("rt-controller: safe stop at tick {tick}: {reason} (standing pose sent, servos disabled; restart the controller to re-arm)")]
+    #[error(
+        "rt-controller: safe stop at tick {tick}: {reason} (standing pose sent, servos disabled; restart the controller to re-arm)"
+    )]
     SafeStop {
         /// The tick.
         tick: u64,
@@ -363,7 +366,12 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     }
 
     /// Wait for an answer with `poll` steps of 10 ms, at most `tries` of them without any byte.
-    fn request(&mut self, frame: Frame, what: &'static str, tries: u32) -> Result<Frame, RuntimeError> {
+    fn request(
+        &mut self,
+        frame: Frame,
+        what: &'static str,
+        tries: u32,
+    ) -> Result<Frame, RuntimeError> {
         self.device.send(&frame)?;
         for _ in 0..tries {
             let mut answer = None;
@@ -415,9 +423,17 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             });
         }
         let seq = self.next_seq();
-        match self.request(Frame::EnableServos(EnableServos { seq, enable: 1 }), "enable servos", 100)? {
+        match self.request(
+            Frame::EnableServos(EnableServos { seq, enable: 1 }),
+            "enable servos",
+            100,
+        )? {
             Frame::Ack(a) if a.status == ACK_OK => {}
-            _ => return Err(RuntimeError::NoAck { what: "enable servos" }),
+            _ => {
+                return Err(RuntimeError::NoAck {
+                    what: "enable servos",
+                });
+            }
         }
         let now = self.clock.now_us();
         let p = self.cfg.period_us;
@@ -464,7 +480,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             pulses_us: pulses,
         }))?;
         let seq = self.next_seq();
-        self.device.send(&Frame::EnableServos(EnableServos { seq, enable: 0 }))
+        self.device
+            .send(&Frame::EnableServos(EnableServos { seq, enable: 0 }))
     }
 
     /// A safe stop: standing pose, servos disabled, the trial cut short and reported.
@@ -492,7 +509,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             Some(PlanKind::Search | PlanKind::Replay) => {}
             None => {
                 self.stats.rejected_plans += 1;
-                tracing::error!("rt-controller: plan for trial {} has unknown kind {}: refused", plan.trial, plan.kind);
+                tracing::error!(
+                    "rt-controller: plan for trial {} has unknown kind {}: refused",
+                    plan.trial,
+                    plan.kind
+                );
                 return None;
             }
         }
@@ -513,19 +534,27 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             || (plan.support_height_m.is_finite() && (0.0..60.0).contains(&plan.support_height_m));
         if !times_ok || !support_ok || plan.trot_s <= 0.0 {
             self.stats.rejected_plans += 1;
-            tracing::error!("rt-controller: plan for trial {} has bad timing or support: refused", plan.trial);
+            tracing::error!(
+                "rt-controller: plan for trial {} has bad timing or support: refused",
+                plan.trial
+            );
             return None;
         }
         let p = self.cfg.period_us as f64 / 1e6;
         let ticks = |s: f64| (s / p).round() as u64;
         let height_mm = if plan.has_support == 1 {
-            (plan.support_height_m * 1000.0).round().clamp(0.0, f64::from(NO_SUPPORT_MM - 1)) as u16
+            (plan.support_height_m * 1000.0)
+                .round()
+                .clamp(0.0, f64::from(NO_SUPPORT_MM - 1)) as u16
         } else {
             NO_SUPPORT_MM
         };
         let seq = self.next_seq();
         self.acks[0] = None;
-        if let Err(e) = self.device.send(&Frame::SetSupport(SetSupport { seq, height_mm })) {
+        if let Err(e) = self
+            .device
+            .send(&Frame::SetSupport(SetSupport { seq, height_mm }))
+        {
             tracing::warn!("rt-controller: could not send the support height: {e}");
         }
         self.meter.reset();
@@ -552,7 +581,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             plan.params[2],
             plan.params[3],
             plan.params[4],
-            if plan.has_support == 1 { format!("{:.3} m", plan.support_height_m) } else { "none".to_string() }
+            if plan.has_support == 1 {
+                format!("{:.3} m", plan.support_height_m)
+            } else {
+                "none".to_string()
+            }
         );
         None
     }
@@ -733,7 +766,15 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.stats.compute.record(compute);
         self.trial_lateness.record(lateness);
         self.trial_compute.record(compute);
-        self.publish_telemetry(deadline, lateness, phase, &joints, &pulses, stance_mask, gait_phase);
+        self.publish_telemetry(
+            deadline,
+            lateness,
+            phase,
+            &joints,
+            &pulses,
+            stance_mask,
+            gait_phase,
+        );
         self.last_compute_us = compute;
         self.stats.ticks += 1;
         self.tick += 1;
@@ -777,7 +818,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             }
         }
         if s.flags & SENSOR_FLAG_GAUGE_NEW != 0 {
-            let force = (f64::from(s.gauge_raw) - self.cfg.gauge_offset_counts) / self.cfg.gauge_counts_per_newton;
+            let force = (f64::from(s.gauge_raw) - self.cfg.gauge_offset_counts)
+                / self.cfg.gauge_counts_per_newton;
             self.gauge_force_n = force;
             if let Some(trial) = &self.trial {
                 if trial.phase() == TrialPhase::Trot {

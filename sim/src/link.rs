@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
+use iceoryx2_bb_posix::signal::SignalHandler;
 use serialport::{SerialPort, TTYPort};
 use slimdog_config::RobotConfig;
 use slimdog_protocol::shm::{GroundTruth, ServiceKind, ShmError, open_service};
@@ -63,6 +64,9 @@ pub struct ServeOptions {
     pub link_file: Option<PathBuf>,
     /// Publish ground truth on `slimdog/<instance>/ground-truth`.
     pub instance: Option<String>,
+    /// Stop when this flag is set (for running the simulator on a thread, e.g. in tests);
+    /// SIGINT/SIGTERM stop it in any case.
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 /// What a serve run did.
@@ -168,7 +172,11 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
     };
     let _ = master.set_timeout(io_timeout);
     loop {
-        if node.wait(Duration::ZERO).is_err() {
+        let stop_flag = options
+            .stop
+            .as_ref()
+            .is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed));
+        if SignalHandler::termination_requested() || stop_flag {
             tracing::info!("slimdog-sim: termination requested");
             break;
         }

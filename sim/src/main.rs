@@ -84,6 +84,7 @@ fn main() -> anyhow::Result<()> {
                 seed: cli.seed,
                 link_file: cli.link_file,
                 instance: cli.instance,
+                stop: None,
             };
             let report = serve(&robot, &options)?;
             tracing::info!(

@@ -1,0 +1,195 @@
+//! The controller against the simulated robot: in process over the device's byte interface
+//! (fast, deterministic), and over the simulator's real pseudo-terminal with the serialport
+//! crate, exactly as against hardware.
+
+#![allow(clippy::unwrap_used)] // test helpers panic on failure by design
+
+mod common;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use common::{configs, plan};
+use rt_controller::clock::LockstepClock;
+use rt_controller::device::{ByteLink, FramedDevice, LinkError, SerialLink};
+use rt_controller::mock::TestBus;
+use rt_controller::runtime::{Pacing, Runtime, RuntimeConfig, Stop};
+use slimdog_protocol::shm::{EpisodeSummary, PlanKind, TrialPlan};
+use slimdog_sim::device::{Clocking, Device as SimDevice};
+
+/// The simulator's device side as a byte link, in process.
+struct InProcess {
+    device: SimDevice,
+    outbox: Vec<u8>,
+}
+
+impl ByteLink for InProcess {
+    fn write_bytes(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        self.device.on_bytes(bytes, &mut self.outbox).unwrap();
+        Ok(())
+    }
+
+    fn read_bytes(&mut self, buf: &mut [u8], _wait: Duration) -> Result<usize, LinkError> {
+        let n = self.outbox.len().min(buf.len());
+        buf[..n].copy_from_slice(&self.outbox[..n]);
+        self.outbox.drain(..n);
+        Ok(n)
+    }
+}
+
+fn table2_plan(trial: u32, support_m: f64, trot_s: f64) -> TrialPlan {
+    TrialPlan {
+        params: [
+            77.993_917_971_722_91,
+            -0.083_074_560_051_559_22,
+            0.172_275_509_372_659_34,
+            0.486_175_358_804_996_6,
+            -0.051_604_829_326_816_09,
+        ],
+        support_height_m: support_m,
+        settle_s: 1.0,
+        trot_s,
+        rest_s: 0.5,
+        ..plan(trial, trot_s)
+    }
+}
+
+fn run_in_process(plans: Vec<TrialPlan>) -> (Vec<EpisodeSummary>, f64) {
+    let (robot, exp) = configs();
+    let link = InProcess {
+        device: SimDevice::new(&robot, Clocking::Lockstep, 5).unwrap(),
+        outbox: Vec::new(),
+    };
+    let mut plans = plans;
+    plans.push(TrialPlan {
+        kind: PlanKind::Done as u32,
+        ..plan(99, 1.0)
+    });
+    let bus = TestBus {
+        plans: plans.into(),
+        ..Default::default()
+    };
+    let cfg = RuntimeConfig::new(&robot, &exp);
+    let pacing = Pacing::Lockstep {
+        timeout: Duration::from_secs(5),
+    };
+    let mut rt = Runtime::new(
+        &robot,
+        cfg,
+        LockstepClock::new(),
+        FramedDevice::new(link),
+        bus,
+        pacing,
+    )
+    .unwrap();
+    rt.start().unwrap();
+    assert_eq!(rt.run(Some(1_000_000)).unwrap(), Stop::Done);
+    let height = rt.device().link().device.world().body_state().position[2];
+    (rt.bus().summaries.clone(), height)
+}
+
+#[test]
+fn table_2_parameters_trot_on_the_simulated_robot_and_runs_repeat_exactly() {
+    let plans = vec![table2_plan(0, 0.475, 3.0), table2_plan(1, 0.325, 3.0)];
+    let (a, height) = run_in_process(plans.clone());
+    assert_eq!(a.len(), 2);
+    for s in &a {
+        assert_eq!(s.completed, 1);
+        assert!((0.0..=100.0).contains(&s.fitness_pct), "{s:?}");
+        // 3 s of trot: 240 HX711 samples at 80 Hz.
+        assert!((239..=241).contains(&s.gauge_samples), "{s:?}");
+        assert_eq!(s.ticks, 200 + 600 + 100);
+        assert_eq!(s.stale_ticks, 0);
+        assert_eq!(
+            s.trot_device_time_us[1] - s.trot_device_time_us[0],
+            599 * 5000
+        );
+    }
+    assert!(
+        a[0].mean_force_n > 1.0,
+        "at 47.5 cm the rope carries part of the weight: {a:?}"
+    );
+    assert!(
+        height > 0.2,
+        "the robot is still up after the trials: {height}"
+    );
+    let (b, _) = run_in_process(plans);
+    // Everything but the compute times, which are wall-clock measurements.
+    let strip = |v: &[EpisodeSummary]| -> Vec<EpisodeSummary> {
+        v.iter()
+            .map(|s| EpisodeSummary {
+                compute_us: [0; 4],
+                ..*s
+            })
+            .collect()
+    };
+    assert_eq!(
+        strip(&a),
+        strip(&b),
+        "lockstep runs with the same seed are identical"
+    );
+}
+
+#[test]
+fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
+    let (robot, exp) = configs();
+    let dir = tempfile::tempdir().unwrap();
+    let link_file = dir.path().join("link");
+    let stop = Arc::new(AtomicBool::new(false));
+    let options = slimdog_sim::link::ServeOptions {
+        clocking: Clocking::Lockstep,
+        seed: 1,
+        link_file: Some(link_file.clone()),
+        instance: None,
+        stop: Some(stop.clone()),
+    };
+    let sim_robot = robot.clone();
+    let sim = std::thread::spawn(move || slimdog_sim::link::serve(&sim_robot, &options).unwrap());
+    let mut path = String::new();
+    for _ in 0..3000 {
+        if let Ok(p) = std::fs::read_to_string(&link_file) {
+            path = p.trim().to_string();
+            if !path.is_empty() {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(path.starts_with("/dev/pts/"), "{path:?}");
+    let serial = SerialLink::open(&path, robot.serial.baud).unwrap();
+    let bus = TestBus {
+        plans: vec![
+            table2_plan(0, 0.39, 1.0),
+            TrialPlan {
+                kind: PlanKind::Done as u32,
+                ..plan(1, 1.0)
+            },
+        ]
+        .into(),
+        ..Default::default()
+    };
+    let pacing = Pacing::Lockstep {
+        timeout: Duration::from_secs(5),
+    };
+    let cfg = RuntimeConfig::new(&robot, &exp);
+    let mut rt = Runtime::new(
+        &robot,
+        cfg,
+        LockstepClock::new(),
+        FramedDevice::new(serial),
+        bus,
+        pacing,
+    )
+    .unwrap();
+    rt.start().unwrap();
+    assert_eq!(rt.run(Some(100_000)).unwrap(), Stop::Done);
+    let s = rt.bus().summaries[0];
+    assert_eq!(s.completed, 1);
+    assert_eq!(s.stale_ticks, 0);
+    assert!((79..=81).contains(&s.gauge_samples), "{s:?}");
+    stop.store(true, Ordering::Relaxed);
+    let report = sim.join().unwrap();
+    assert!(report.stats.commands >= 200 + 200 + 100);
+    assert_eq!(report.stats.bad_frames, 0);
+}
