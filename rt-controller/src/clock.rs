@@ -212,10 +212,11 @@ pub struct DeviceTimeUnwrapper {
 impl DeviceTimeUnwrapper {
     /// The 64-bit time of a 32-bit stamp (stamps must not jump back by more than 2^31 µs).
     pub fn unwrap(&mut self, stamp: u32) -> Micros {
-        if let Some(last) = self.last {
-            if stamp < last && last - stamp > u32::MAX / 2 {
-                self.high += 1 << 32;
-            }
+        if let Some(last) = self.last
+            && stamp < last
+            && last - stamp > u32::MAX / 2
+        {
+            self.high += 1 << 32;
         }
         self.last = Some(stamp);
         self.high + u64::from(stamp)

@@ -198,10 +198,10 @@ impl MockLink {
             Frame::Command(c) => {
                 let index = self.commands;
                 self.commands += 1;
-                if let Some((at, us)) = self.stall {
-                    if at == index {
-                        self.clock.advance_us(us);
-                    }
+                if let Some((at, us)) = self.stall
+                    && at == index
+                {
+                    self.clock.advance_us(us);
                 }
                 match (self.latency)(index) {
                     Some(latency) => {

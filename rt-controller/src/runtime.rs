@@ -635,22 +635,22 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// One tick. Returns `Some(stop)` when the run should end.
     pub fn tick(&mut self) -> Result<Option<Stop>, RuntimeError> {
         // Lockstep idles in wall time while no trial runs (device time stands still).
-        if let Pacing::Lockstep { .. } = self.pacing {
-            if self.trial.is_none() {
-                match self.bus.poll_plan() {
-                    Some(plan) => {
-                        if let Some(stop) = self.start_trial(plan) {
-                            self.shutdown_servos()?;
-                            return Ok(Some(stop));
-                        }
-                        if self.trial.is_none() {
-                            return Ok(None);
-                        }
+        if let Pacing::Lockstep { .. } = self.pacing
+            && self.trial.is_none()
+        {
+            match self.bus.poll_plan() {
+                Some(plan) => {
+                    if let Some(stop) = self.start_trial(plan) {
+                        self.shutdown_servos()?;
+                        return Ok(Some(stop));
                     }
-                    None => {
-                        self.clock.idle_us(1000);
+                    if self.trial.is_none() {
                         return Ok(None);
                     }
+                }
+                None => {
+                    self.clock.idle_us(1000);
+                    return Ok(None);
                 }
             }
         }
@@ -705,27 +705,27 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             }
             None => {}
         }
-        if let Some(s) = self.last_sensor {
-            if s.flags & SENSOR_FLAG_WATCHDOG != 0 {
-                return Err(self.safe_stop(
+        if let Some(s) = self.last_sensor
+            && s.flags & SENSOR_FLAG_WATCHDOG != 0
+        {
+            return Err(self.safe_stop(
                     "the device's watchdog went off (it saw no command for too long) and its servos are limp".to_string(),
                 ));
-            }
         }
-        if let Some(status) = self.acks[0].take() {
-            if status != ACK_OK {
-                tracing::warn!("rt-controller: the device refused the support height");
-            }
+        if let Some(status) = self.acks[0].take()
+            && status != ACK_OK
+        {
+            tracing::warn!("rt-controller: the device refused the support height");
         }
 
         // Plans (real time polls every tick; lockstep took its plan above).
-        if self.trial.is_none() && self.pacing == Pacing::Realtime {
-            if let Some(plan) = self.bus.poll_plan() {
-                if let Some(stop) = self.start_trial(plan) {
-                    self.shutdown_servos()?;
-                    return Ok(Some(stop));
-                }
-            }
+        if self.trial.is_none()
+            && self.pacing == Pacing::Realtime
+            && let Some(plan) = self.bus.poll_plan()
+            && let Some(stop) = self.start_trial(plan)
+        {
+            self.shutdown_servos()?;
+            return Ok(Some(stop));
         }
 
         // The command.
@@ -821,10 +821,10 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             let force = (f64::from(s.gauge_raw) - self.cfg.gauge_offset_counts)
                 / self.cfg.gauge_counts_per_newton;
             self.gauge_force_n = force;
-            if let Some(trial) = &self.trial {
-                if trial.phase() == TrialPhase::Trot {
-                    self.meter.add(force);
-                }
+            if let Some(trial) = &self.trial
+                && trial.phase() == TrialPhase::Trot
+            {
+                self.meter.add(force);
             }
         }
         self.last_sensor = Some(*s);

@@ -28,10 +28,10 @@ impl Drop for Sim {
 fn wait_for_file(path: &Path) -> String {
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs(30) {
-        if let Ok(text) = std::fs::read_to_string(path) {
-            if !text.trim().is_empty() {
-                return text.trim().to_string();
-            }
+        if let Ok(text) = std::fs::read_to_string(path)
+            && !text.trim().is_empty()
+        {
+            return text.trim().to_string();
         }
         std::thread::sleep(Duration::from_millis(20));
     }
