@@ -1,1 +1,11 @@
-//! The Bayesian optimiser. Filled by the optimizer issue.
+//! Bayesian optimisation with a Gaussian process and the upper confidence bound, for the five
+//! controller parameters of the paper (and any box): [`gp`] is the surrogate, [`bo`] the ask/tell
+//! optimiser, [`journal`] the run's record on disk, [`daemon`] the process that talks to the
+//! controller over iceoryx2, [`asktell`] the JSON-lines mode.
+
+pub mod gp;
+pub mod bo;
+pub mod journal;
+pub mod asktell;
+pub mod daemon;
+pub mod bench;

@@ -362,6 +362,13 @@ where
         })
 }
 
+/// Remove what dead processes (a SIGKILLed controller or optimizer) left of their iceoryx2 nodes,
+/// so their publisher and subscriber slots are free again. Returns how many nodes were cleaned.
+pub fn cleanup_dead_nodes(node: &Node<ipc::Service>) -> u64 {
+    let state = node.try_cleanup_dead_nodes();
+    state.cleanups
+}
+
 /// The longest instance name.
 pub const MAX_INSTANCE_LEN: usize = 64;
 

@@ -1,0 +1,436 @@
+//! The optimizer daemon: for each trial of the schedule it asks the model, publishes the plan
+//! (parameters, support height, timing) on iceoryx2, waits for the controller's episode summary,
+//! journals it (fsync) and tells the model. After the search it runs the paper's P3 trial (P2's
+//! parameters at the final support) when the experiment asks for it, writes `best.toml` and
+//! publishes that the experiment is done. Restarted on the same run directory it resumes exactly:
+//! the journal's trials are told again and the plan in flight is re-issued.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use iceoryx2_bb_posix::signal::SignalHandler;
+use serde::Serialize;
+use slimdog_config::{ExperimentConfig, RobotConfig, Support};
+use slimdog_protocol::shm::{EpisodeSummary, PlanKind, ServiceKind, ShmError, TrialPlan, cleanup_dead_nodes, open_service};
+
+use crate::bo::{BoConfig, BoError, Optimizer};
+use crate::journal::{Figures, Header, JOURNAL_VERSION, Journal, JournalError, TrialRecord};
+
+/// Why the daemon stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// The journal.
+    #[error(transparent)]
+    Journal(#[from] JournalError),
+    /// The model.
+    #[error(transparent)]
+    Bo(#[from] BoError),
+    /// iceoryx2.
+    #[error("optimizer: {0}")]
+    Shm(#[from] ShmError),
+    /// iceoryx2 node or port.
+    #[error("optimizer: iceoryx2: {0}")]
+    Ipc(String),
+    /// Files of the run directory.
+    #[error("optimizer: {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The journal does not fit the schedule.
+    #[error("optimizer: the journal holds trial {found} where trial {expected} was due")]
+    Sequence {
+        /// Expected index.
+        expected: u32,
+        /// Found index.
+        found: u32,
+    },
+}
+
+/// What the daemon runs.
+#[derive(Debug, Clone)]
+pub struct RunSpec {
+    /// The experiment.
+    pub experiment: ExperimentConfig,
+    /// The instance name.
+    pub instance: String,
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Run only the first this-many search trials (quick looks).
+    pub trials: Option<u32>,
+    /// Override the trot time, s.
+    pub trot_s: Option<f64>,
+    /// Highest support height any plan may ask for, m (for the context's bounds).
+    pub max_support_m: f64,
+}
+
+impl RunSpec {
+    /// The spec for `experiment` on `robot`.
+    pub fn new(experiment: ExperimentConfig, robot: &RobotConfig, instance: String, run_dir: PathBuf) -> Self {
+        Self {
+            experiment,
+            instance,
+            run_dir,
+            trials: None,
+            trot_s: None,
+            max_support_m: robot.robot.extended_height_m,
+        }
+    }
+
+    /// Search trials to run.
+    pub fn search_trials(&self) -> u32 {
+        let all = self.experiment.trial_count();
+        self.trials.map_or(all, |t| t.min(all))
+    }
+
+    /// Whether a P3 trial follows the search.
+    pub fn has_p3(&self) -> bool {
+        self.experiment.evaluation.p3
+    }
+
+    /// The support of search trial `i`, m (None: no rope). With `--trials N` the schedule is
+    /// compressed in proportion, so a quick look still lowers the rope.
+    pub fn support_m(&self, i: u32) -> Option<f64> {
+        let all = self.experiment.trial_count();
+        let n = self.search_trials();
+        let j = if n == all { i } else { ((u64::from(i) * u64::from(all)) / u64::from(n.max(1))) as u32 };
+        self.experiment.support_of_trial(j.min(all - 1)).and_then(Support::height_m)
+    }
+
+    /// P2 is the best of the first this-many trials.
+    pub fn p2_trials(&self) -> u32 {
+        let all = self.experiment.trial_count();
+        let n = self.search_trials();
+        if n == all {
+            self.experiment.evaluation.p2_trials
+        } else {
+            ((u64::from(self.experiment.evaluation.p2_trials) * u64::from(n)).div_ceil(u64::from(all))) as u32
+        }
+        .max(1)
+    }
+
+    fn trot_s(&self) -> f64 {
+        self.trot_s.unwrap_or(self.experiment.timing.trot_s)
+    }
+
+    /// The run's identity: FNV-1a over everything that decides its plans.
+    pub fn run_id(&self) -> String {
+        let e = &self.experiment;
+        let text = format!(
+            "{}|{}|{:?}|{:?}|{}|{:?}|{:?}|{:?}|{}|{}",
+            e.name,
+            e.seed,
+            e.schedule,
+            e.bounds,
+            self.search_trials(),
+            e.optimizer,
+            e.timing,
+            e.evaluation,
+            self.trot_s(),
+            self.max_support_m
+        );
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in text.bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        format!("{h:016x}")
+    }
+
+    fn run_id_u64(&self) -> u64 {
+        u64::from_str_radix(&self.run_id(), 16).unwrap_or(0)
+    }
+
+    /// The optimiser's settings for this experiment.
+    pub fn bo_config(&self) -> BoConfig {
+        let e = &self.experiment;
+        let o = &e.optimizer;
+        let mut cfg = BoConfig::new(e.bounds.as_array().to_vec(), e.seed);
+        cfg.kernel = o.kernel;
+        cfg.kappa = o.kappa;
+        cfg.kappa_schedule = o.kappa_schedule;
+        cfg.initial_design = o.initial_design;
+        cfg.initial_points = o.initial_points;
+        cfg.hyper_restarts = o.hyper_restarts;
+        cfg.candidates = o.candidates;
+        cfg.context_bounds = o.support_context.then_some([0.0, self.max_support_m]);
+        cfg
+    }
+
+    fn context(&self, support: Option<f64>) -> Option<f64> {
+        self.experiment
+            .optimizer
+            .support_context
+            .then(|| support.unwrap_or(0.0))
+    }
+}
+
+/// One of the paper's figures of merit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Merit {
+    /// The trial.
+    pub trial: u32,
+    /// Its fitness, %.
+    pub fitness_pct: f64,
+    /// Its support height, cm (absent: no rope).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub support_cm: Option<f64>,
+    /// x0: hopping height, mm.
+    pub h_mm: f64,
+    /// x1.
+    pub kp1: f64,
+    /// x2.
+    pub kv1: f64,
+    /// x3.
+    pub kp2: f64,
+    /// x4.
+    pub kv2: f64,
+}
+
+/// `best.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BestFile {
+    /// The experiment.
+    pub experiment: String,
+    /// The seed.
+    pub seed: u64,
+    /// The run id.
+    pub run_id: String,
+    /// Search trials run.
+    pub trials: u32,
+    /// P1: the best over all search trials.
+    pub p1: Merit,
+    /// P2: the best over the first `p2_trials`.
+    pub p2: Merit,
+    /// P3: P2's parameters re-run at the final support.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p3: Option<Merit>,
+}
+
+fn merit(r: &TrialRecord) -> Merit {
+    Merit {
+        trial: r.trial,
+        fitness_pct: r.figures.fitness_pct,
+        support_cm: r.support_m.map(|m| m * 100.0),
+        h_mm: r.x[0],
+        kp1: r.x[1],
+        kv1: r.x[2],
+        kp2: r.x[3],
+        kv2: r.x[4],
+    }
+}
+
+/// P1, P2 and P3 of the journaled trials.
+pub fn merits(spec: &RunSpec, records: &[TrialRecord]) -> Option<BestFile> {
+    let search: Vec<&TrialRecord> = records.iter().filter(|r| r.kind == "search").collect();
+    let best_of = |rs: &[&TrialRecord]| -> Option<Merit> {
+        rs.iter().max_by(|a, b| a.y.total_cmp(&b.y)).map(|r| merit(r))
+    };
+    let p1 = best_of(&search)?;
+    let first: Vec<&TrialRecord> = search.iter().copied().filter(|r| r.trial < spec.p2_trials()).collect();
+    let p2 = best_of(&first)?;
+    let p3 = records.iter().find(|r| r.kind == "replay").map(merit);
+    Some(BestFile {
+        experiment: spec.experiment.name.clone(),
+        seed: spec.experiment.seed,
+        run_id: spec.run_id(),
+        trials: spec.search_trials(),
+        p1,
+        p2,
+        p3,
+    })
+}
+
+/// How the daemon ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    /// All trials ran; best.toml written.
+    Done(Box<BestFile>),
+    /// SIGINT/SIGTERM: the journal is complete up to the last told trial.
+    Interrupted,
+}
+
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> DaemonError + '_ {
+    move |source| DaemonError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn write_best(dir: &Path, best: &BestFile) -> Result<(), DaemonError> {
+    let path = dir.join("best.toml");
+    let text = toml::to_string(best).map_err(|e| DaemonError::Io {
+        path: path.clone(),
+        source: std::io::Error::other(e),
+    })?;
+    let tmp = dir.join("best.toml.tmp");
+    std::fs::write(&tmp, text).map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(io_err(&path))
+}
+
+/// Run (or resume) the experiment.
+pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
+    std::fs::create_dir_all(&spec.run_dir).map_err(io_err(&spec.run_dir))?;
+    let total = spec.search_trials() + u32::from(spec.has_p3());
+    let header = Header {
+        journal: "slimdog-optimizer".to_string(),
+        version: JOURNAL_VERSION,
+        experiment: spec.experiment.name.clone(),
+        run_id: spec.run_id(),
+        seed: spec.experiment.seed,
+        trials: total,
+    };
+    let journal_path = spec.run_dir.join("journal.jsonl");
+    let (mut journal, opened) = Journal::open(&journal_path, &header)?;
+    if let Some(torn) = &opened.dropped_torn_line {
+        tracing::warn!(
+            "optimizer: {}: dropped a torn last line ({} bytes, a write cut short): {torn:?}",
+            journal_path.display(),
+            torn.len()
+        );
+    }
+    let mut records = opened.records;
+    let mut model = Optimizer::new(spec.bo_config())?;
+    for (i, r) in records.iter().enumerate() {
+        if r.trial != i as u32 {
+            return Err(DaemonError::Sequence {
+                expected: i as u32,
+                found: r.trial,
+            });
+        }
+        if r.kind == "search" {
+            model.tell(&r.x, spec.context(r.support_m), r.y)?;
+        }
+    }
+    if !records.is_empty() {
+        tracing::info!("optimizer: resuming after {} journaled trials", records.len());
+    }
+
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| DaemonError::Ipc(format!("node: {e:?}")))?;
+    let cleaned = cleanup_dead_nodes(&node);
+    if cleaned > 0 {
+        tracing::info!("optimizer: cleaned the iceoryx2 resources of {cleaned} dead processes");
+    }
+    let plans = open_service::<TrialPlan>(&node, &spec.instance, ServiceKind::TrialPlan)?
+        .publisher_builder()
+        .create()
+        .map_err(|e| DaemonError::Ipc(format!("plan publisher: {e:?}")))?;
+    let summaries = open_service::<EpisodeSummary>(&node, &spec.instance, ServiceKind::EpisodeSummary)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| DaemonError::Ipc(format!("summary subscriber: {e:?}")))?;
+    let publish = |plan: TrialPlan| -> Result<(), DaemonError> {
+        let sample = plans.loan_uninit().map_err(|e| DaemonError::Ipc(format!("loan: {e:?}")))?;
+        sample
+            .write_payload(plan)
+            .send()
+            .map_err(|e| DaemonError::Ipc(format!("send: {e:?}")))?;
+        Ok(())
+    };
+    let run_id = spec.run_id_u64();
+    let timing = &spec.experiment.timing;
+    let base_plan = |trial: u32, kind: PlanKind, x: &[f64], support: Option<f64>| {
+        let mut params = [0.0; 5];
+        params.copy_from_slice(&x[..5]);
+        TrialPlan {
+            trial,
+            kind: kind as u32,
+            run_id,
+            params,
+            support_height_m: support.unwrap_or(0.0),
+            has_support: u8::from(support.is_some()),
+            reserved: [0; 7],
+            settle_s: timing.settle_s,
+            trot_s: spec.trot_s(),
+            rest_s: timing.rest_s,
+        }
+    };
+
+    while (records.len() as u32) < total {
+        let trial = records.len() as u32;
+        let (kind, x, support) = if trial < spec.search_trials() {
+            let support = spec.support_m(trial);
+            let s = model.ask(spec.context(support))?;
+            if s.model_wanted_repeat {
+                tracing::info!("optimizer: trial {trial}: the model's best point was already tried; took the best untried one");
+            }
+            (PlanKind::Search, s.x, support)
+        } else {
+            let best = merits(spec, &records).ok_or(DaemonError::Sequence {
+                expected: trial,
+                found: 0,
+            })?;
+            let p2 = best.p2;
+            let support = spec.experiment.final_support().and_then(Support::height_m);
+            (PlanKind::Replay, vec![p2.h_mm, p2.kp1, p2.kv1, p2.kp2, p2.kv2], support)
+        };
+        publish(base_plan(trial, kind, &x, support))?;
+        tracing::info!("optimizer: trial {trial} planned ({kind:?}): x = {x:?}, support {support:?}");
+        let summary = loop {
+            if SignalHandler::termination_requested() {
+                tracing::info!("optimizer: termination requested; the journal holds {} trials", records.len());
+                return Ok(Outcome::Interrupted);
+            }
+            match summaries.receive() {
+                Ok(Some(s)) => {
+                    let s = *s.payload();
+                    if s.run_id != run_id || s.trial != trial {
+                        continue;
+                    }
+                    if s.completed == 0 {
+                        tracing::warn!("optimizer: trial {trial} was cut short by a safe stop; waiting for a complete run of it");
+                        continue;
+                    }
+                    break s;
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(1)),
+                Err(e) => return Err(DaemonError::Ipc(format!("receive: {e:?}"))),
+            }
+        };
+        let record = TrialRecord {
+            trial,
+            kind: if kind == PlanKind::Search { "search" } else { "replay" }.to_string(),
+            x: x.clone(),
+            support_m: support,
+            y: summary.fitness_pct,
+            figures: Figures {
+                fitness_pct: summary.fitness_pct,
+                inverse_force_sum: summary.inverse_force_sum,
+                mean_force_n: summary.mean_force_n,
+                peak_force_n: summary.peak_force_n,
+                gauge_samples: summary.gauge_samples,
+                stale_ticks: summary.stale_ticks,
+                overruns: summary.overruns,
+                safe_stops: summary.safe_stops,
+                completed: summary.completed,
+                lateness_us: summary.lateness_us,
+            },
+        };
+        journal.append(&record)?;
+        if kind == PlanKind::Search {
+            model.tell(&x, spec.context(support), summary.fitness_pct)?;
+        }
+        records.push(record);
+    }
+    let best = merits(spec, &records).ok_or(DaemonError::Sequence { expected: 0, found: 0 })?;
+    write_best(&spec.run_dir, &best)?;
+    let last = records.last().map(|r| r.x.clone()).unwrap_or_else(|| vec![0.0; 5]);
+    publish(base_plan(total, PlanKind::Done, &last, None))?;
+    // Linger a moment so the controller takes the last plan before this publisher goes away.
+    std::thread::sleep(Duration::from_millis(300));
+    tracing::info!(
+        "optimizer: done: P1 {:.2}% (trial {}), P2 {:.2}% (trial {}){}",
+        best.p1.fitness_pct,
+        best.p1.trial,
+        best.p2.fitness_pct,
+        best.p2.trial,
+        best.p3.as_ref().map_or(String::new(), |p| format!(", P3 {:.2}%", p.fitness_pct))
+    );
+    Ok(Outcome::Done(Box::new(best)))
+}

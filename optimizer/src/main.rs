@@ -1,0 +1,133 @@
+//! `optimizer`: the Bayesian optimiser as a daemon, a JSON-lines ask/tell filter, or a benchmark.
+//!
+//! ```text
+//! optimizer --experiment config/experiments/reducing-support.toml --instance NAME --run-dir DIR
+//!           [--robot PATH] [--seed N] [--trials N] [--trot-seconds S]
+//! optimizer ask-tell            # JSON lines on stdin/stdout
+//! optimizer bench-quality       # Branin and Hartmann6, 10 seeds, against random search
+//! ```
+
+use std::io::{BufRead, Write};
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use slimdog_config::{ExperimentConfig, RobotConfig};
+use slimdog_optimizer::daemon::{Outcome, RunSpec, run};
+
+/// Gaussian-process Bayesian optimisation with UCB for Slimdog's gait parameters.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// The experiment (schedule, bounds, optimiser settings).
+    #[arg(long)]
+    experiment: Option<PathBuf>,
+    /// The run's instance name (iceoryx2 services slimdog/<instance>/...).
+    #[arg(long)]
+    instance: Option<String>,
+    /// The run directory (journal.jsonl, best.toml). Reusing one resumes it.
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// The robot description (default: the shipped config/slimdog.toml).
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Override the experiment's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Run only this many search trials (the schedule is compressed to fit).
+    #[arg(long)]
+    trials: Option<u32>,
+    /// Override the trot time, s.
+    #[arg(long)]
+    trot_seconds: Option<f64>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// JSON lines: {"bounds": ...} then {"ask": true} / {"tell": {...}} / {"best": true}.
+    AskTell,
+    /// Median simple regret after 60 evaluations on Branin and Hartmann6 (10 seeds), beside
+    /// random search.
+    BenchQuality {
+        /// Evaluations per run.
+        #[arg(long, default_value_t = 60)]
+        budget: u32,
+        /// Seeds per function.
+        #[arg(long, default_value_t = 10)]
+        seeds: u64,
+        /// Random restarts of the hyperparameter fit.
+        #[arg(long, default_value_t = 1)]
+        restarts: u32,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        Some(Command::AskTell) => {
+            let mut session = slimdog_optimizer::asktell::Session::new();
+            let stdin = std::io::stdin();
+            let mut out = std::io::stdout().lock();
+            for line in stdin.lock().lines() {
+                let line = line.context("reading stdin")?;
+                if line.trim().is_empty() {
+                    continue;
+                }
+                let answer = session.handle(&line);
+                writeln!(out, "{answer}")?;
+                out.flush()?;
+            }
+            Ok(())
+        }
+        Some(Command::BenchQuality {
+            budget,
+            seeds,
+            restarts,
+        }) => {
+            use slimdog_optimizer::bench::*;
+            println!("| function | budget | seeds | median regret, GP-UCB | median regret, random search |");
+            println!("|---|---|---|---|---|");
+            for tf in [BRANIN, HARTMANN6] {
+                let mut bo: Vec<f64> = (0..seeds).map(|s| bo_regret(&tf, budget, s, restarts)).collect();
+                let mut rs: Vec<f64> = (0..seeds).map(|s| random_regret(&tf, budget, s)).collect();
+                println!("| {} | {budget} | {seeds} | {:.4} | {:.4} |", tf.name, median(&mut bo), median(&mut rs));
+            }
+            Ok(())
+        }
+        None => {
+            let (Some(exp), Some(instance), Some(run_dir)) = (cli.experiment, cli.instance, cli.run_dir) else {
+                bail!("optimizer: the daemon needs --experiment, --instance and --run-dir (or use `optimizer ask-tell`)");
+            };
+            let robot = match &cli.robot {
+                Some(p) => RobotConfig::load(p)?,
+                None => RobotConfig::embedded_default()?,
+            };
+            let mut experiment = ExperimentConfig::load(&exp, &robot)?;
+            if let Some(seed) = cli.seed {
+                experiment.seed = seed;
+            }
+            let mut spec = RunSpec::new(experiment, &robot, instance, run_dir);
+            spec.trials = cli.trials;
+            spec.trot_s = cli.trot_seconds;
+            match run(&spec)? {
+                Outcome::Done(best) => {
+                    println!("{}", serde_json::to_string(&*best)?);
+                    Ok(())
+                }
+                Outcome::Interrupted => {
+                    eprintln!("optimizer: interrupted; resume with the same --run-dir");
+                    std::process::exit(130);
+                }
+            }
+        }
+    }
+}
