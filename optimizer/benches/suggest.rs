@@ -11,11 +11,18 @@ use rand_chacha::ChaCha8Rng;
 use slimdog_optimizer::bo::{BoConfig, Optimizer};
 
 fn bounds() -> Vec<[f64; 2]> {
-    vec![[60.0, 120.0], [-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0], [-1.0, 1.0]]
+    vec![
+        [60.0, 120.0],
+        [-1.0, 1.0],
+        [-1.0, 1.0],
+        [-1.0, 1.0],
+        [-1.0, 1.0],
+    ]
 }
 
 fn objective(x: &[f64]) -> f64 {
-    50.0 - 0.01 * (x[0] - 78.0).powi(2) - 10.0 * x[1..].iter().map(|v| (v - 0.2).powi(2)).sum::<f64>()
+    50.0 - 0.01 * (x[0] - 78.0).powi(2)
+        - 10.0 * x[1..].iter().map(|v| (v - 0.2).powi(2)).sum::<f64>()
 }
 
 fn filled(n: usize, context: bool) -> Optimizer {
@@ -26,9 +33,13 @@ fn filled(n: usize, context: bool) -> Optimizer {
     let mut opt = Optimizer::new(cfg).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     for _ in 0..n {
-        let x: Vec<f64> = bounds().iter().map(|[lo, hi]| rng.random_range(*lo..*hi)).collect();
+        let x: Vec<f64> = bounds()
+            .iter()
+            .map(|[lo, hi]| rng.random_range(*lo..*hi))
+            .collect();
         let c = context.then(|| rng.random_range(0.3..0.5));
-        opt.tell(&x, c, objective(&x) + rng.random_range(-1.0..1.0)).unwrap();
+        opt.tell(&x, c, objective(&x) + rng.random_range(-1.0..1.0))
+            .unwrap();
     }
     opt
 }
@@ -38,7 +49,9 @@ fn suggest(c: &mut Criterion) {
     group.sample_size(10);
     for n in [10usize, 30, 60, 100] {
         let opt = filled(n, false);
-        group.bench_with_input(BenchmarkId::new("5d", n), &n, |b, _| b.iter(|| opt.ask(None).unwrap()));
+        group.bench_with_input(BenchmarkId::new("5d", n), &n, |b, _| {
+            b.iter(|| opt.ask(None).unwrap())
+        });
         let opt = filled(n, true);
         group.bench_with_input(BenchmarkId::new("5d+context", n), &n, |b, _| {
             b.iter(|| opt.ask(Some(0.39)).unwrap())

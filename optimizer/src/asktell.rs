@@ -160,18 +160,58 @@ mod tests {
     #[test]
     fn a_session_and_its_errors() {
         let mut s = Session::new();
-        assert!(s.handle(r#"{"ask": true}"#)["error"].as_str().unwrap().contains("not initialised"));
+        assert!(
+            s.handle(r#"{"ask": true}"#)["error"]
+                .as_str()
+                .unwrap()
+                .contains("not initialised")
+        );
         assert!(s.handle("{nope").get("error").is_some());
-        assert!(s.handle(r#"{"tell": {"x": [1], "y": 1}}"#).get("error").is_some(), "tell before init");
-        assert_eq!(s.handle(r#"{"bounds": [[0, 1], [-2, 2]], "seed": 3, "budget": 10, "maximize": true}"#), json!({"ok": true}));
-        assert!(s.handle(r#"{"bounds": [[0, 1]]}"#)["error"].as_str().unwrap().contains("already"));
+        assert!(
+            s.handle(r#"{"tell": {"x": [1], "y": 1}}"#)
+                .get("error")
+                .is_some(),
+            "tell before init"
+        );
+        assert_eq!(
+            s.handle(r#"{"bounds": [[0, 1], [-2, 2]], "seed": 3, "budget": 10, "maximize": true}"#),
+            json!({"ok": true})
+        );
+        assert!(
+            s.handle(r#"{"bounds": [[0, 1]]}"#)["error"]
+                .as_str()
+                .unwrap()
+                .contains("already")
+        );
         let x = s.handle(r#"{"ask": true}"#)["x"].clone();
         assert_eq!(x.as_array().unwrap().len(), 2);
-        assert!(s.handle(r#"{"tell": {"x": [0.5], "y": 1}}"#)["error"].as_str().unwrap().contains("expected 2"));
-        assert!(s.handle(r#"{"tell": {"x": [0.5, 3.0], "y": 1}}"#)["error"].as_str().unwrap().contains("outside"));
-        assert!(s.handle(r#"{"tell": {"x": [0.5, 1.0], "y": "a"}}"#).get("error").is_some());
-        assert!(s.handle(r#"{"best": true}"#)["error"].as_str().unwrap().contains("nothing told"));
-        assert_eq!(s.handle(&format!(r#"{{"tell": {{"x": {x}, "y": 2.5}}}}"#)), json!({"ok": true}));
+        assert!(
+            s.handle(r#"{"tell": {"x": [0.5], "y": 1}}"#)["error"]
+                .as_str()
+                .unwrap()
+                .contains("expected 2")
+        );
+        assert!(
+            s.handle(r#"{"tell": {"x": [0.5, 3.0], "y": 1}}"#)["error"]
+                .as_str()
+                .unwrap()
+                .contains("outside")
+        );
+        assert!(
+            s.handle(r#"{"tell": {"x": [0.5, 1.0], "y": "a"}}"#)
+                .get("error")
+                .is_some()
+        );
+        assert!(
+            s.handle(r#"{"best": true}"#)["error"]
+                .as_str()
+                .unwrap()
+                .contains("nothing told")
+        );
+        assert_eq!(
+            s.handle(&format!(r#"{{"tell": {{"x": {x}, "y": 2.5}}}}"#)),
+            json!({"ok": true})
+        );
         assert_eq!(s.handle(r#"{"best": true}"#), json!({"x": x, "y": 2.5}));
         assert!(s.handle(r#"{"frobnicate": 1}"#).get("error").is_some());
     }

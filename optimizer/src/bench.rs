@@ -44,7 +44,9 @@ const HARTMANN6_ALPHA: [f64; 4] = [1.0, 1.2, 3.0, 3.2];
 fn hartmann6(x: &[f64]) -> f64 {
     -(0..4)
         .map(|i| {
-            let s: f64 = (0..6).map(|j| HARTMANN6_A[i][j] * (x[j] - HARTMANN6_P[i][j]).powi(2)).sum();
+            let s: f64 = (0..6)
+                .map(|j| HARTMANN6_A[i][j] * (x[j] - HARTMANN6_P[i][j]).powi(2))
+                .sum();
             HARTMANN6_ALPHA[i] * (-s).exp()
         })
         .sum::<f64>()
@@ -75,7 +77,9 @@ pub fn bo_regret(tf: &TestFunction, budget: u32, seed: u64, restarts: u32) -> f6
         return f64::NAN;
     };
     for _ in 0..budget {
-        let Ok(s) = opt.ask(None) else { return f64::NAN };
+        let Ok(s) = opt.ask(None) else {
+            return f64::NAN;
+        };
         let y = (tf.f)(&s.x);
         if opt.tell(&s.x, None, y).is_err() {
             return f64::NAN;
@@ -89,7 +93,11 @@ pub fn random_regret(tf: &TestFunction, budget: u32, seed: u64) -> f64 {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut best = f64::INFINITY;
     for _ in 0..budget {
-        let x: Vec<f64> = tf.bounds.iter().map(|[lo, hi]| rng.random_range(*lo..*hi)).collect();
+        let x: Vec<f64> = tf
+            .bounds
+            .iter()
+            .map(|[lo, hi]| rng.random_range(*lo..*hi))
+            .collect();
         best = best.min((tf.f)(&x));
     }
     best - tf.minimum
@@ -102,7 +110,11 @@ pub fn median(v: &mut [f64]) -> f64 {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 #[cfg(test)]

@@ -124,15 +124,28 @@ impl Optimizer {
     /// A fresh optimiser.
     pub fn new(cfg: BoConfig) -> Result<Self, BoError> {
         if cfg.bounds.is_empty() || cfg.bounds.len() > 64 {
-            return Err(BoError::Config(format!("{} parameters (1 to 64 allowed)", cfg.bounds.len())));
+            return Err(BoError::Config(format!(
+                "{} parameters (1 to 64 allowed)",
+                cfg.bounds.len()
+            )));
         }
-        for (i, [lo, hi]) in cfg.bounds.iter().chain(cfg.context_bounds.iter()).enumerate() {
+        for (i, [lo, hi]) in cfg
+            .bounds
+            .iter()
+            .chain(cfg.context_bounds.iter())
+            .enumerate()
+        {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(BoError::Config(format!("bounds[{i}] = [{lo}, {hi}]: need finite lo < hi")));
+                return Err(BoError::Config(format!(
+                    "bounds[{i}] = [{lo}, {hi}]: need finite lo < hi"
+                )));
             }
         }
         if !(cfg.kappa.is_finite() && cfg.kappa >= 0.0) {
-            return Err(BoError::Config(format!("kappa = {}: need a finite number >= 0", cfg.kappa)));
+            return Err(BoError::Config(format!(
+                "kappa = {}: need a finite number >= 0",
+                cfg.kappa
+            )));
         }
         if cfg.candidates < 1 {
             return Err(BoError::Config("candidates must be >= 1".to_string()));
@@ -172,7 +185,7 @@ impl Optimizer {
             .collect()
     }
 
-    fn from_unit(&self, z: &[f64]) -> Vec<f64> {
+    fn to_params(&self, z: &[f64]) -> Vec<f64> {
         z.iter()
             .zip(&self.cfg.bounds)
             .map(|(v, [lo, hi])| (lo + v.clamp(0.0, 1.0) * (hi - lo)).clamp(*lo, *hi))
@@ -184,12 +197,16 @@ impl Optimizer {
             (None, None) => Ok(None),
             // A context given to a model without one is ignored (the plain form of the paper).
             (None, Some(_)) => Ok(None),
-            (Some(_), None) => Err(BoError::Context("this model takes a context (the support height)".to_string())),
+            (Some(_), None) => Err(BoError::Context(
+                "this model takes a context (the support height)".to_string(),
+            )),
             (Some([lo, hi]), Some(c)) => {
                 if c.is_finite() && (lo..=hi).contains(&c) {
                     Ok(Some((c - lo) / (hi - lo)))
                 } else {
-                    Err(BoError::Context(format!("context {c} is outside [{lo}, {hi}]")))
+                    Err(BoError::Context(format!(
+                        "context {c} is outside [{lo}, {hi}]"
+                    )))
                 }
             }
         }
@@ -295,7 +312,11 @@ impl Optimizer {
                 (Some(c), Some(oc)) => (c - oc).abs() <= SAME_POINT,
                 _ => true,
             };
-            same_ctx && o[..d].iter().zip(z).all(|(a, b)| (a - b).abs() <= SAME_POINT)
+            same_ctx
+                && o[..d]
+                    .iter()
+                    .zip(z)
+                    .all(|(a, b)| (a - b).abs() <= SAME_POINT)
         })
     }
 
@@ -311,7 +332,7 @@ impl Optimizer {
                 z = self.design_point(index);
             }
             return Ok(Suggestion {
-                x: self.from_unit(&z),
+                x: self.to_params(&z),
                 initial: true,
                 model_wanted_repeat: false,
                 kappa: self.kappa(),
@@ -319,7 +340,13 @@ impl Optimizer {
         }
         let sign = if self.cfg.maximize { 1.0 } else { -1.0 };
         let y: Vec<f64> = self.y.iter().map(|v| sign * v).collect();
-        let gp = Gp::fit(self.cfg.kernel, &self.z, &y, self.cfg.hyper_restarts, self.cfg.seed)?;
+        let gp = Gp::fit(
+            self.cfg.kernel,
+            &self.z,
+            &y,
+            self.cfg.hyper_restarts,
+            self.cfg.seed,
+        )?;
         let kappa = self.kappa();
         let d = self.dim();
         let full = |z: &[f64]| -> Vec<f64> {
@@ -334,12 +361,17 @@ impl Optimizer {
 
         // Candidates: a scrambled Sobol set (reseeded per step) and perturbations of the best
         // observations.
-        let mut rng = ChaCha8Rng::seed_from_u64(self.cfg.seed.wrapping_mul(31).wrapping_add(u64::from(n)));
+        let mut rng =
+            ChaCha8Rng::seed_from_u64(self.cfg.seed.wrapping_mul(31).wrapping_add(u64::from(n)));
         let sobol_seed: u32 = rng.random();
         let total = self.cfg.candidates as usize;
         let mut candidates: Vec<Vec<f64>> = Vec::with_capacity(total + 64);
         for i in 0..total {
-            candidates.push((0..d).map(|j| f64::from(sobol_burley::sample(i as u32, j as u32, sobol_seed))).collect());
+            candidates.push(
+                (0..d)
+                    .map(|j| f64::from(sobol_burley::sample(i as u32, j as u32, sobol_seed)))
+                    .collect(),
+            );
         }
         let mut order: Vec<usize> = (0..self.y.len()).collect();
         order.sort_by(|a, b| y[*b].total_cmp(&y[*a]));
@@ -352,7 +384,8 @@ impl Optimizer {
                 candidates.push(z);
             }
         }
-        let mut scored: Vec<(f64, Vec<f64>)> = candidates.into_iter().map(|z| (score(&z), z)).collect();
+        let mut scored: Vec<(f64, Vec<f64>)> =
+            candidates.into_iter().map(|z| (score(&z), z)).collect();
         scored.sort_by(|a, b| b.0.total_cmp(&a.0));
 
         // Polish the best few by projected gradient ascent inside the box.
@@ -367,7 +400,11 @@ impl Optimizer {
                 if norm < 1e-12 {
                     break;
                 }
-                let trial: Vec<f64> = z.iter().zip(&g).map(|(v, gv)| (v + step * gv / norm).clamp(0.0, 1.0)).collect();
+                let trial: Vec<f64> = z
+                    .iter()
+                    .zip(&g)
+                    .map(|(v, gv)| (v + step * gv / norm).clamp(0.0, 1.0))
+                    .collect();
                 let st = score(&trial);
                 if st > s {
                     z = trial;
@@ -391,7 +428,7 @@ impl Optimizer {
             .map(|(_, z)| z.clone())
             .unwrap_or_else(|| (0..d).map(|_| rng.random::<f64>()).collect());
         Ok(Suggestion {
-            x: self.from_unit(&chosen),
+            x: self.to_params(&chosen),
             initial: false,
             model_wanted_repeat: wanted_repeat,
             kappa,
@@ -404,7 +441,11 @@ mod tests {
     use super::*;
 
     fn branin(x: &[f64]) -> f64 {
-        let (a, b, c) = (1.0, 5.1 / (4.0 * std::f64::consts::PI.powi(2)), 5.0 / std::f64::consts::PI);
+        let (a, b, c) = (
+            1.0,
+            5.1 / (4.0 * std::f64::consts::PI.powi(2)),
+            5.0 / std::f64::consts::PI,
+        );
         let (r, s, t) = (6.0, 10.0, 1.0 / (8.0 * std::f64::consts::PI));
         a * (x[1] - b * x[0] * x[0] + c * x[0] - r).powi(2) + s * (1.0 - t) * x[0].cos() + s
     }
@@ -420,7 +461,10 @@ mod tests {
             opt.tell(&s.x, None, branin(&s.x)).unwrap();
         }
         let (_, best) = opt.best().unwrap();
-        assert!(best < 0.398 + 0.5, "best {best} after 30 evaluations (optimum 0.398)");
+        assert!(
+            best < 0.398 + 0.5,
+            "best {best} after 30 evaluations (optimum 0.398)"
+        );
     }
 
     #[test]
@@ -437,7 +481,11 @@ mod tests {
             b.tell(x, None, *y).unwrap();
         }
         assert_eq!(a.ask(None).unwrap(), b.ask(None).unwrap());
-        assert_eq!(a.ask(None).unwrap(), a.ask(None).unwrap(), "asking twice asks the same");
+        assert_eq!(
+            a.ask(None).unwrap(),
+            a.ask(None).unwrap(),
+            "asking twice asks the same"
+        );
     }
 
     #[test]
@@ -457,9 +505,18 @@ mod tests {
     #[test]
     fn bad_tells_change_nothing() {
         let mut opt = Optimizer::new(BoConfig::new(vec![[0.0, 1.0]; 2], 1)).unwrap();
-        assert!(matches!(opt.tell(&[0.5], None, 1.0), Err(BoError::Dimension { .. })));
-        assert!(matches!(opt.tell(&[0.5, 2.0], None, 1.0), Err(BoError::OutOfBounds { index: 1, .. })));
-        assert!(matches!(opt.tell(&[0.5, 0.5], None, f64::NAN), Err(BoError::BadY(_))));
+        assert!(matches!(
+            opt.tell(&[0.5], None, 1.0),
+            Err(BoError::Dimension { .. })
+        ));
+        assert!(matches!(
+            opt.tell(&[0.5, 2.0], None, 1.0),
+            Err(BoError::OutOfBounds { index: 1, .. })
+        ));
+        assert!(matches!(
+            opt.tell(&[0.5, 0.5], None, f64::NAN),
+            Err(BoError::BadY(_))
+        ));
         assert!(opt.is_empty());
     }
 
@@ -478,6 +535,10 @@ mod tests {
             opt.tell(&s.x, Some(c), y).unwrap();
         }
         let s = opt.ask(Some(0.5)).unwrap();
-        assert!(s.x[0] > 0.5, "at context 0.5 the optimum is near 0.8: {:?}", s.x);
+        assert!(
+            s.x[0] > 0.5,
+            "at context 0.5 the optimum is near 0.8: {:?}",
+            s.x
+        );
     }
 }

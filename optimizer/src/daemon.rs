@@ -12,7 +12,9 @@ use iceoryx2::prelude::*;
 use iceoryx2_bb_posix::signal::SignalHandler;
 use serde::Serialize;
 use slimdog_config::{ExperimentConfig, RobotConfig, Support};
-use slimdog_protocol::shm::{EpisodeSummary, PlanKind, ServiceKind, ShmError, TrialPlan, cleanup_dead_nodes, open_service};
+use slimdog_protocol::shm::{
+    EpisodeSummary, PlanKind, ServiceKind, ShmError, TrialPlan, cleanup_dead_nodes, open_service,
+};
 
 use crate::bo::{BoConfig, BoError, Optimizer};
 use crate::journal::{Figures, Header, JOURNAL_VERSION, Journal, JournalError, TrialRecord};
@@ -22,7 +24,7 @@ use crate::journal::{Figures, Header, JOURNAL_VERSION, Journal, JournalError, Tr
 pub enum DaemonError {
     /// The journal.
     #[error(transparent)]
-    Journal(#[from] JournalError),
+    Journal(#[from] Box<JournalError>),
     /// The model.
     #[error(transparent)]
     Bo(#[from] BoError),
@@ -70,7 +72,12 @@ pub struct RunSpec {
 
 impl RunSpec {
     /// The spec for `experiment` on `robot`.
-    pub fn new(experiment: ExperimentConfig, robot: &RobotConfig, instance: String, run_dir: PathBuf) -> Self {
+    pub fn new(
+        experiment: ExperimentConfig,
+        robot: &RobotConfig,
+        instance: String,
+        run_dir: PathBuf,
+    ) -> Self {
         Self {
             experiment,
             instance,
@@ -97,8 +104,14 @@ impl RunSpec {
     pub fn support_m(&self, i: u32) -> Option<f64> {
         let all = self.experiment.trial_count();
         let n = self.search_trials();
-        let j = if n == all { i } else { ((u64::from(i) * u64::from(all)) / u64::from(n.max(1))) as u32 };
-        self.experiment.support_of_trial(j.min(all - 1)).and_then(Support::height_m)
+        let j = if n == all {
+            i
+        } else {
+            ((u64::from(i) * u64::from(all)) / u64::from(n.max(1))) as u32
+        };
+        self.experiment
+            .support_of_trial(j.min(all - 1))
+            .and_then(Support::height_m)
     }
 
     /// P2 is the best of the first this-many trials.
@@ -108,7 +121,8 @@ impl RunSpec {
         if n == all {
             self.experiment.evaluation.p2_trials
         } else {
-            ((u64::from(self.experiment.evaluation.p2_trials) * u64::from(n)).div_ceil(u64::from(all))) as u32
+            ((u64::from(self.experiment.evaluation.p2_trials) * u64::from(n))
+                .div_ceil(u64::from(all))) as u32
         }
         .max(1)
     }
@@ -228,10 +242,16 @@ fn merit(r: &TrialRecord) -> Merit {
 pub fn merits(spec: &RunSpec, records: &[TrialRecord]) -> Option<BestFile> {
     let search: Vec<&TrialRecord> = records.iter().filter(|r| r.kind == "search").collect();
     let best_of = |rs: &[&TrialRecord]| -> Option<Merit> {
-        rs.iter().max_by(|a, b| a.y.total_cmp(&b.y)).map(|r| merit(r))
+        rs.iter()
+            .max_by(|a, b| a.y.total_cmp(&b.y))
+            .map(|r| merit(r))
     };
     let p1 = best_of(&search)?;
-    let first: Vec<&TrialRecord> = search.iter().copied().filter(|r| r.trial < spec.p2_trials()).collect();
+    let first: Vec<&TrialRecord> = search
+        .iter()
+        .copied()
+        .filter(|r| r.trial < spec.p2_trials())
+        .collect();
     let p2 = best_of(&first)?;
     let p3 = records.iter().find(|r| r.kind == "replay").map(merit);
     Some(BestFile {
@@ -285,7 +305,7 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
         trials: total,
     };
     let journal_path = spec.run_dir.join("journal.jsonl");
-    let (mut journal, opened) = Journal::open(&journal_path, &header)?;
+    let (mut journal, opened) = Journal::open(&journal_path, &header).map_err(Box::new)?;
     if let Some(torn) = &opened.dropped_torn_line {
         tracing::warn!(
             "optimizer: {}: dropped a torn last line ({} bytes, a write cut short): {torn:?}",
@@ -307,7 +327,10 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
         }
     }
     if !records.is_empty() {
-        tracing::info!("optimizer: resuming after {} journaled trials", records.len());
+        tracing::info!(
+            "optimizer: resuming after {} journaled trials",
+            records.len()
+        );
     }
 
     let node = NodeBuilder::new()
@@ -321,12 +344,15 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
         .publisher_builder()
         .create()
         .map_err(|e| DaemonError::Ipc(format!("plan publisher: {e:?}")))?;
-    let summaries = open_service::<EpisodeSummary>(&node, &spec.instance, ServiceKind::EpisodeSummary)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| DaemonError::Ipc(format!("summary subscriber: {e:?}")))?;
+    let summaries =
+        open_service::<EpisodeSummary>(&node, &spec.instance, ServiceKind::EpisodeSummary)?
+            .subscriber_builder()
+            .create()
+            .map_err(|e| DaemonError::Ipc(format!("summary subscriber: {e:?}")))?;
     let publish = |plan: TrialPlan| -> Result<(), DaemonError> {
-        let sample = plans.loan_uninit().map_err(|e| DaemonError::Ipc(format!("loan: {e:?}")))?;
+        let sample = plans
+            .loan_uninit()
+            .map_err(|e| DaemonError::Ipc(format!("loan: {e:?}")))?;
         sample
             .write_payload(plan)
             .send()
@@ -358,7 +384,9 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
             let support = spec.support_m(trial);
             let s = model.ask(spec.context(support))?;
             if s.model_wanted_repeat {
-                tracing::info!("optimizer: trial {trial}: the model's best point was already tried; took the best untried one");
+                tracing::info!(
+                    "optimizer: trial {trial}: the model's best point was already tried; took the best untried one"
+                );
             }
             (PlanKind::Search, s.x, support)
         } else {
@@ -368,13 +396,22 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
             })?;
             let p2 = best.p2;
             let support = spec.experiment.final_support().and_then(Support::height_m);
-            (PlanKind::Replay, vec![p2.h_mm, p2.kp1, p2.kv1, p2.kp2, p2.kv2], support)
+            (
+                PlanKind::Replay,
+                vec![p2.h_mm, p2.kp1, p2.kv1, p2.kp2, p2.kv2],
+                support,
+            )
         };
         publish(base_plan(trial, kind, &x, support))?;
-        tracing::info!("optimizer: trial {trial} planned ({kind:?}): x = {x:?}, support {support:?}");
+        tracing::info!(
+            "optimizer: trial {trial} planned ({kind:?}): x = {x:?}, support {support:?}"
+        );
         let summary = loop {
             if SignalHandler::termination_requested() {
-                tracing::info!("optimizer: termination requested; the journal holds {} trials", records.len());
+                tracing::info!(
+                    "optimizer: termination requested; the journal holds {} trials",
+                    records.len()
+                );
                 return Ok(Outcome::Interrupted);
             }
             match summaries.receive() {
@@ -384,7 +421,9 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
                         continue;
                     }
                     if s.completed == 0 {
-                        tracing::warn!("optimizer: trial {trial} was cut short by a safe stop; waiting for a complete run of it");
+                        tracing::warn!(
+                            "optimizer: trial {trial} was cut short by a safe stop; waiting for a complete run of it"
+                        );
                         continue;
                     }
                     break s;
@@ -395,7 +434,12 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
         };
         let record = TrialRecord {
             trial,
-            kind: if kind == PlanKind::Search { "search" } else { "replay" }.to_string(),
+            kind: if kind == PlanKind::Search {
+                "search"
+            } else {
+                "replay"
+            }
+            .to_string(),
             x: x.clone(),
             support_m: support,
             y: summary.fitness_pct,
@@ -412,15 +456,21 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
                 lateness_us: summary.lateness_us,
             },
         };
-        journal.append(&record)?;
+        journal.append(&record).map_err(Box::new)?;
         if kind == PlanKind::Search {
             model.tell(&x, spec.context(support), summary.fitness_pct)?;
         }
         records.push(record);
     }
-    let best = merits(spec, &records).ok_or(DaemonError::Sequence { expected: 0, found: 0 })?;
+    let best = merits(spec, &records).ok_or(DaemonError::Sequence {
+        expected: 0,
+        found: 0,
+    })?;
     write_best(&spec.run_dir, &best)?;
-    let last = records.last().map(|r| r.x.clone()).unwrap_or_else(|| vec![0.0; 5]);
+    let last = records
+        .last()
+        .map(|r| r.x.clone())
+        .unwrap_or_else(|| vec![0.0; 5]);
     publish(base_plan(total, PlanKind::Done, &last, None))?;
     // Linger a moment so the controller takes the last plan before this publisher goes away.
     std::thread::sleep(Duration::from_millis(300));
@@ -430,7 +480,9 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
         best.p1.trial,
         best.p2.fitness_pct,
         best.p2.trial,
-        best.p3.as_ref().map_or(String::new(), |p| format!(", P3 {:.2}%", p.fitness_pct))
+        best.p3
+            .as_ref()
+            .map_or(String::new(), |p| format!(", P3 {:.2}%", p.fitness_pct))
     );
     Ok(Outcome::Done(Box::new(best)))
 }

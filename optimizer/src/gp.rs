@@ -55,7 +55,14 @@ pub enum GpError {
 }
 
 /// The kernel value and, per lengthscale, its derivative with respect to log ℓ.
-fn kernel_with_grad(kind: Kernel, a: &[f64], b: &[f64], ls: &[f64], sf2: f64, grad: Option<&mut [f64]>) -> f64 {
+fn kernel_with_grad(
+    kind: Kernel,
+    a: &[f64],
+    b: &[f64],
+    ls: &[f64],
+    sf2: f64,
+    grad: Option<&mut [f64]>,
+) -> f64 {
     let mut r2 = 0.0;
     for i in 0..a.len() {
         let d = (a[i] - b[i]) / ls[i];
@@ -89,7 +96,14 @@ fn kernel_with_grad(kind: Kernel, a: &[f64], b: &[f64], ls: &[f64], sf2: f64, gr
 }
 
 /// The kernel value and its gradient with respect to `a`.
-fn kernel_grad_x(kind: Kernel, a: &[f64], b: &[f64], ls: &[f64], sf2: f64, grad: &mut [f64]) -> f64 {
+fn kernel_grad_x(
+    kind: Kernel,
+    a: &[f64],
+    b: &[f64],
+    ls: &[f64],
+    sf2: f64,
+    grad: &mut [f64],
+) -> f64 {
     let mut r2 = 0.0;
     for i in 0..a.len() {
         let d = (a[i] - b[i]) / ls[i];
@@ -134,7 +148,10 @@ fn log_bounds(d: usize) -> Vec<(f64, f64)> {
 
 /// Cholesky of `k` with jitter added until it succeeds.
 fn cholesky(k: &DMatrix<f64>) -> Result<(nalgebra::Cholesky<f64, nalgebra::Dyn>, f64), GpError> {
-    let scale = (0..k.nrows()).map(|i| k[(i, i)]).fold(0.0f64, f64::max).max(1e-12);
+    let scale = (0..k.nrows())
+        .map(|i| k[(i, i)])
+        .fold(0.0f64, f64::max)
+        .max(1e-12);
     let mut jitter = 0.0;
     for step in 0..10 {
         let mut m = k.clone();
@@ -151,6 +168,9 @@ fn cholesky(k: &DMatrix<f64>) -> Result<(nalgebra::Cholesky<f64, nalgebra::Dyn>,
     Err(GpError::NotPositiveDefinite { jitter })
 }
 
+/// A remembered evaluation: log-parameters, value, gradient.
+type Memo = (Vec<f64>, f64, Vec<f64>);
+
 /// The negative log marginal likelihood as a function of the squashed hyperparameters.
 struct Objective<'a> {
     kind: Kernel,
@@ -158,7 +178,7 @@ struct Objective<'a> {
     y: &'a DVector<f64>,
     bounds: Vec<(f64, f64)>,
     /// The last evaluation (the line search asks for cost and gradient at the same point).
-    memo: std::cell::RefCell<Option<(Vec<f64>, f64, Vec<f64>)>>,
+    memo: std::cell::RefCell<Option<Memo>>,
 }
 
 impl Objective<'_> {
@@ -171,10 +191,10 @@ impl Objective<'_> {
 
     /// Negative LML and its gradient with respect to the log-hyperparameters.
     fn nll(&self, logp: &[f64]) -> Option<(f64, Vec<f64>)> {
-        if let Some((p, v, g)) = self.memo.borrow().as_ref() {
-            if p.as_slice() == logp {
-                return Some((*v, g.clone()));
-            }
+        if let Some((p, v, g)) = self.memo.borrow().as_ref()
+            && p.as_slice() == logp
+        {
+            return Some((*v, g.clone()));
         }
         let d = self.x[0].len();
         let n = self.x.len();
@@ -192,8 +212,17 @@ impl Objective<'_> {
         }
         let (chol, _) = cholesky(&k).ok()?;
         let alpha = chol.solve(self.y);
-        let log_det: f64 = chol.l_dirty().diagonal().iter().take(n).map(|v| v.ln()).sum::<f64>() * 2.0;
-        let nll = 0.5 * self.y.dot(&alpha) + 0.5 * log_det + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+        let log_det: f64 = chol
+            .l_dirty()
+            .diagonal()
+            .iter()
+            .take(n)
+            .map(|v| v.ln())
+            .sum::<f64>()
+            * 2.0;
+        let nll = 0.5 * self.y.dot(&alpha)
+            + 0.5 * log_det
+            + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
         let kinv = chol.inverse();
         // W = alpha alpha^T - K^-1; dNLL/dθ = -0.5 tr(W dK/dθ), accumulated pair by pair.
         let mut grad = vec![0.0; d + 2];
@@ -206,7 +235,8 @@ impl Objective<'_> {
             grad[d] += wii * sf2;
             for j in 0..i {
                 let wij = alpha[i] * alpha[j] - kinv[(i, j)];
-                let kv = kernel_with_grad(self.kind, &self.x[i], &self.x[j], &ls, sf2, Some(&mut g));
+                let kv =
+                    kernel_with_grad(self.kind, &self.x[i], &self.x[j], &ls, sf2, Some(&mut g));
                 for (gl, gv) in grad.iter_mut().zip(&g) {
                     *gl += 2.0 * wij * gv;
                 }
@@ -241,8 +271,7 @@ impl Gradient for Objective<'_> {
         let Some((_, g)) = self.nll(&logp) else {
             return Ok(vec![0.0; u.len()]);
         };
-        Ok(g
-            .iter()
+        Ok(g.iter()
             .zip(u)
             .zip(&self.bounds)
             .map(|((g, u), (lo, hi))| {
@@ -270,7 +299,13 @@ pub struct Gp {
 impl Gp {
     /// Fit to inputs `x` (unit cube) and outputs `y`, with `restarts` random starts of the
     /// hyperparameter search besides the default one; `seed` fixes those starts.
-    pub fn fit(kind: Kernel, x: &[Vec<f64>], y: &[f64], restarts: u32, seed: u64) -> Result<Self, GpError> {
+    pub fn fit(
+        kind: Kernel,
+        x: &[Vec<f64>],
+        y: &[f64],
+        restarts: u32,
+        seed: u64,
+    ) -> Result<Self, GpError> {
         let n = x.len();
         if n == 0 {
             return Err(GpError::Empty);
@@ -313,7 +348,11 @@ impl Gp {
         let mut starts = vec![to_u(&default_log)];
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (n as u64).wrapping_mul(0x9E37_79B9));
         for _ in 0..restarts {
-            let logp: Vec<f64> = objective.bounds.iter().map(|(lo, hi)| rng.random_range(*lo..*hi)).collect();
+            let logp: Vec<f64> = objective
+                .bounds
+                .iter()
+                .map(|(lo, hi)| rng.random_range(*lo..*hi))
+                .collect();
             starts.push(to_u(&logp));
         }
         let mut best: Option<(f64, Vec<f64>)> = None;
@@ -345,10 +384,16 @@ impl Gp {
                         let st = res.state();
                         match st.best_param.clone() {
                             Some(p) => (p, st.best_cost),
-                            None => (start.clone(), objective.cost(&start).unwrap_or(f64::INFINITY)),
+                            None => (
+                                start.clone(),
+                                objective.cost(&start).unwrap_or(f64::INFINITY),
+                            ),
                         }
                     }
-                    Err(_) => (start.clone(), objective.cost(&start).unwrap_or(f64::INFINITY)),
+                    Err(_) => (
+                        start.clone(),
+                        objective.cost(&start).unwrap_or(f64::INFINITY),
+                    ),
                 };
                 if cost.is_finite() && best.as_ref().is_none_or(|(c, _)| cost < *c) {
                     best = Some((cost, u));
@@ -367,12 +412,26 @@ impl Gp {
         Self::with_hyper(kind, x, &ys, hyper, y_mean, y_std)
     }
 
-    fn with_hyper(kind: Kernel, x: &[Vec<f64>], ys: &DVector<f64>, hyper: Hyper, y_mean: f64, y_std: f64) -> Result<Self, GpError> {
+    fn with_hyper(
+        kind: Kernel,
+        x: &[Vec<f64>],
+        ys: &DVector<f64>,
+        hyper: Hyper,
+        y_mean: f64,
+        y_std: f64,
+    ) -> Result<Self, GpError> {
         let n = x.len();
         let mut k = DMatrix::zeros(n, n);
         for i in 0..n {
             for j in 0..=i {
-                let v = kernel_with_grad(kind, &x[i], &x[j], &hyper.lengthscales, hyper.signal_var, None);
+                let v = kernel_with_grad(
+                    kind,
+                    &x[i],
+                    &x[j],
+                    &hyper.lengthscales,
+                    hyper.signal_var,
+                    None,
+                );
                 k[(i, j)] = v;
                 k[(j, i)] = v;
             }
@@ -380,8 +439,17 @@ impl Gp {
         }
         let (chol, _) = cholesky(&k)?;
         let alpha = chol.solve(ys);
-        let log_det: f64 = chol.l_dirty().diagonal().iter().take(n).map(|v| v.ln()).sum::<f64>() * 2.0;
-        let nll = 0.5 * ys.dot(&alpha) + 0.5 * log_det + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
+        let log_det: f64 = chol
+            .l_dirty()
+            .diagonal()
+            .iter()
+            .take(n)
+            .map(|v| v.ln())
+            .sum::<f64>()
+            * 2.0;
+        let nll = 0.5 * ys.dot(&alpha)
+            + 0.5 * log_det
+            + 0.5 * n as f64 * (2.0 * std::f64::consts::PI).ln();
         Ok(Self {
             kind,
             x: x.to_vec(),
@@ -405,11 +473,22 @@ impl Gp {
         let ks = DVector::from_iterator(
             n,
             self.x.iter().map(|xi| {
-                kernel_with_grad(self.kind, z, xi, &self.hyper.lengthscales, self.hyper.signal_var, None)
+                kernel_with_grad(
+                    self.kind,
+                    z,
+                    xi,
+                    &self.hyper.lengthscales,
+                    self.hyper.signal_var,
+                    None,
+                )
             }),
         );
         let mu = ks.dot(&self.alpha);
-        let v = self.chol.l().solve_lower_triangular(&ks).unwrap_or_else(|| DVector::zeros(n));
+        let v = self
+            .chol
+            .l()
+            .solve_lower_triangular(&ks)
+            .unwrap_or_else(|| DVector::zeros(n));
         let var = (self.hyper.signal_var - v.dot(&v)).max(1e-12);
         (self.y_mean + self.y_std * mu, self.y_std * var.sqrt())
     }
@@ -418,7 +497,14 @@ impl Gp {
     /// allocation, for scoring many candidates.
     pub fn ucb(&self, z: &[f64], kappa: f64, buf: &mut DVector<f64>) -> f64 {
         for (i, xi) in self.x.iter().enumerate() {
-            buf[i] = kernel_with_grad(self.kind, z, xi, &self.hyper.lengthscales, self.hyper.signal_var, None);
+            buf[i] = kernel_with_grad(
+                self.kind,
+                z,
+                xi,
+                &self.hyper.lengthscales,
+                self.hyper.signal_var,
+                None,
+            );
         }
         let mu = buf.dot(&self.alpha);
         let var = if self.chol.l_dirty().solve_lower_triangular_mut(buf) {
@@ -447,7 +533,14 @@ impl Gp {
         let mut dks = DMatrix::zeros(n, d);
         let mut g = vec![0.0; d];
         for (i, xi) in self.x.iter().enumerate() {
-            ks[i] = kernel_grad_x(self.kind, z, xi, &self.hyper.lengthscales, self.hyper.signal_var, &mut g);
+            ks[i] = kernel_grad_x(
+                self.kind,
+                z,
+                xi,
+                &self.hyper.lengthscales,
+                self.hyper.signal_var,
+                &mut g,
+            );
             for j in 0..d {
                 dks[(i, j)] = g[j];
             }
@@ -490,7 +583,11 @@ mod tests {
         for kind in [Kernel::Matern52, Kernel::SquaredExponential] {
             let gp = Gp::fit(kind, &x, &y, 2, 1).unwrap();
             let (m, s) = gp.predict(&[0.3, 0.6]);
-            assert!((m - f(&[0.3, 0.6])).abs() < 0.05, "{kind:?}: {m} vs {}", f(&[0.3, 0.6]));
+            assert!(
+                (m - f(&[0.3, 0.6])).abs() < 0.05,
+                "{kind:?}: {m} vs {}",
+                f(&[0.3, 0.6])
+            );
             assert!(s < 0.1, "{s}");
             let (m0, s0) = gp.predict(&x[7]);
             assert!((m0 - y[7]).abs() < 0.02 && s0 < 0.05);
@@ -503,7 +600,13 @@ mod tests {
         let y: Vec<f64> = x.iter().map(|v| f(v)).collect();
         let ys = DVector::from_vec(y);
         for kind in [Kernel::Matern52, Kernel::SquaredExponential] {
-            let obj = Objective { kind, x: &x, y: &ys, bounds: log_bounds(2), memo: std::cell::RefCell::new(None) };
+            let obj = Objective {
+                kind,
+                x: &x,
+                y: &ys,
+                bounds: log_bounds(2),
+                memo: std::cell::RefCell::new(None),
+            };
             let p = vec![-1.0, -0.5, 0.3, -3.0];
             let (_, g) = obj.nll(&p).unwrap();
             for i in 0..p.len() {
@@ -512,7 +615,11 @@ mod tests {
                 a[i] += 1e-6;
                 b[i] -= 1e-6;
                 let fd = (obj.nll(&a).unwrap().0 - obj.nll(&b).unwrap().0) / 2e-6;
-                assert!((fd - g[i]).abs() < 1e-4 * (1.0 + fd.abs()), "{kind:?} {i}: {fd} vs {}", g[i]);
+                assert!(
+                    (fd - g[i]).abs() < 1e-4 * (1.0 + fd.abs()),
+                    "{kind:?} {i}: {fd} vs {}",
+                    g[i]
+                );
             }
         }
     }
@@ -530,7 +637,11 @@ mod tests {
             a[i] += 1e-6;
             b[i] -= 1e-6;
             let fd = (gp.ucb_with_grad(&a, 2.0).0 - gp.ucb_with_grad(&b, 2.0).0) / 2e-6;
-            assert!((fd - g[i]).abs() < 1e-4 * (1.0 + fd.abs()), "{i}: {fd} vs {}", g[i]);
+            assert!(
+                (fd - g[i]).abs() < 1e-4 * (1.0 + fd.abs()),
+                "{i}: {fd} vs {}",
+                g[i]
+            );
         }
     }
 
@@ -541,14 +652,23 @@ mod tests {
         let (m, s) = gp.predict(&[0.5, 0.5]);
         assert!((m - 3.0).abs() < 1e-6 && s.is_finite());
         // Duplicate points with different values (noise).
-        let x = vec![vec![0.2, 0.2], vec![0.2, 0.2], vec![0.8, 0.1], vec![0.8, 0.1]];
+        let x = vec![
+            vec![0.2, 0.2],
+            vec![0.2, 0.2],
+            vec![0.8, 0.1],
+            vec![0.8, 0.1],
+        ];
         let gp = Gp::fit(Kernel::Matern52, &x, &[1.0, 1.2, -1.0, -0.8], 2, 1).unwrap();
         let (m, _) = gp.predict(&[0.2, 0.2]);
         assert!((m - 1.1).abs() < 0.15, "{m}");
-        assert!(gp.hyper().noise_var > 1e-4, "noise learned: {:?}", gp.hyper());
+        assert!(
+            gp.hyper().noise_var > 1e-4,
+            "noise learned: {:?}",
+            gp.hyper()
+        );
         // A constant objective.
         let x = grid(3);
-        let gp = Gp::fit(Kernel::Matern52, &x, &vec![7.0; 9], 2, 1).unwrap();
+        let gp = Gp::fit(Kernel::Matern52, &x, &[7.0; 9], 2, 1).unwrap();
         let (m, s) = gp.predict(&[0.1, 0.9]);
         assert!((m - 7.0).abs() < 1e-6 && s.is_finite());
         // A wide output range.
@@ -556,7 +676,13 @@ mod tests {
         let gp = Gp::fit(Kernel::Matern52, &x, &y, 2, 1).unwrap();
         assert!(gp.predict(&[0.3, 0.3]).0.is_finite());
         // Bad input.
-        assert_eq!(Gp::fit(Kernel::Matern52, &[], &[], 1, 1).unwrap_err(), GpError::Empty);
-        assert_eq!(Gp::fit(Kernel::Matern52, &[vec![0.1]], &[f64::NAN], 1, 1).unwrap_err(), GpError::NotFinite);
+        assert_eq!(
+            Gp::fit(Kernel::Matern52, &[], &[], 1, 1).unwrap_err(),
+            GpError::Empty
+        );
+        assert_eq!(
+            Gp::fit(Kernel::Matern52, &[vec![0.1]], &[f64::NAN], 1, 1).unwrap_err(),
+            GpError::NotFinite
+        );
     }
 }

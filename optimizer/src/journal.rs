@@ -87,26 +87,20 @@ pub enum JournalError {
     },
     /// Another run's journal.
     #[error(
-        "journal {path}: belongs to another run (experiment {found_experiment:?}, run id {found_run_id}, seed {found_seed}); this run is experiment {experiment:?}, run id {run_id}, seed {seed}: use another run directory"
+        "journal {path}: belongs to another run ({found}); this run is {expected}: use another run directory"
     )]
     OtherRun {
         /// The file.
         path: PathBuf,
-        /// What the file says.
-        found_experiment: String,
-        /// What the file says.
-        found_run_id: String,
-        /// What the file says.
-        found_seed: u64,
+        /// The run the file is of.
+        found: String,
         /// This run.
-        experiment: String,
-        /// This run.
-        run_id: String,
-        /// This run.
-        seed: u64,
+        expected: String,
     },
     /// A line other than the last is damaged.
-    #[error("journal {path}: line {line} is damaged ({reason}); only a torn last line is dropped, so nothing is run over it")]
+    #[error(
+        "journal {path}: line {line} is damaged ({reason}); only a torn last line is dropped, so nothing is run over it"
+    )]
     Corrupt {
         /// The file.
         path: PathBuf,
@@ -141,7 +135,13 @@ impl Journal {
             path: path.to_path_buf(),
             source,
         };
-        let mut file = OpenOptions::new().read(true).write(true).create(true).truncate(false).open(path).map_err(io)?;
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(io)?;
         let mut text = String::new();
         file.read_to_string(&mut text).map_err(io)?;
         let mut journal = Self {
@@ -181,16 +181,22 @@ impl Journal {
             line,
             reason,
         };
-        let found: Header = serde_json::from_str(lines[0].0).map_err(|e| corrupt(1, e.to_string()))?;
-        if found.run_id != header.run_id || found.experiment != header.experiment || found.seed != header.seed {
+        let found: Header =
+            serde_json::from_str(lines[0].0).map_err(|e| corrupt(1, e.to_string()))?;
+        if found.run_id != header.run_id
+            || found.experiment != header.experiment
+            || found.seed != header.seed
+        {
+            let describe = |h: &Header| {
+                format!(
+                    "experiment {:?}, run id {}, seed {}",
+                    h.experiment, h.run_id, h.seed
+                )
+            };
             return Err(JournalError::OtherRun {
                 path: path.to_path_buf(),
-                found_experiment: found.experiment,
-                found_run_id: found.run_id,
-                found_seed: found.seed,
-                experiment: header.experiment.clone(),
-                run_id: header.run_id.clone(),
-                seed: header.seed,
+                found: describe(&found),
+                expected: describe(header),
             });
         }
         let mut records = Vec::new();
@@ -288,7 +294,10 @@ mod tests {
         drop(f);
         let (mut j, o) = Journal::open(&path, &header("a")).unwrap();
         assert_eq!(o.records, vec![record(0), record(1)]);
-        assert_eq!(o.dropped_torn_line.as_deref(), Some("{\"trial\":2,\"kind\":\"sea"));
+        assert_eq!(
+            o.dropped_torn_line.as_deref(),
+            Some("{\"trial\":2,\"kind\":\"sea")
+        );
         j.append(&record(2)).unwrap();
         drop(j);
         let (_, o) = Journal::open(&path, &header("a")).unwrap();
@@ -306,7 +315,14 @@ mod tests {
         let err = Journal::open(&path, &header("b")).unwrap_err();
         assert!(err.to_string().contains("belongs to another run"), "{err}");
         let text = std::fs::read_to_string(&path).unwrap();
-        std::fs::write(&path, format!("{text}garbage\n{}\n", serde_json::to_string(&record(1)).unwrap())).unwrap();
+        std::fs::write(
+            &path,
+            format!(
+                "{text}garbage\n{}\n",
+                serde_json::to_string(&record(1)).unwrap()
+            ),
+        )
+        .unwrap();
         let err = Journal::open(&path, &header("a")).unwrap_err();
         assert!(err.to_string().contains("line 3 is damaged"), "{err}");
     }

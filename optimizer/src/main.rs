@@ -94,18 +94,31 @@ fn main() -> anyhow::Result<()> {
             restarts,
         }) => {
             use slimdog_optimizer::bench::*;
-            println!("| function | budget | seeds | median regret, GP-UCB | median regret, random search |");
+            println!(
+                "| function | budget | seeds | median regret, GP-UCB | median regret, random search |"
+            );
             println!("|---|---|---|---|---|");
             for tf in [BRANIN, HARTMANN6] {
-                let mut bo: Vec<f64> = (0..seeds).map(|s| bo_regret(&tf, budget, s, restarts)).collect();
+                let mut bo: Vec<f64> = (0..seeds)
+                    .map(|s| bo_regret(&tf, budget, s, restarts))
+                    .collect();
                 let mut rs: Vec<f64> = (0..seeds).map(|s| random_regret(&tf, budget, s)).collect();
-                println!("| {} | {budget} | {seeds} | {:.4} | {:.4} |", tf.name, median(&mut bo), median(&mut rs));
+                println!(
+                    "| {} | {budget} | {seeds} | {:.4} | {:.4} |",
+                    tf.name,
+                    median(&mut bo),
+                    median(&mut rs)
+                );
             }
             Ok(())
         }
         None => {
-            let (Some(exp), Some(instance), Some(run_dir)) = (cli.experiment, cli.instance, cli.run_dir) else {
-                bail!("optimizer: the daemon needs --experiment, --instance and --run-dir (or use `optimizer ask-tell`)");
+            let (Some(exp), Some(instance), Some(run_dir)) =
+                (cli.experiment, cli.instance, cli.run_dir)
+            else {
+                bail!(
+                    "optimizer: the daemon needs --experiment, --instance and --run-dir (or use `optimizer ask-tell`)"
+                );
             };
             let robot = match &cli.robot {
                 Some(p) => RobotConfig::load(p)?,
