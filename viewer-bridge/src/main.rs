@@ -1,0 +1,158 @@
+//! `viewer-bridge`: one run's iceoryx2 services into a Rerun recording.
+//!
+//! ```text
+//! viewer-bridge --instance NAME [--rrd runs/NAME/recording.rrd] [--connect [URL]] [--robot PATH]
+//! viewer-bridge bench [--samples N]      # sustained samples/s and bytes per simulated minute
+//! ```
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use iceoryx2::prelude::*;
+use slimdog_config::RobotConfig;
+use slimdog_protocol::shm::{ServiceKind, Telemetry, open_service};
+use viewer_bridge::{Bridge, Sinks, Subscriptions, run};
+
+/// Forward a run's telemetry, plans, summaries and ground truth into a Rerun recording.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+    /// The run's instance name.
+    #[arg(long)]
+    instance: Option<String>,
+    /// Write the recording to this .rrd file.
+    #[arg(long)]
+    rrd: Option<PathBuf>,
+    /// Stream to a running viewer (default rerun+http://127.0.0.1:9876/proxy).
+    #[arg(long, num_args = 0..=1, default_missing_value = "rerun+http://127.0.0.1:9876/proxy")]
+    connect: Option<String>,
+    /// The robot description (default: the shipped config/slimdog.toml).
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Rate of the 3-D scene in device time, Hz (the time series get every sample).
+    #[arg(long, default_value_t = 50.0)]
+    scene_hz: f64,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Publish telemetry as fast as possible and bridge it to a temporary file.
+    Bench {
+        /// Telemetry samples to publish.
+        #[arg(long, default_value_t = 120_000)]
+        samples: u64,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let cli = Cli::parse();
+    let robot = match &cli.robot {
+        Some(p) => RobotConfig::load(p)?,
+        None => RobotConfig::embedded_default()?,
+    };
+    match cli.command {
+        Some(Command::Bench { samples }) => bench(&robot, samples),
+        None => {
+            let instance = cli
+                .instance
+                .context("viewer-bridge: --instance NAME is required")?;
+            let sinks = Sinks {
+                rrd: cli.rrd,
+                connect: cli.connect,
+            };
+            let subs = Subscriptions::open(&instance)?;
+            let mut bridge = Bridge::new(&robot, &sinks, &instance, cli.scene_hz)?;
+            tracing::info!("viewer-bridge: recording slimdog/{instance}/* to {sinks:?}");
+            let stats = run(&subs, &mut bridge, Duration::from_millis(200), &|| false)?;
+            tracing::info!("viewer-bridge: done: {stats:?}");
+            println!(
+                "{{\"telemetry\":{},\"telemetry_dropped\":{},\"truth\":{},\"truth_dropped\":{},\"plans\":{},\"summaries\":{}}}",
+                stats.telemetry,
+                stats.telemetry_dropped,
+                stats.truth,
+                stats.truth_dropped,
+                stats.plans,
+                stats.summaries
+            );
+            Ok(())
+        }
+    }
+}
+
+fn bench(robot: &RobotConfig, samples: u64) -> anyhow::Result<()> {
+    let instance = format!("bench-{}-bridge", std::process::id());
+    let dir = std::env::temp_dir().join(&instance);
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("bench.rrd");
+    let subs = Subscriptions::open(&instance)?;
+    let mut bridge = Bridge::new(
+        robot,
+        &Sinks {
+            rrd: Some(path.clone()),
+            connect: None,
+        },
+        &instance,
+        50.0,
+    )?;
+    let publisher_instance = instance.clone();
+    let publisher = std::thread::spawn(move || -> anyhow::Result<()> {
+        let node = NodeBuilder::new().create::<ipc::Service>()?;
+        let service =
+            open_service::<Telemetry>(&node, &publisher_instance, ServiceKind::Telemetry)?;
+        let p = service.publisher_builder().create()?;
+        for k in 0..samples {
+            let t = Telemetry {
+                tick: k,
+                device_time_us: k * 5000,
+                roll_rad: (k as f32 * 0.01).sin() * 0.05,
+                gauge_force_n: 5.0,
+                ..Default::default()
+            };
+            p.loan_uninit()?.write_payload(t).send()?;
+            // 20,000 samples/s: a lockstep run at 100x real time.
+            if k % 100 == 99 {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        Ok(())
+    });
+    let start = Instant::now();
+    while !publisher.is_finished() || subs.drain(&mut bridge)? > 0 {
+        if subs.drain(&mut bridge)? == 0 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    publisher
+        .join()
+        .map_err(|_| anyhow::anyhow!("publisher panicked"))??;
+    subs.drain(&mut bridge)?;
+    bridge.finish()?;
+    let wall = start.elapsed().as_secs_f64();
+    let stats = bridge.stats();
+    drop(bridge);
+    let bytes = std::fs::metadata(&path)?.len();
+    let sim_minutes = samples as f64 * 0.005 / 60.0;
+    println!(
+        "{{\"samples\":{},\"received\":{},\"dropped\":{},\"wall_s\":{:.3},\"samples_per_s\":{:.0},\"rrd_bytes\":{},\"bytes_per_sim_minute\":{:.0}}}",
+        samples,
+        stats.telemetry,
+        stats.telemetry_dropped,
+        wall,
+        stats.telemetry as f64 / wall,
+        bytes,
+        bytes as f64 / sim_minutes
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
