@@ -237,12 +237,53 @@ impl Bridge {
             stats: BridgeStats::default(),
         };
         bridge.log_static()?;
+        bridge.send_layout()?;
         Ok(bridge)
     }
 
     /// The counts so far.
     pub fn stats(&self) -> BridgeStats {
         self.stats
+    }
+
+    /// The default layout: the 3-D view beside the attitude and force plots, the per-trial
+    /// fitness and the log below.
+    fn send_layout(&self) -> Result<(), BridgeError> {
+        use rerun::blueprint::{
+            Blueprint, BlueprintActivation, Horizontal, Spatial3DView, TextLogView, TimeSeriesView,
+            Vertical,
+        };
+        let top = Horizontal::new([
+            Spatial3DView::new("robot and rig")
+                .with_contents(["/robot/**", "/rig/**", "/ground"])
+                .into(),
+            Vertical::new([
+                TimeSeriesView::new("attitude")
+                    .with_origin("/telemetry/attitude")
+                    .into(),
+                TimeSeriesView::new("rope force")
+                    .with_contents(["/telemetry/gauge_force_n", "/truth/rope_force_n"])
+                    .into(),
+            ])
+            .into(),
+        ])
+        .with_column_shares([0.6, 0.4]);
+        let bottom = Horizontal::new([
+            TimeSeriesView::new("fitness per trial")
+                .with_contents(["/trial/fitness_pct", "/trial/best_fitness_pct"])
+                .into(),
+            TextLogView::new("log").with_origin("/log").into(),
+        ]);
+        let root = Vertical::new([top.into(), bottom.into()]).with_row_shares([0.65, 0.35]);
+        Blueprint::new(root)
+            .send(
+                &self.rec,
+                BlueprintActivation {
+                    make_active: true,
+                    make_default: true,
+                },
+            )
+            .map_err(rr)
     }
 
     fn log_static(&self) -> Result<(), BridgeError> {
