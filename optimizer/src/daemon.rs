@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_posix::signal::SignalHandler;
 use serde::Serialize;
@@ -428,7 +429,14 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
                     }
                     break s;
                 }
-                Ok(None) => std::thread::sleep(Duration::from_millis(1)),
+                Ok(None) => {
+                    // A controller that subscribed after the plan went out gets it from the
+                    // history only when the publisher updates its connections.
+                    if let Err(e) = plans.update_connections() {
+                        tracing::warn!("optimizer: updating the plan connections failed: {e:?}");
+                    }
+                    std::thread::sleep(Duration::from_millis(1));
+                }
                 Err(e) => return Err(DaemonError::Ipc(format!("receive: {e:?}"))),
             }
         };
