@@ -112,6 +112,15 @@ impl RobotConfig {
     pub fn embedded_default() -> Result<Self, ConfigError> {
         Self::from_toml_str(Path::new("config/slimdog.toml"), DEFAULT_ROBOT_TOML)
     }
+
+    /// The description at `path`, or the shipped one when no path is given (the `--robot`
+    /// option of every program).
+    pub fn load_or_default(path: Option<&Path>) -> Result<Self, ConfigError> {
+        match path {
+            Some(p) => Self::load(p),
+            None => Self::embedded_default(),
+        }
+    }
 }
 
 impl ExperimentConfig {

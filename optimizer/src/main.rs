@@ -120,10 +120,7 @@ fn main() -> anyhow::Result<()> {
                     "optimizer: the daemon needs --experiment, --instance and --run-dir (or use `optimizer ask-tell`)"
                 );
             };
-            let robot = match &cli.robot {
-                Some(p) => RobotConfig::load(p)?,
-                None => RobotConfig::embedded_default()?,
-            };
+            let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
             let mut experiment = ExperimentConfig::load(&exp, &robot)?;
             if let Some(seed) = cli.seed {
                 experiment.seed = seed;

@@ -111,10 +111,7 @@ fn main() {
 
 fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let robot = match &cli.robot {
-        Some(p) => RobotConfig::load(p)?,
-        None => RobotConfig::embedded_default()?,
-    };
+    let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
     let experiment = ExperimentConfig::load(&cli.experiment, &robot)?;
     let port = match (&cli.port, &cli.link_file) {
         (Some(p), _) => p.clone(),

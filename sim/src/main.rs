@@ -62,10 +62,7 @@ fn main() -> anyhow::Result<()> {
         )
         .init();
     let cli = Cli::parse();
-    let robot = match &cli.robot {
-        Some(p) => RobotConfig::load(p)?,
-        None => RobotConfig::embedded_default()?,
-    };
+    let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
     match cli.command {
         Some(Command::Selftest { json }) => {
             let report = slimdog_sim::selftest::run(&robot, cli.seed).context("self-test")?;

@@ -63,10 +63,7 @@ enum Command {
 }
 
 fn load_robot(path: Option<&PathBuf>) -> anyhow::Result<RobotConfig> {
-    Ok(match path {
-        Some(p) => RobotConfig::load(p)?,
-        None => RobotConfig::embedded_default()?,
-    })
+    Ok(RobotConfig::load_or_default(path.map(PathBuf::as_path))?)
 }
 
 fn main() -> anyhow::Result<()> {

@@ -160,10 +160,7 @@ fn write_trials_csv(dir: &Path, records: &[TrialRecord]) -> anyhow::Result<()> {
 /// Run the experiment; returns the process exit code.
 pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     install_signal_handlers();
-    let robot = match &args.robot {
-        Some(p) => RobotConfig::load(p)?,
-        None => RobotConfig::embedded_default()?,
-    };
+    let robot = RobotConfig::load_or_default(args.robot.as_deref())?;
     let experiment = ExperimentConfig::load(&args.experiment, &robot)?;
     let dir = &args.out;
     std::fs::create_dir_all(dir.join("logs"))
