@@ -472,13 +472,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     fn shutdown_servos(&mut self) -> Result<(), LinkError> {
         let stand = self.law.standing();
         let pulses = self.servo_map.pulses_for(&stand);
-        let seq = self.next_seq();
-        self.last_command_seq = seq;
-        self.device.send(&Frame::Command(Command {
-            seq,
-            flags: 0,
-            pulses_us: pulses,
-        }))?;
+        self.send_command(0, pulses)?;
         let seq = self.next_seq();
         self.device
             .send(&Frame::EnableServos(EnableServos { seq, enable: 0 }))
@@ -750,13 +744,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         };
         let joints = self.limiter.apply(&target);
         let pulses = self.servo_map.pulses_for(&joints);
-        let seq = self.next_seq();
-        self.last_command_seq = seq;
-        self.device.send(&Frame::Command(Command {
-            seq,
-            flags: 0,
-            pulses_us: pulses,
-        }))?;
+        self.send_command(0, pulses)?;
         self.sent_command = true;
 
         // Bookkeeping.
@@ -885,14 +873,21 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.safe_stop_reason.as_deref()
     }
 
-    /// Send a limp command (servos keep their enable state but output no pulses).
-    pub fn send_limp(&mut self) -> Result<(), LinkError> {
+    /// Send one command frame with the next sequence number; its answer is the one the next
+    /// tick waits for.
+    fn send_command(&mut self, flags: u8, pulses_us: [u16; SERVO_COUNT]) -> Result<(), LinkError> {
         let seq = self.next_seq();
         self.last_command_seq = seq;
         self.device.send(&Frame::Command(Command {
             seq,
-            flags: COMMAND_FLAG_LIMP,
-            pulses_us: self.servo_map.pulses_for(&self.law.standing()),
+            flags,
+            pulses_us,
         }))
+    }
+
+    /// Send a limp command (servos keep their enable state but output no pulses).
+    pub fn send_limp(&mut self) -> Result<(), LinkError> {
+        let pulses = self.servo_map.pulses_for(&self.law.standing());
+        self.send_command(COMMAND_FLAG_LIMP, pulses)
     }
 }
