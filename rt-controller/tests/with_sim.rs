@@ -190,6 +190,13 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
     assert!((79..=81).contains(&s.gauge_samples), "{s:?}");
     stop.store(true, Ordering::Relaxed);
     let report = sim.join().unwrap();
-    assert!(report.stats.commands >= 200 + 200 + 100);
+    // Settle, trot and rest ticks, then the standing command of the shutdown: the sim acts on
+    // what was written before it was told to stop.
+    assert_eq!(
+        report.stats.commands,
+        200 + 200 + 100 + 1,
+        "{:?}",
+        report.stats
+    );
     assert_eq!(report.stats.bad_frames, 0);
 }

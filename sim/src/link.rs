@@ -115,6 +115,23 @@ impl Truth {
     }
 }
 
+/// Read and answer what is left in the pty until a read times out (at most 64 reads).
+fn drain_on_stop(master: &mut TTYPort, device: &mut Device, buf: &mut [u8], out: &mut Vec<u8>) {
+    for _ in 0..64 {
+        match master.read(buf) {
+            Ok(n) if n > 0 => {
+                out.clear();
+                if device.on_bytes(&buf[..n], out).is_err() {
+                    return;
+                }
+                // The controller may be gone; an answer it never reads is harmless.
+                let _ = master.write_all(out);
+            }
+            _ => return,
+        }
+    }
+}
+
 /// Open the pty, publish its path, and serve the device until a termination signal
 /// (SIGINT/SIGTERM, through iceoryx2's handler).
 pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport, LinkError> {
@@ -178,6 +195,9 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
             .is_some_and(|f| f.load(std::sync::atomic::Ordering::Relaxed));
         if SignalHandler::termination_requested() || stop_flag {
             tracing::info!("slimdog-sim: termination requested");
+            // Frames the controller wrote before it went (its last command, the servos-off
+            // request) are still in the pty's buffer: act on them, so the servos end as told.
+            drain_on_stop(&mut master, &mut device, &mut buf, &mut out);
             break;
         }
         match master.read(&mut buf) {
