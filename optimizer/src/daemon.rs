@@ -69,6 +69,17 @@ pub struct RunSpec {
     pub trot_s: Option<f64>,
     /// Highest support height any plan may ask for, m (for the context's bounds).
     pub max_support_m: f64,
+    /// Run one fixed parameter set instead of the search (`slimdog replay`).
+    pub fixed: Option<Fixed>,
+}
+
+/// One parameter set run once, at one support (no search, no model).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Fixed {
+    /// h (mm), kp1, kv1, kp2, kv2.
+    pub x: [f64; 5],
+    /// The support height, m (None: no rope).
+    pub support_m: Option<f64>,
 }
 
 impl RunSpec {
@@ -86,18 +97,31 @@ impl RunSpec {
             trials: None,
             trot_s: None,
             max_support_m: robot.robot.extended_height_m,
+            fixed: None,
         }
     }
 
-    /// Search trials to run.
+    /// Search trials to run (none in a fixed run).
     pub fn search_trials(&self) -> u32 {
+        if self.fixed.is_some() {
+            return 0;
+        }
         let all = self.experiment.trial_count();
         self.trials.map_or(all, |t| t.min(all))
     }
 
     /// Whether a P3 trial follows the search.
     pub fn has_p3(&self) -> bool {
-        self.experiment.evaluation.p3
+        self.fixed.is_none() && self.experiment.evaluation.p3
+    }
+
+    /// Trials in all: the search, P3, or the one fixed run.
+    pub fn total_trials(&self) -> u32 {
+        if self.fixed.is_some() {
+            1
+        } else {
+            self.search_trials() + u32::from(self.has_p3())
+        }
     }
 
     /// The support of search trial `i`, m (None: no rope). With `--trials N` the schedule is
@@ -136,7 +160,7 @@ impl RunSpec {
     pub fn run_id(&self) -> String {
         let e = &self.experiment;
         let text = format!(
-            "{}|{}|{:?}|{:?}|{}|{:?}|{:?}|{:?}|{}|{}",
+            "{}|{}|{:?}|{:?}|{}|{:?}|{:?}|{:?}|{}|{}|{:?}",
             e.name,
             e.seed,
             e.schedule,
@@ -146,7 +170,8 @@ impl RunSpec {
             e.timing,
             e.evaluation,
             self.trot_s(),
-            self.max_support_m
+            self.max_support_m,
+            self.fixed
         );
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
         for b in text.bytes() {
@@ -247,6 +272,19 @@ pub fn merits(spec: &RunSpec, records: &[TrialRecord]) -> Option<BestFile> {
             .max_by(|a, b| a.y.total_cmp(&b.y))
             .map(|r| merit(r))
     };
+    if search.is_empty() {
+        // A fixed run: its one trial is all three.
+        let only = records.first().map(merit)?;
+        return Some(BestFile {
+            experiment: spec.experiment.name.clone(),
+            seed: spec.experiment.seed,
+            run_id: spec.run_id(),
+            trials: 0,
+            p1: only.clone(),
+            p2: only,
+            p3: None,
+        });
+    }
     let p1 = best_of(&search)?;
     let first: Vec<&TrialRecord> = search
         .iter()
@@ -295,8 +333,18 @@ fn write_best(dir: &Path, best: &BestFile) -> Result<(), DaemonError> {
 
 /// Run (or resume) the experiment.
 pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
+    run_gated(spec, &mut |_, _| true)
+}
+
+/// Run (or resume) the experiment, asking `gate(trial, support_m)` before each trial whose
+/// support differs from the one before (and before the first): a real robot's rope is set by
+/// hand. `false` stops the run as an interruption (the journal stays resumable).
+pub fn run_gated(
+    spec: &RunSpec,
+    gate: &mut dyn FnMut(u32, Option<f64>) -> bool,
+) -> Result<Outcome, DaemonError> {
     std::fs::create_dir_all(&spec.run_dir).map_err(io_err(&spec.run_dir))?;
-    let total = spec.search_trials() + u32::from(spec.has_p3());
+    let total = spec.total_trials();
     let header = Header {
         journal: "slimdog-optimizer".to_string(),
         version: JOURNAL_VERSION,
@@ -379,9 +427,12 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
         }
     };
 
+    let mut last_support: Option<Option<f64>> = None;
     while (records.len() as u32) < total {
         let trial = records.len() as u32;
-        let (kind, x, support) = if trial < spec.search_trials() {
+        let (kind, x, support) = if let Some(f) = &spec.fixed {
+            (PlanKind::Replay, f.x.to_vec(), f.support_m)
+        } else if trial < spec.search_trials() {
             let support = spec.support_m(trial);
             let s = model.ask(spec.context(support))?;
             if s.model_wanted_repeat {
@@ -403,6 +454,16 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
                 support,
             )
         };
+        if last_support != Some(support) {
+            if !gate(trial, support) {
+                tracing::info!(
+                    "optimizer: the support of trial {trial} was not confirmed; stopping (the journal holds {} trials)",
+                    records.len()
+                );
+                return Ok(Outcome::Interrupted);
+            }
+            last_support = Some(support);
+        }
         publish(base_plan(trial, kind, &x, support))?;
         tracing::info!(
             "optimizer: trial {trial} planned ({kind:?}): x = {x:?}, support {support:?}"
@@ -462,6 +523,7 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
                 safe_stops: summary.safe_stops,
                 completed: summary.completed,
                 lateness_us: summary.lateness_us,
+                trot_device_time_us: summary.trot_device_time_us,
             },
         };
         journal.append(&record).map_err(Box::new)?;

@@ -53,6 +53,10 @@ pub struct Figures {
     pub completed: u8,
     /// Lateness p50, p99, p99.9, max, µs.
     pub lateness_us: [u32; 4],
+    /// Device time of the trot's first and last tick, µs (to cut the trot out of the
+    /// simulator's ground truth). Absent in journals written before it was kept: 0, 0.
+    #[serde(default)]
+    pub trot_device_time_us: [u64; 2],
 }
 
 /// One told trial.

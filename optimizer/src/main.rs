@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use slimdog_config::{ExperimentConfig, RobotConfig};
-use slimdog_optimizer::daemon::{Outcome, RunSpec, run};
+use slimdog_optimizer::daemon::{Outcome, RunSpec, run, run_gated};
 
 /// Gaussian-process Bayesian optimisation with UCB for Slimdog's gait parameters.
 #[derive(Debug, Parser)]
@@ -42,6 +42,17 @@ struct Cli {
     /// Override the trot time, s.
     #[arg(long)]
     trot_seconds: Option<f64>,
+    /// Run this one parameter set once instead of searching: h_mm,kp1,kv1,kp2,kv2.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    fixed: Option<Vec<f64>>,
+    /// The support of the fixed run, cm, or "none" (default: the experiment's final support).
+    #[arg(long, requires = "fixed")]
+    support: Option<String>,
+    /// Before each new support height, print `{"support_request": {...}}` on stdout and wait
+    /// for a line on stdin: "ok" goes on, anything else (or end of input) stops the run. For a
+    /// real robot, whose rope an operator sets by hand.
+    #[arg(long)]
+    confirm_support: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -128,7 +139,46 @@ fn main() -> anyhow::Result<()> {
             let mut spec = RunSpec::new(experiment, &robot, instance, run_dir);
             spec.trials = cli.trials;
             spec.trot_s = cli.trot_seconds;
-            match run(&spec)? {
+            if let Some(x) = cli.fixed {
+                let x: [f64; 5] = x
+                    .try_into()
+                    .map_err(|_| anyhow::anyhow!("optimizer: --fixed takes five numbers"))?;
+                if let Some(bad) = x.iter().find(|v| !v.is_finite()) {
+                    bail!("optimizer: --fixed has a value that is not a finite number: {bad}");
+                }
+                let support_m = match cli.support.as_deref() {
+                    None => spec
+                        .experiment
+                        .final_support()
+                        .and_then(slimdog_config::Support::height_m),
+                    Some("none") => None,
+                    Some(cm) => Some(
+                        cm.parse::<f64>()
+                            .ok()
+                            .filter(|v| v.is_finite() && *v > 0.0)
+                            .with_context(|| {
+                                format!("optimizer: --support {cm:?} is neither a height in cm nor \"none\"")
+                            })?
+                            / 100.0,
+                    ),
+                };
+                if let Some(m) = support_m
+                    && m > spec.max_support_m
+                {
+                    bail!(
+                        "optimizer: --support {:.1} cm is above the robot's extended height ({:.1} cm)",
+                        m * 100.0,
+                        spec.max_support_m * 100.0
+                    );
+                }
+                spec.fixed = Some(slimdog_optimizer::daemon::Fixed { x, support_m });
+            }
+            let outcome = if cli.confirm_support {
+                run_gated(&spec, &mut ask_operator)?
+            } else {
+                run(&spec)?
+            };
+            match outcome {
                 Outcome::Done(best) => {
                     println!("{}", serde_json::to_string(&*best)?);
                     Ok(())
@@ -139,5 +189,24 @@ fn main() -> anyhow::Result<()> {
                 }
             }
         }
+    }
+}
+
+/// The support gate over stdin/stdout (see `--confirm-support`).
+fn ask_operator(trial: u32, support_m: Option<f64>) -> bool {
+    let request = serde_json::json!({
+        "support_request": { "trial": trial, "support_cm": support_m.map(|m| m * 100.0) }
+    });
+    let mut out = std::io::stdout().lock();
+    if writeln!(out, "{request}")
+        .and_then(|()| out.flush())
+        .is_err()
+    {
+        return false;
+    }
+    let mut line = String::new();
+    match std::io::stdin().lock().read_line(&mut line) {
+        Ok(n) if n > 0 => line.trim() == "ok",
+        _ => false,
     }
 }

@@ -73,9 +73,15 @@ fn read_link_file(path: &Path) -> anyhow::Result<String> {
     )
 }
 
-fn report_json(stats: &RunStats, stop: &str, fifo: bool) -> serde_json::Value {
+fn report_json(
+    stats: &RunStats,
+    stop: &str,
+    reason: Option<String>,
+    fifo: bool,
+) -> serde_json::Value {
     serde_json::json!({
         "stop": stop,
+        "safe_stop_reason": reason,
         "ticks": stats.ticks,
         "trials": stats.trials,
         "stale_ticks": stats.stale,
@@ -83,6 +89,7 @@ fn report_json(stats: &RunStats, stop: &str, fifo: bool) -> serde_json::Value {
         "safe_stops": stats.safe_stops,
         "rejected_samples": stats.rejected_samples,
         "rejected_plans": stats.rejected_plans,
+        "repeated_summaries": stats.repeated_summaries,
         "lateness_us": stats.lateness.percentiles(),
         "compute_us": stats.compute.percentiles(),
         "sched_fifo": fifo,
@@ -193,7 +200,11 @@ fn run() -> anyhow::Result<()> {
         Err(RuntimeError::SafeStop { .. }) => "safe-stop",
         Err(_) => "error",
     };
-    let report = report_json(&stats, stop, fifo);
+    let reason = match &result {
+        Err(RuntimeError::SafeStop { reason, .. }) => Some(reason.clone()),
+        _ => None,
+    };
+    let report = report_json(&stats, stop, reason, fifo);
     println!("{report}");
     if let Some(path) = &cli.report {
         std::fs::write(path, format!("{report}\n"))

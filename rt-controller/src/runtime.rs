@@ -127,6 +127,8 @@ pub struct RunStats {
     pub rejected_samples: u64,
     /// Plans refused (outside the bounds, bad kind).
     pub rejected_plans: u64,
+    /// Plans of an already completed trial, answered with its summary again.
+    pub repeated_summaries: u64,
     /// Trials completed.
     pub trials: u64,
     /// Safe stops.
@@ -237,6 +239,9 @@ pub struct Runtime<C, D, B> {
     last_compute_us: Micros,
     stats: RunStats,
     safe_stop_reason: Option<String>,
+    /// The summary of the last completed trial, sent again if its plan comes again (an
+    /// optimizer restarted after a crash re-plans the trial whose summary it never received).
+    last_summary: Option<EpisodeSummary>,
 }
 
 impl<C, D, B> std::fmt::Debug for Runtime<C, D, B> {
@@ -304,6 +309,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             last_compute_us: 0,
             stats: RunStats::default(),
             safe_stop_reason: None,
+            last_summary: None,
         })
     }
 
@@ -511,6 +517,22 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 return None;
             }
         }
+        if let Some(last) = self.last_summary
+            && last.run_id == plan.run_id
+            && last.trial == plan.trial
+            && last.kind == plan.kind
+            && last.params == plan.params
+        {
+            // Already run: the optimizer lost the answer (it restarted). Answer again, do not
+            // run the trial twice.
+            tracing::warn!(
+                "rt-controller: trial {} was planned again (the optimizer restarted?): its summary is sent again",
+                plan.trial
+            );
+            self.stats.repeated_summaries += 1;
+            self.bus.publish_summary(&last);
+            return None;
+        }
         if !self.cfg.bounds.contains(&plan.params) {
             self.stats.rejected_plans += 1;
             tracing::error!(
@@ -615,6 +637,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.bus.publish_summary(&summary);
         if completed {
             self.stats.trials += 1;
+            self.last_summary = Some(summary);
         }
         tracing::info!(
             "rt-controller: trial {} {}: fitness {:.2}% (mean rope force {:.2} N over {} gauge samples)",
@@ -626,8 +649,18 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         );
     }
 
-    /// One tick. Returns `Some(stop)` when the run should end.
+    /// One tick. Returns `Some(stop)` when the run should end. A failing serial link (the
+    /// device unplugged, the simulator gone) ends in a safe stop, like a silent one.
     pub fn tick(&mut self) -> Result<Option<Stop>, RuntimeError> {
+        match self.tick_inner() {
+            Err(RuntimeError::Link(e)) => {
+                Err(self.safe_stop(format!("the serial link failed: {e}")))
+            }
+            other => other,
+        }
+    }
+
+    fn tick_inner(&mut self) -> Result<Option<Stop>, RuntimeError> {
         // Lockstep idles in wall time while no trial runs (device time stands still).
         if let Pacing::Lockstep { .. } = self.pacing
             && self.trial.is_none()

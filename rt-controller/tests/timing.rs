@@ -256,3 +256,23 @@ fn a_trial_runs_its_phases_and_scores_the_gauge_samples() {
     assert!((s.mean_force_n - 5.0).abs() < 1e-9);
     assert_eq!(s.ticks, 10 + 100 + 10);
 }
+
+#[test]
+fn a_completed_trial_planned_again_is_answered_with_its_summary_not_run_twice() {
+    // An optimizer restarted after a crash plans the trial whose summary it missed once more.
+    let (mut rt, _clock) = runtime_with(
+        Box::new(|_| Some(1000)),
+        |l| l,
+        |_| {},
+        vec![plan(4, 0.5), plan(4, 0.5), plan(5, 0.5)],
+    );
+    for _ in 0..400 {
+        rt.tick().unwrap();
+    }
+    let summaries = &rt.bus().summaries;
+    assert_eq!(summaries.len(), 3, "trial 4, trial 4 again, trial 5");
+    assert_eq!(summaries[0], summaries[1], "the same summary, sent again");
+    assert_eq!(summaries[2].trial, 5);
+    assert_eq!(rt.stats().repeated_summaries, 1);
+    assert_eq!(rt.stats().trials, 2, "trial 4 ran once");
+}

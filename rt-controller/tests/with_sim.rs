@@ -142,6 +142,7 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
         seed: 1,
         link_file: Some(link_file.clone()),
         instance: None,
+        truth_csv: Some(dir.path().join("truth.csv")),
         stop: Some(stop.clone()),
     };
     let sim_robot = robot.clone();
@@ -199,4 +200,21 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
         report.stats
     );
     assert_eq!(report.stats.bad_frames, 0);
+    // One ground-truth row a control period the device was stepped.
+    let truth = std::fs::read_to_string(dir.path().join("truth.csv")).unwrap();
+    let mut lines = truth.lines();
+    assert_eq!(lines.next(), Some(slimdog_sim::link::TRUTH_CSV_HEADER));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len() as u64, report.stats.commands);
+    assert!(rows.iter().all(|r| r.len() == 23));
+    assert!(
+        rows.windows(2).all(|w| w[1][0] - w[0][0] == 5000.0),
+        "5 ms apart"
+    );
+    assert!(
+        rows.iter().all(|r| (0.1..0.6).contains(&r[1])),
+        "CoG height in m"
+    );
 }

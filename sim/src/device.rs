@@ -322,6 +322,17 @@ impl Device {
     /// counted (and reported in the sensor frame's `rx_errors`) and dropped. Returns the number
     /// of control periods the world advanced.
     pub fn on_bytes(&mut self, bytes: &[u8], out: &mut Vec<u8>) -> Result<u64, DeviceError> {
+        self.on_bytes_with(bytes, out, &mut |_| {})
+    }
+
+    /// [`Device::on_bytes`], calling `on_period` after each frame that advanced the world by a
+    /// control period (lockstep), so every stepped period can be recorded.
+    pub fn on_bytes_with(
+        &mut self,
+        bytes: &[u8],
+        out: &mut Vec<u8>,
+        on_period: &mut dyn FnMut(&Device),
+    ) -> Result<u64, DeviceError> {
         let before = self.control_periods;
         let mut pos = 0;
         while pos < bytes.len() {
@@ -332,11 +343,15 @@ impl Device {
             };
             match result {
                 Ok(frame) => {
+                    let periods = self.control_periods;
                     if let Some(answer) = self.handle(&frame) {
                         let mut buf = [0u8; MAX_WIRE_LEN];
                         let n = encode(&answer, &mut buf)?;
                         out.extend_from_slice(&buf[..n]);
                         self.stats.frames_out += 1;
+                    }
+                    if self.control_periods != periods {
+                        on_period(self);
                     }
                 }
                 Err(_) => {

@@ -3,7 +3,8 @@
 //! would open `/dev/ttyACM0`. Two clocks drive the world: lockstep (one control period per
 //! command) and real time (physics paced by the monotonic clock).
 
-use std::io::{ErrorKind, Read, Write};
+use std::fs::File;
+use std::io::{BufWriter, ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -48,6 +49,15 @@ pub enum LinkError {
     /// The ground-truth service could not be opened.
     #[error("slimdog-sim: {0}")]
     Shm(#[from] ShmError),
+    /// The ground-truth CSV could not be written.
+    #[error("slimdog-sim: cannot write the ground-truth file {path}: {source}")]
+    TruthCsv {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
     /// The ground-truth publisher could not be created.
     #[error("slimdog-sim: cannot create the ground-truth publisher: {0}")]
     Publisher(String),
@@ -64,6 +74,8 @@ pub struct ServeOptions {
     pub link_file: Option<PathBuf>,
     /// Publish ground truth on `slimdog/<instance>/ground-truth`.
     pub instance: Option<String>,
+    /// Also write every ground-truth sample (one a control period) to this CSV file.
+    pub truth_csv: Option<PathBuf>,
     /// Stop when this flag is set (for running the simulator on a thread, e.g. in tests);
     /// SIGINT/SIGTERM stop it in any case.
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
@@ -92,36 +104,114 @@ fn write_link_file(path: &Path, pty: &str) -> Result<(), LinkError> {
     std::fs::rename(&tmp, path).map_err(err)
 }
 
-/// A ground-truth publisher, when an instance is given.
+/// Where ground truth goes: the shared-memory service (with an instance), a CSV file, or both.
 struct Truth {
-    publisher: iceoryx2::port::publisher::Publisher<ipc::Service, GroundTruth, ()>,
+    publisher: Option<iceoryx2::port::publisher::Publisher<ipc::Service, GroundTruth, ()>>,
+    csv: Option<(PathBuf, BufWriter<File>)>,
     published: u64,
     failures: u64,
 }
 
+/// The columns of the ground-truth CSV.
+pub const TRUTH_CSV_HEADER: &str = "device_time_us,cog_height_m,body_z_m,rope_force_n,\
+support_height_m,has_support,servos_enabled,contact_fl,contact_fr,contact_rl,contact_rr,\
+q0,q1,q2,q3,q4,q5,q6,q7,q8,q9,q10,q11";
+
 impl Truth {
-    fn publish(&mut self, sample: GroundTruth) {
-        match self.publisher.loan_uninit() {
-            Ok(s) => match s.write_payload(sample).send() {
-                Ok(_) => self.published += 1,
+    fn publish(&mut self, sample: GroundTruth) -> Result<(), LinkError> {
+        if let Some(publisher) = &self.publisher {
+            match publisher.loan_uninit() {
+                Ok(s) => match s.write_payload(sample).send() {
+                    Ok(_) => self.published += 1,
+                    Err(_) => self.failures += 1,
+                },
                 Err(_) => self.failures += 1,
-            },
-            Err(_) => self.failures += 1,
+            }
+            if self.failures == 1 {
+                tracing::warn!("slimdog-sim: a ground-truth sample could not be published");
+                self.failures += 1;
+            }
         }
-        if self.failures == 1 {
-            tracing::warn!("slimdog-sim: a ground-truth sample could not be published");
-            self.failures += 1;
+        if let Some((path, w)) = &mut self.csv {
+            let g = &sample;
+            let c = g.foot_contact;
+            let q = g.joint_angles_rad;
+            writeln!(
+                w,
+                "{},{:.6},{:.6},{:.4},{:.4},{},{},{},{},{},{},{}",
+                g.device_time_us,
+                g.cog_height_m,
+                g.body_position_m[2],
+                g.rope_force_n,
+                g.support_height_m,
+                g.has_support,
+                g.servos_enabled,
+                c[0],
+                c[1],
+                c[2],
+                c[3],
+                q.iter()
+                    .map(|a| format!("{a:.5}"))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            )
+            .map_err(|source| LinkError::TruthCsv {
+                path: path.clone(),
+                source,
+            })?;
         }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<(), LinkError> {
+        if let Some((path, w)) = &mut self.csv {
+            w.flush().map_err(|source| LinkError::TruthCsv {
+                path: path.clone(),
+                source,
+            })?;
+        }
+        Ok(())
+    }
+}
+
+/// Act on received bytes; in lockstep, record the ground truth of every period they stepped.
+fn answer_bytes(
+    device: &mut Device,
+    bytes: &[u8],
+    out: &mut Vec<u8>,
+    clocking: Clocking,
+    truth: Option<&mut Truth>,
+) -> Result<(), LinkError> {
+    match (clocking, truth) {
+        (Clocking::Lockstep, Some(t)) => {
+            let mut failed = None;
+            device.on_bytes_with(bytes, out, &mut |d| {
+                if failed.is_none()
+                    && let Err(e) = t.publish(d.ground_truth())
+                {
+                    failed = Some(e);
+                }
+            })?;
+            failed.map_or(Ok(()), Err)
+        }
+        _ => device.on_bytes(bytes, out).map(|_| ()).map_err(Into::into),
     }
 }
 
 /// Read and answer what is left in the pty until a read times out (at most 64 reads).
-fn drain_on_stop(master: &mut TTYPort, device: &mut Device, buf: &mut [u8], out: &mut Vec<u8>) {
+fn drain_on_stop(
+    master: &mut TTYPort,
+    device: &mut Device,
+    buf: &mut [u8],
+    out: &mut Vec<u8>,
+    clocking: Clocking,
+    mut truth: Option<&mut Truth>,
+) {
     for _ in 0..64 {
         match master.read(buf) {
             Ok(n) if n > 0 => {
                 out.clear();
-                if device.on_bytes(&buf[..n], out).is_err() {
+                if answer_bytes(device, &buf[..n], out, clocking, truth.as_deref_mut()).is_err() {
                     return;
                 }
                 // The controller may be gone; an answer it never reads is harmless.
@@ -145,21 +235,36 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
     let node = NodeBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| LinkError::Node(format!("{e:?}")))?;
-    let mut truth = match &options.instance {
+    let publisher = match &options.instance {
         Some(instance) => {
             let service = open_service::<GroundTruth>(&node, instance, ServiceKind::GroundTruth)?;
-            let publisher = service
-                .publisher_builder()
-                .create()
-                .map_err(|e| LinkError::Publisher(format!("{e:?}")))?;
-            Some(Truth {
-                publisher,
-                published: 0,
-                failures: 0,
-            })
+            Some(
+                service
+                    .publisher_builder()
+                    .create()
+                    .map_err(|e| LinkError::Publisher(format!("{e:?}")))?,
+            )
         }
         None => None,
     };
+    let csv = match &options.truth_csv {
+        Some(path) => {
+            let err = |source| LinkError::TruthCsv {
+                path: path.clone(),
+                source,
+            };
+            let mut w = BufWriter::new(File::create(path).map_err(err)?);
+            writeln!(w, "{TRUTH_CSV_HEADER}").map_err(err)?;
+            Some((path.clone(), w))
+        }
+        None => None,
+    };
+    let mut truth = (publisher.is_some() || csv.is_some()).then_some(Truth {
+        publisher,
+        csv,
+        published: 0,
+        failures: 0,
+    });
 
     println!("slimdog-sim: serial link at {pty}");
     tracing::info!(
@@ -197,24 +302,32 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
             tracing::info!("slimdog-sim: termination requested");
             // Frames the controller wrote before it went (its last command, the servos-off
             // request) are still in the pty's buffer: act on them, so the servos end as told.
-            drain_on_stop(&mut master, &mut device, &mut buf, &mut out);
+            drain_on_stop(
+                &mut master,
+                &mut device,
+                &mut buf,
+                &mut out,
+                options.clocking,
+                truth.as_mut(),
+            );
             break;
         }
         match master.read(&mut buf) {
             Ok(0) => {}
             Ok(n) => {
                 out.clear();
-                let periods = device.on_bytes(&buf[..n], &mut out)?;
+                answer_bytes(
+                    &mut device,
+                    &buf[..n],
+                    &mut out,
+                    options.clocking,
+                    truth.as_mut(),
+                )?;
                 if !out.is_empty() {
                     master.write_all(&out).map_err(|source| LinkError::Write {
                         path: pty.clone(),
                         source,
                     })?;
-                }
-                if let (Clocking::Lockstep, true, Some(t)) =
-                    (options.clocking, periods > 0, truth.as_mut())
-                {
-                    t.publish(device.ground_truth());
                 }
             }
             Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {}
@@ -231,7 +344,7 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
                 if device.world().time_s() + 1e-9 >= next_truth_s {
                     next_truth_s += period_s;
                     if let Some(t) = truth.as_mut() {
-                        t.publish(device.ground_truth());
+                        t.publish(device.ground_truth())?;
                     }
                 }
             }
@@ -255,6 +368,9 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
     }
     if let Some(path) = &options.link_file {
         let _ = std::fs::remove_file(path);
+    }
+    if let Some(t) = truth.as_mut() {
+        t.finish()?;
     }
     Ok(ServeReport {
         stats: device.stats(),

@@ -35,6 +35,9 @@ struct Cli {
     /// Write the path of the serial port to this file once it is open.
     #[arg(long)]
     link_file: Option<PathBuf>,
+    /// Also write the ground truth (one row a control period) to this CSV file.
+    #[arg(long)]
+    truth_csv: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -80,6 +83,7 @@ fn main() -> anyhow::Result<()> {
                 },
                 seed: cli.seed,
                 link_file: cli.link_file,
+                truth_csv: cli.truth_csv,
                 instance: cli.instance,
                 stop: None,
             };

@@ -1,5 +1,7 @@
 //! `slimdog`: the command line users run.
 
+mod bench;
+mod report;
 mod run;
 
 use std::path::PathBuf;
@@ -18,13 +20,17 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Run an experiment on the simulated robot (lockstep): slimdog-sim, rt-controller,
-    /// optimizer and viewer-bridge on one instance, results in the run directory.
+    /// Run an experiment: slimdog-sim (or a real robot on --serial), rt-controller, optimizer
+    /// and viewer-bridge on one instance; results in the run directory.
     Run {
         /// The experiment file, or the name of a shipped one (minimum-support,
         /// reducing-support, no-support).
-        experiment: String,
-        /// The run directory (default runs/<experiment>-<unix time>). An existing one resumes.
+        #[arg(required_unless_present = "resume")]
+        experiment: Option<String>,
+        /// Continue an interrupted run directory with the arguments it was started with.
+        #[arg(long, conflicts_with_all = ["experiment", "out", "seed", "trials", "trot_seconds", "no_viewer", "robot", "serial", "mode"])]
+        resume: Option<PathBuf>,
+        /// The run directory (default runs/<experiment>-<unix time>).
         #[arg(long)]
         out: Option<PathBuf>,
         /// Override the experiment's seed.
@@ -42,6 +48,58 @@ enum Command {
         /// The robot description (default: the shipped config/slimdog.toml).
         #[arg(long)]
         robot: Option<PathBuf>,
+        /// lockstep (the simulator only; default) or realtime (the default with --serial).
+        #[arg(long, value_enum)]
+        mode: Option<run::Mode>,
+        /// A real robot's serial port (e.g. /dev/ttyUSB0): no simulator is started, and before
+        /// each new support height you are asked to set the rope and press Enter.
+        #[arg(long)]
+        serial: Option<String>,
+    },
+    /// Run one parameter set of a run's best.toml once (the paper's P3 evaluation, and the runs
+    /// behind Fig. 3 and 4), with the simulator's ground truth in ground_truth.csv.
+    Replay {
+        /// A best.toml written by `slimdog run`.
+        best: PathBuf,
+        /// Which of its parameter sets: p1 (best of all trials), p2 (best of the first 50) or p3.
+        #[arg(long, default_value = "p1")]
+        params: String,
+        /// The support height, cm, or "none" (default: the experiment's final support).
+        #[arg(long)]
+        support: Option<String>,
+        /// The trot time, s (default: the experiment's, 15 s).
+        #[arg(long)]
+        seconds: Option<f64>,
+        /// The run directory (default: replay-<params> beside best.toml).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// The experiment (timing) to use (default: the one of best.toml's run directory).
+        #[arg(long)]
+        experiment: Option<PathBuf>,
+        /// The robot description (default: the shipped config/slimdog.toml).
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// The simulator's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// No Rerun recording.
+        #[arg(long)]
+        no_viewer: bool,
+    },
+    /// The paper's results for run directories: Fig. 2-4 as PNG and report.md (replays each
+    /// run's best parameters for 15 s first, unless done before).
+    Report {
+        /// Run directories of `slimdog run`.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Where report.md and the figures go (default: report/ in the current directory).
+        #[arg(long, default_value = "report")]
+        out: PathBuf,
+    },
+    /// Benchmarks of the whole chain.
+    Bench {
+        #[command(subcommand)]
+        which: bench::Which,
     },
     /// Load and validate a robot description and experiments; print what they say.
     Check {
@@ -66,58 +124,120 @@ fn load_robot(path: Option<&PathBuf>) -> anyhow::Result<RobotConfig> {
     Ok(RobotConfig::load_or_default(path.map(PathBuf::as_path))?)
 }
 
+/// A path that still holds after a change of directory (run.json keeps it).
+fn absolute(p: PathBuf) -> PathBuf {
+    std::path::absolute(&p).unwrap_or(p)
+}
+
+/// The text and name of an experiment file, or of a shipped experiment of that name.
+fn experiment_text(given: &str, robot: &RobotConfig) -> anyhow::Result<(String, String)> {
+    let path = PathBuf::from(given);
+    if path.exists() {
+        let e = ExperimentConfig::load(&path, robot)?;
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        return Ok((text, e.name));
+    }
+    let e = ExperimentConfig::embedded(given, robot).with_context(|| {
+        format!("slimdog: no experiment file {given} and no shipped experiment of that name")
+    })??;
+    let text = slimdog_config::EMBEDDED_EXPERIMENTS
+        .iter()
+        .find(|(n, _)| *n == given)
+        .map(|(_, t)| (*t).to_string())
+        .unwrap_or_default();
+    Ok((text, e.name))
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Run {
             experiment,
+            resume,
             out,
             seed,
             trials,
             trot_seconds,
             no_viewer,
             robot,
+            mode,
+            serial,
+        } => {
+            let args = match resume {
+                Some(dir) => {
+                    let mut args = run::RunArgs::load(&dir)?;
+                    args.out = dir;
+                    args
+                }
+                None => {
+                    let experiment = experiment.context("slimdog run: give an experiment")?;
+                    let robot_cfg = load_robot(robot.as_ref())?;
+                    let (text, name) = experiment_text(&experiment, &robot_cfg)?;
+                    let out = out.unwrap_or_else(|| {
+                        let secs = std::time::SystemTime::now()
+                            .duration_since(std::time::UNIX_EPOCH)
+                            .map_or(0, |d| d.as_secs());
+                        PathBuf::from(format!("runs/{name}-{secs}"))
+                    });
+                    std::fs::create_dir_all(&out)
+                        .with_context(|| format!("creating {}", out.display()))?;
+                    let path = out.join("experiment.toml");
+                    std::fs::write(&path, text)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    let mode = mode.unwrap_or(if serial.is_some() {
+                        run::Mode::Realtime
+                    } else {
+                        run::Mode::Lockstep
+                    });
+                    run::RunArgs {
+                        experiment: path,
+                        robot: robot.map(absolute),
+                        out,
+                        seed,
+                        trials,
+                        trot_seconds,
+                        no_viewer,
+                        mode,
+                        serial,
+                        fixed: None,
+                        truth_csv: false,
+                    }
+                }
+            };
+            std::process::exit(run::run(&args)?);
+        }
+        Command::Replay {
+            best,
+            params,
+            support,
+            seconds,
+            out,
+            experiment,
+            robot,
+            seed,
+            no_viewer,
         } => {
             let robot_cfg = load_robot(robot.as_ref())?;
-            let given = PathBuf::from(&experiment);
-            let (path, name) = if given.exists() {
-                let e = ExperimentConfig::load(&given, &robot_cfg)?;
-                (given, e.name)
-            } else {
-                let e = ExperimentConfig::embedded(&experiment, &robot_cfg)
-                    .with_context(|| format!("slimdog: no experiment file {experiment} and no shipped experiment of that name"))??;
-                (PathBuf::new(), e.name)
-            };
-            let out = out.unwrap_or_else(|| {
-                let secs = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map_or(0, |d| d.as_secs());
-                PathBuf::from(format!("runs/{name}-{secs}"))
-            });
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let path = if path.as_os_str().is_empty() {
-                // A shipped experiment: write its text into the run directory and run that.
-                let text = slimdog_config::EMBEDDED_EXPERIMENTS
-                    .iter()
-                    .find(|(n, _)| *n == experiment)
-                    .map(|(_, t)| *t)
-                    .unwrap_or_default();
-                let p = out.join(format!("{experiment}.toml"));
-                std::fs::write(&p, text)?;
-                p
-            } else {
-                path
-            };
-            let code = run::run(&run::RunArgs {
-                experiment: path,
-                robot,
+            let args = report::replay_args(&report::ReplayRequest {
+                best: &best,
+                params: &params,
+                support: support.as_deref(),
+                seconds,
                 out,
+                experiment: experiment.as_deref(),
+                robot: robot.map(absolute),
+                robot_cfg: &robot_cfg,
                 seed,
-                trials,
-                trot_seconds,
                 no_viewer,
             })?;
-            std::process::exit(code);
+            std::process::exit(run::run(&args)?);
+        }
+        Command::Report { runs, out } => {
+            report::report(&runs, &out)?;
+        }
+        Command::Bench { which } => {
+            bench::run(&which)?;
         }
         Command::Check { robot, experiments } => {
             let robot_cfg = load_robot(robot.as_ref()).context("robot description")?;

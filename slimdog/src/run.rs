@@ -1,19 +1,25 @@
-//! `slimdog run`: the paper's experiment on the simulated robot, end to end. It starts
-//! `slimdog-sim`, `viewer-bridge`, `optimizer` and `rt-controller` (the binaries built beside this
-//! one) on one fresh instance name, follows the trials in the optimizer's journal, and when the
-//! optimizer is done stops the others and writes `summary.json` and `trials.csv`.
+//! `slimdog run` and `slimdog replay`: the paper's experiment (or one parameter set) end to end.
+//! It starts `slimdog-sim` (unless a real robot is on `--serial`), `viewer-bridge`, `optimizer`
+//! and `rt-controller` (the binaries built beside this one) on one fresh instance name, follows
+//! the trials in the optimizer's journal, and when the optimizer is done stops the others and
+//! writes `summary.json` and `trials.csv`. What it was asked is kept in `run.json`, so
+//! `slimdog run --resume DIR` continues an interrupted run exactly.
 
 use std::fs::File;
-use std::io::Write;
+use std::io::{BufRead, BufReader, IsTerminal, Write};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use serde::{Deserialize, Serialize};
 use serde_json::json;
 use slimdog_config::{ExperimentConfig, RobotConfig};
 use slimdog_optimizer::journal::TrialRecord;
+
+/// How often a crashed optimizer is restarted before the run gives up.
+const MAX_OPTIMIZER_RESTARTS: u32 = 3;
 
 /// Set by SIGINT/SIGTERM.
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -30,10 +36,38 @@ fn install_signal_handlers() {
     }
 }
 
-/// What `slimdog run` was asked.
-#[derive(Debug, Clone)]
+/// How the controller and the device share time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// The simulator steps once per command: as fast as the processes go, repeatable.
+    Lockstep,
+    /// The 200 Hz wall clock (the only mode of a real robot).
+    Realtime,
+}
+
+impl Mode {
+    fn as_arg(self) -> &'static str {
+        match self {
+            Mode::Lockstep => "lockstep",
+            Mode::Realtime => "realtime",
+        }
+    }
+}
+
+/// One parameter set run once (`slimdog replay`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FixedRun {
+    /// h (mm), kp1, kv1, kp2, kv2.
+    pub x: [f64; 5],
+    /// The support, cm, or "none" (None: the experiment's final support).
+    pub support: Option<String>,
+}
+
+/// What `slimdog run` was asked; kept in the run directory as `run.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunArgs {
-    /// The experiment file.
+    /// The experiment file (a copy inside the run directory).
     pub experiment: PathBuf,
     /// The robot description (None: the shipped one).
     pub robot: Option<PathBuf>,
@@ -47,6 +81,41 @@ pub struct RunArgs {
     pub trot_seconds: Option<f64>,
     /// Skip the Rerun recording.
     pub no_viewer: bool,
+    /// Lockstep or real time.
+    pub mode: Mode,
+    /// A real robot's serial port: no simulator; the operator sets each support height.
+    pub serial: Option<String>,
+    /// One parameter set instead of the search.
+    pub fixed: Option<FixedRun>,
+    /// Have the simulator write its ground truth to `ground_truth.csv`.
+    pub truth_csv: bool,
+}
+
+impl RunArgs {
+    /// Where `run.json` lives.
+    pub fn file(dir: &Path) -> PathBuf {
+        dir.join("run.json")
+    }
+
+    /// Read the arguments a run directory was started with.
+    pub fn load(dir: &Path) -> anyhow::Result<Self> {
+        let path = Self::file(dir);
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!(
+                "slimdog: {} is not a run directory (no readable {})",
+                dir.display(),
+                path.display()
+            )
+        })?;
+        serde_json::from_str(&text)
+            .with_context(|| format!("slimdog: {} is damaged", path.display()))
+    }
+
+    fn save(&self) -> anyhow::Result<()> {
+        let path = Self::file(&self.out);
+        std::fs::write(&path, serde_json::to_string_pretty(self)? + "\n")
+            .with_context(|| format!("writing {}", path.display()))
+    }
 }
 
 struct Proc {
@@ -98,21 +167,36 @@ fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
-fn spawn(name: &'static str, binary: &str, args: &[String], dir: &Path) -> anyhow::Result<Proc> {
+fn spawn(
+    name: &'static str,
+    binary: &str,
+    args: &[String],
+    dir: &Path,
+    piped: bool,
+) -> anyhow::Result<Proc> {
     let log = dir.join("logs").join(format!("{name}.log"));
     let err = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-    let out = File::create(dir.join("logs").join(format!("{name}.out")))?;
-    let child = Command::new(sibling(binary)?)
-        .args(args)
-        .stdin(Stdio::null())
-        .stdout(out)
-        .stderr(err)
+    let mut cmd = Command::new(sibling(binary)?);
+    cmd.args(args).stderr(err);
+    if piped {
+        cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
+    } else {
+        let out = File::create(dir.join("logs").join(format!("{name}.out")))?;
+        cmd.stdin(Stdio::null()).stdout(out);
+    }
+    let child = cmd
         .spawn()
         .with_context(|| format!("slimdog: cannot start {binary}"))?;
+    // For operators (and the fault tests): which process is which.
+    let _ = std::fs::write(
+        dir.join("logs").join(format!("{name}.pid")),
+        format!("{}\n", child.id()),
+    );
     Ok(Proc { name, child, log })
 }
 
-fn read_journal(dir: &Path) -> Vec<TrialRecord> {
+/// The journal's trial records (its first line is the header).
+pub fn read_journal(dir: &Path) -> Vec<TrialRecord> {
     let Ok(text) = std::fs::read_to_string(dir.join("journal.jsonl")) else {
         return Vec::new();
     };
@@ -157,6 +241,118 @@ fn write_trials_csv(dir: &Path, records: &[TrialRecord]) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn support_text(m: Option<f64>) -> String {
+    m.map_or("none".to_string(), |m| format!("{:.1} cm", m * 100.0))
+}
+
+/// Trial lines: a progress bar on a terminal, one line a trial otherwise.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    total: u32,
+    shown: usize,
+    best: f64,
+}
+
+impl Progress {
+    fn new(total: u32) -> Self {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = indicatif::ProgressBar::new(u64::from(total));
+            if let Ok(style) = indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:30}] {pos}/{len} trials  {msg}",
+            ) {
+                bar.set_style(style.progress_chars("=> "));
+            }
+            bar
+        });
+        Self {
+            bar,
+            total,
+            shown: 0,
+            best: f64::NEG_INFINITY,
+        }
+    }
+
+    fn update(&mut self, records: &[TrialRecord]) {
+        for r in records.iter().skip(self.shown) {
+            if r.kind == "search" {
+                self.best = self.best.max(r.y);
+            }
+            let best = if self.best.is_finite() {
+                format!("  best {:6.2}%", self.best)
+            } else {
+                String::new()
+            };
+            let line = format!(
+                "trial {:>3}/{} ({}) support {:>7}: fitness {:6.2}%{best}",
+                r.trial + 1,
+                self.total,
+                r.kind,
+                support_text(r.support_m),
+                r.y,
+            );
+            match &self.bar {
+                Some(bar) => {
+                    bar.set_position(u64::from(r.trial + 1));
+                    bar.set_message(line);
+                }
+                None => eprintln!("slimdog: {line}"),
+            }
+        }
+        self.shown = records.len();
+    }
+
+    /// Run `f` with the bar out of the way (a prompt).
+    fn suspend<T>(&self, f: impl FnOnce() -> T) -> T {
+        match &self.bar {
+            Some(bar) => bar.suspend(f),
+            None => f(),
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish();
+        }
+    }
+}
+
+/// A support request of the optimizer's `--confirm-support`, passed to the operator.
+fn forward_optimizer_output(
+    stdout: ChildStdout,
+    mut stdin: ChildStdin,
+    out_path: PathBuf,
+    prompt: std::sync::mpsc::Sender<(u32, Option<f64>, std::sync::mpsc::Sender<bool>)>,
+) {
+    let Ok(mut out) = File::create(&out_path) else {
+        return;
+    };
+    for line in BufReader::new(stdout).lines() {
+        let Ok(line) = line else { return };
+        let request = serde_json::from_str::<serde_json::Value>(&line)
+            .ok()
+            .and_then(|v| v.get("support_request").cloned());
+        match request {
+            Some(r) => {
+                let trial = r["trial"].as_u64().unwrap_or(0) as u32;
+                let support = r["support_cm"].as_f64().map(|cm| cm / 100.0);
+                let (tx, rx) = std::sync::mpsc::channel();
+                let ok = prompt.send((trial, support, tx)).is_ok() && rx.recv().unwrap_or(false);
+                let answer = if ok { "ok\n" } else { "stop\n" };
+                if stdin
+                    .write_all(answer.as_bytes())
+                    .and_then(|()| stdin.flush())
+                    .is_err()
+                {
+                    return;
+                }
+            }
+            None => {
+                let _ = writeln!(out, "{line}");
+            }
+        }
+    }
+}
+
 /// Run the experiment; returns the process exit code.
 pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     install_signal_handlers();
@@ -165,6 +361,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     let dir = &args.out;
     std::fs::create_dir_all(dir.join("logs"))
         .with_context(|| format!("creating {}", dir.display()))?;
+    if args.serial.is_some() && args.mode == Mode::Lockstep {
+        bail!("slimdog: a real robot runs in real time: --serial needs --mode realtime");
+    }
+    args.save()?;
+    // The controller of this invocation writes its own report.
+    let _ = std::fs::remove_file(dir.join("controller-report.json"));
     // One instance name per run directory, kept for a resume.
     let instance_file = dir.join("instance");
     let instance = match std::fs::read_to_string(&instance_file) {
@@ -188,32 +390,41 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         .map(|p| vec!["--robot".to_string(), p.display().to_string()])
         .unwrap_or_default();
     let start = Instant::now();
+    let mode = args.mode.as_arg().to_string();
 
     let mut procs: Vec<Proc> = Vec::new();
-    let mut sim_args = vec![
-        "--mode".into(),
-        "lockstep".into(),
-        "--instance".into(),
-        instance.clone(),
-        "--link-file".into(),
-        link.display().to_string(),
-        "--seed".into(),
-        seed.to_string(),
-    ];
-    sim_args.extend(robot_args.clone());
-    procs.push(spawn("sim", "slimdog-sim", &sim_args, dir)?);
-    let ready = Instant::now();
-    while !link.exists() {
-        if let Some(status) = procs[0].child.try_wait()? {
-            bail!(
-                "slimdog: slimdog-sim exited ({status}) before its link was up:\n{}",
-                procs[0].tail()
-            );
+    if args.serial.is_none() {
+        let mut sim_args = vec![
+            "--mode".into(),
+            mode.clone(),
+            "--instance".into(),
+            instance.clone(),
+            "--link-file".into(),
+            link.display().to_string(),
+            "--seed".into(),
+            seed.to_string(),
+        ];
+        if args.truth_csv {
+            sim_args.extend([
+                "--truth-csv".into(),
+                dir.join("ground_truth.csv").display().to_string(),
+            ]);
         }
-        if ready.elapsed() > Duration::from_secs(30) {
-            bail!("slimdog: slimdog-sim did not open its link within 30 s");
+        sim_args.extend(robot_args.clone());
+        procs.push(spawn("sim", "slimdog-sim", &sim_args, dir, false)?);
+        let ready = Instant::now();
+        while !link.exists() {
+            if let Some(status) = procs[0].child.try_wait()? {
+                bail!(
+                    "slimdog: slimdog-sim exited ({status}) before its link was up:\n{}",
+                    procs[0].tail()
+                );
+            }
+            if ready.elapsed() > Duration::from_secs(30) {
+                bail!("slimdog: slimdog-sim did not open its link within 30 s");
+            }
+            std::thread::sleep(Duration::from_millis(10));
         }
-        std::thread::sleep(Duration::from_millis(10));
     }
     if !args.no_viewer {
         let mut a = vec![
@@ -223,7 +434,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             dir.join("recording.rrd").display().to_string(),
         ];
         a.extend(robot_args.clone());
-        procs.push(spawn("bridge", "viewer-bridge", &a, dir)?);
+        procs.push(spawn("bridge", "viewer-bridge", &a, dir, false)?);
     }
     let mut opt_args = vec![
         "--experiment".into(),
@@ -241,71 +452,142 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     if let Some(t) = args.trot_seconds {
         opt_args.extend(["--trot-seconds".into(), t.to_string()]);
     }
+    if let Some(f) = &args.fixed {
+        let x: Vec<String> = f.x.iter().map(f64::to_string).collect();
+        opt_args.push(format!("--fixed={}", x.join(",")));
+        if let Some(s) = &f.support {
+            opt_args.extend(["--support".into(), s.clone()]);
+        }
+    }
+    let confirm = args.serial.is_some();
+    if confirm {
+        opt_args.push("--confirm-support".into());
+    }
     opt_args.extend(robot_args.clone());
-    procs.push(spawn("optimizer", "optimizer", &opt_args, dir)?);
+    let (prompt_tx, prompt_rx) = std::sync::mpsc::channel();
+    let start_optimizer = || -> anyhow::Result<Proc> {
+        let mut optimizer = spawn("optimizer", "optimizer", &opt_args, dir, confirm)?;
+        if let (Some(stdout), Some(stdin)) =
+            (optimizer.child.stdout.take(), optimizer.child.stdin.take())
+        {
+            let out_path = dir.join("logs").join("optimizer.out");
+            let tx = prompt_tx.clone();
+            std::thread::spawn(move || forward_optimizer_output(stdout, stdin, out_path, tx));
+        }
+        Ok(optimizer)
+    };
+    procs.push(start_optimizer()?);
     let mut ctl_args = vec![
         "--experiment".into(),
         exp,
         "--instance".into(),
         instance.clone(),
-        "--link-file".into(),
-        link.display().to_string(),
         "--mode".into(),
-        "lockstep".into(),
+        mode.clone(),
         "--report".into(),
         dir.join("controller-report.json").display().to_string(),
     ];
+    match &args.serial {
+        Some(port) => ctl_args.extend(["--port".into(), port.clone()]),
+        None => ctl_args.extend(["--link-file".into(), link.display().to_string()]),
+    }
     ctl_args.extend(robot_args);
-    procs.push(spawn("controller", "rt-controller", &ctl_args, dir)?);
+    procs.push(spawn("controller", "rt-controller", &ctl_args, dir, false)?);
 
-    let total = args.trials.map_or(experiment.trial_count(), |t| {
-        t.min(experiment.trial_count())
-    }) + u32::from(experiment.evaluation.p3);
-    let mut shown = 0usize;
-    let mut best = f64::NEG_INFINITY;
+    let total = match &args.fixed {
+        Some(_) => 1,
+        None => {
+            args.trials.map_or(experiment.trial_count(), |t| {
+                t.min(experiment.trial_count())
+            }) + u32::from(experiment.evaluation.p3)
+        }
+    };
+    let mut progress = Progress::new(total);
     let mut failure: Option<String> = None;
     let mut optimizer_done = false;
+    let mut optimizer_restarts = 0u32;
+    let mut bridge_lost: Option<String> = None;
     loop {
-        let records = read_journal(dir);
-        for r in records.iter().skip(shown) {
-            if r.kind == "search" {
-                best = best.max(r.y);
+        progress.update(&read_journal(dir));
+        if let Ok((trial, support, answer)) = prompt_rx.try_recv() {
+            let ok = progress.suspend(|| {
+                eprint!(
+                    "slimdog: set the rope for trial {} to {} (support {}), then press Enter (q to stop): ",
+                    trial + 1,
+                    support.map_or("none: unhook it".to_string(), |m| format!(
+                        "{:.1} cm above the ground",
+                        m * 100.0
+                    )),
+                    support_text(support)
+                );
+                let mut line = String::new();
+                matches!(std::io::stdin().read_line(&mut line), Ok(n) if n > 0)
+                    && !line.trim().eq_ignore_ascii_case("q")
+            });
+            let _ = answer.send(ok);
+            if !ok {
+                STOP.store(true, Ordering::SeqCst);
             }
-            eprintln!(
-                "slimdog: trial {:>3}/{} ({}) support {:>6}: fitness {:6.2}%  best {:6.2}%",
-                r.trial + 1,
-                total,
-                r.kind,
-                r.support_m
-                    .map_or("none".to_string(), |m| format!("{:.1} cm", m * 100.0)),
-                r.y,
-                best
-            );
         }
-        shown = records.len();
         if STOP.load(Ordering::SeqCst) {
             failure = Some(format!(
-                "interrupted: the run directory is resumable with `slimdog run {} --out {}`",
-                args.experiment.display(),
+                "interrupted: the run directory is resumable with `slimdog run --resume {}`",
                 dir.display()
             ));
             break;
         }
-        let mut ended = None;
+        let mut ended = Vec::new();
         for p in procs.iter_mut() {
             if let Some(status) = p.child.try_wait()? {
-                ended = Some((p.name, status));
-                break;
+                ended.push((p.name, status));
             }
         }
-        if let Some((name, status)) = ended {
-            if name == "optimizer" && status.success() {
-                optimizer_done = true;
-                break;
+        if ended
+            .iter()
+            .any(|(name, status)| *name == "optimizer" && status.success())
+        {
+            optimizer_done = true;
+            break;
+        }
+        // The controller stops on the optimizer's Done plan: the optimizer follows.
+        ended.retain(|(name, status)| !(*name == "controller" && status.success()));
+        if let Some(&(name, status)) = ended.first() {
+            if name == "optimizer" && optimizer_restarts < MAX_OPTIMIZER_RESTARTS {
+                // Its journal holds every told trial, and the controller answers a re-planned
+                // trial with the summary it sent before: a restart loses nothing.
+                optimizer_restarts += 1;
+                let tail = procs
+                    .iter()
+                    .find(|p| p.name == name)
+                    .map(Proc::tail)
+                    .unwrap_or_default();
+                progress.suspend(|| {
+                    eprintln!(
+                        "slimdog: the optimizer exited ({status}); restarting it from its journal ({optimizer_restarts} of {MAX_OPTIMIZER_RESTARTS}). Its last lines:\n{tail}"
+                    )
+                });
+                let old_log = dir
+                    .join("logs")
+                    .join(format!("optimizer.{optimizer_restarts}.log"));
+                let _ = std::fs::rename(dir.join("logs").join("optimizer.log"), old_log);
+                procs.retain(|p| p.name != "optimizer");
+                procs.push(start_optimizer()?);
+                continue;
             }
-            if name == "controller" && status.success() {
-                // The controller stops on the optimizer's Done plan: the optimizer follows.
-                std::thread::sleep(Duration::from_millis(50));
+            if name == "bridge" {
+                // The recording is for people to watch; the experiment does not need it.
+                let tail = procs
+                    .iter()
+                    .find(|p| p.name == name)
+                    .map(Proc::tail)
+                    .unwrap_or_default();
+                progress.suspend(|| {
+                    eprintln!(
+                        "slimdog: viewer-bridge exited ({status}); the run goes on without a recording from here. Its last lines:\n{tail}"
+                    )
+                });
+                bridge_lost = Some(status.to_string());
+                procs.retain(|p| p.name != "bridge");
                 continue;
             }
             let p = procs
@@ -313,9 +595,34 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                 .find(|p| p.name == name)
                 .map(Proc::tail)
                 .unwrap_or_default();
-            failure = Some(format!(
-                "{name} exited ({status}); the last lines of its log:\n{p}"
-            ));
+            let mut text = format!("{name} exited ({status}); the last lines of its log:\n{p}");
+            if name == "sim" {
+                // The controller notices the silent link and makes its safe stop: wait for it.
+                let limit = Duration::from_secs_f64(robot.controller.lockstep_timeout_s + 2.0);
+                let wait = Instant::now();
+                while wait.elapsed() < limit {
+                    if let Some(c) = procs.iter_mut().find(|p| p.name == "controller")
+                        && c.child.try_wait()?.is_some()
+                    {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                let report = std::fs::read_to_string(dir.join("controller-report.json"))
+                    .ok()
+                    .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+                if let Some(r) = report
+                    && r["stop"] == "safe-stop"
+                {
+                    text.push_str(&format!(
+                        "\nthe controller made a safe stop: {}",
+                        r["safe_stop_reason"]
+                            .as_str()
+                            .unwrap_or("(no reason given)")
+                    ));
+                }
+            }
+            failure = Some(text);
             break;
         }
         std::thread::sleep(Duration::from_millis(100));
@@ -335,8 +642,24 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     for p in procs.iter_mut().rev() {
         p.terminate();
     }
-    let wall_s = start.elapsed().as_secs_f64();
+    // A child killed hard leaves its iceoryx2 node behind; clear what dead processes left.
+    // (After the children, as iceoryx2's node may install its own signal handling.)
+    if let Ok(node) =
+        iceoryx2::prelude::NodeBuilder::new().create::<iceoryx2::prelude::ipc::Service>()
+    {
+        let cleaned = slimdog_protocol::shm::cleanup_dead_nodes(&node);
+        if cleaned > 0 {
+            progress.suspend(|| {
+                eprintln!(
+                    "slimdog: cleaned the shared-memory resources of {cleaned} dead processes"
+                )
+            });
+        }
+    }
     let records = read_journal(dir);
+    progress.update(&records);
+    progress.finish();
+    let wall_s = start.elapsed().as_secs_f64();
     write_trials_csv(dir, &records)?;
     let report: serde_json::Value = std::fs::read_to_string(dir.join("controller-report.json"))
         .ok()
@@ -353,7 +676,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     let summary = json!({
         "experiment": experiment.name,
         "seed": seed,
-        "mode": "lockstep",
+        "mode": mode,
+        "serial": args.serial,
+        "fixed": args.fixed,
         "instance": instance,
         "trials": records.len(),
         "best_fitness_pct": best_file["p1"]["fitness_pct"],
@@ -368,7 +693,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         "overruns": report["overruns"],
         "stale_ticks": report["stale_ticks"],
         "safe_stops": report["safe_stops"],
+        "safe_stop_reason": report["safe_stop_reason"],
         "lateness_us": { "p50": report["lateness_us"][0], "p99": report["lateness_us"][1], "max": report["lateness_us"][3] },
+        "optimizer_restarts": optimizer_restarts,
+        "repeated_summaries": report["repeated_summaries"],
+        "recording_lost": bridge_lost,
         "complete": failure.is_none() && optimizer_done,
         "error": failure,
     });

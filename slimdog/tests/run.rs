@@ -59,3 +59,152 @@ fn a_three_trial_lockstep_run_completes_and_repeats_exactly() {
         "same seed, same trials"
     );
 }
+
+#[test]
+fn replay_and_report_draw_the_papers_figures_from_a_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    run(&a);
+    // The replay of P1 for 2 s, with ground truth.
+    let r = dir.path().join("replay");
+    let status = Command::new(env!("CARGO_BIN_EXE_slimdog"))
+        .arg("replay")
+        .arg(a.join("best.toml"))
+        .args(["--seconds", "2", "--support", "40", "--no-viewer", "--out"])
+        .arg(&r)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(r.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["complete"], true, "{summary}");
+    assert_eq!(summary["trials"], 1);
+    let journal = std::fs::read_to_string(r.join("journal.jsonl")).unwrap();
+    let trial: serde_json::Value = serde_json::from_str(journal.lines().nth(1).unwrap()).unwrap();
+    assert_eq!(trial["kind"], "replay");
+    assert!((trial["support_m"].as_f64().unwrap() - 0.40).abs() < 1e-12);
+    let best: toml::Table = std::fs::read_to_string(a.join("best.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(
+        trial["x"][0].as_f64().unwrap(),
+        best["p1"]["h_mm"].as_float().unwrap(),
+        "P1's parameters"
+    );
+    let truth = std::fs::read_to_string(r.join("ground_truth.csv")).unwrap();
+    // settle 2 s + trot 2 s + rest 1 s at 200 Hz, one row a period, and the header.
+    assert_eq!(
+        truth.lines().count(),
+        1 + 1000 + 1,
+        "{}",
+        truth.lines().count()
+    );
+
+    // The report (it replays P1 of the run for 15 s itself).
+    let out = dir.path().join("report");
+    let status = Command::new(env!("CARGO_BIN_EXE_slimdog"))
+        .arg("report")
+        .arg(&a)
+        .arg("--out")
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    for png in [
+        "fig2-fitness.png",
+        "fig3-joint-angles.png",
+        "fig4-cog-height.png",
+    ] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+        assert!(bytes.len() > 10_000, "{png} has content");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("## Table 2"), "{md}");
+    assert!(md.contains("![Fig. 4](fig4-cog-height.png)"));
+    let p1 = best["p1"]["fitness_pct"].as_float().unwrap();
+    assert!(md.contains(&format!("{p1:.2}%")), "P1 in the report: {md}");
+    let replay = a.join("replay-p1");
+    let truth = std::fs::read_to_string(replay.join("ground_truth.csv")).unwrap();
+    assert!(
+        truth.lines().count() > 15 * 200,
+        "the 15 s replay behind Fig. 3 and 4"
+    );
+}
+
+#[test]
+fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
+    // The real-time simulator on its own stands in for the robot at the end of the serial port.
+    // This machine is shared and its wake-ups can be late by tens of ms: the test's robot
+    // tolerates a second of silence (the shipped one stops safely after 20 ms).
+    let dir = tempfile::tempdir().unwrap();
+    let robot = dir.path().join("robot.toml");
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml"),
+    )
+    .unwrap();
+    let patched = text
+        .replace("stale_limit_ticks = 4 ", "stale_limit_ticks = 200 ")
+        .replace("watchdog_ms = 100.0", "watchdog_ms = 2000.0");
+    assert_ne!(text, patched);
+    std::fs::write(&robot, patched).unwrap();
+    let link = dir.path().join("link");
+    let sim_exe = Path::new(env!("CARGO_BIN_EXE_slimdog")).with_file_name("slimdog-sim");
+    let mut sim = Command::new(sim_exe)
+        .args(["--mode", "realtime", "--link-file"])
+        .arg(&link)
+        .arg("--robot")
+        .arg(&robot)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    while !link.exists() {
+        assert!(start.elapsed() < std::time::Duration::from_secs(30));
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let port = std::fs::read_to_string(&link).unwrap().trim().to_string();
+    let out = dir.path().join("robot");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_slimdog"))
+        .args([
+            "run",
+            "reducing-support",
+            "--trials",
+            "1",
+            "--trot-seconds",
+            "1",
+            "--no-viewer",
+            "--serial",
+            &port,
+            "--out",
+        ])
+        .arg(&out)
+        .arg("--robot")
+        .arg(&robot)
+        .stdin(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // One Enter per new support: 47.5 cm for the search trial, 32.5 cm for P3.
+    std::io::Write::write_all(child.stdin.as_mut().unwrap(), b"\n\n").unwrap();
+    let output = child.wait_with_output().unwrap();
+    let _ = sim.kill();
+    let _ = sim.wait();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert_eq!(
+        stderr.matches("set the rope for trial").count(),
+        2,
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("47.5 cm above the ground") && stderr.contains("32.5 cm above the ground")
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["complete"], true, "{summary}");
+    assert_eq!(summary["mode"], "realtime");
+    assert_eq!(summary["serial"], port.as_str());
+    assert_eq!(summary["trials"], 2);
+}

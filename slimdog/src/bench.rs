@@ -1,0 +1,128 @@
+//! `slimdog bench jitter`: the controller in real time against the real-time simulator over the
+//! pseudo-terminal, standing (no trials), for a number of seconds; one JSON object of the wake-up
+//! lateness, tick compute time, overruns and stale ticks, as the controller's own report gives them.
+
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+
+/// Benchmarks.
+#[derive(Debug, clap::Subcommand)]
+pub enum Which {
+    /// Wake-up jitter of the 200 Hz loop against the real-time simulator.
+    Jitter {
+        /// How long to run, s.
+        #[arg(long, default_value_t = 30.0)]
+        seconds: f64,
+        /// Pin the controller to this CPU.
+        #[arg(long)]
+        controller_cpu: Option<usize>,
+        /// The robot description (default: the shipped config/slimdog.toml).
+        #[arg(long)]
+        robot: Option<PathBuf>,
+    },
+}
+
+/// Run a benchmark.
+pub fn run(which: &Which) -> anyhow::Result<()> {
+    match which {
+        Which::Jitter {
+            seconds,
+            controller_cpu,
+            robot,
+        } => jitter(*seconds, *controller_cpu, robot.as_ref()),
+    }
+}
+
+fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::Result<()> {
+    if !(seconds.is_finite() && seconds > 0.0) {
+        bail!("slimdog bench jitter: --seconds {seconds} is not a positive time");
+    }
+    let dir = std::env::temp_dir().join(format!("slimdog-jitter-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let instance = format!("jitter-{}", std::process::id());
+    let link = dir.join("serial.link");
+    let report = dir.join("controller-report.json");
+    let robot_args: Vec<String> = robot
+        .map(|p| vec!["--robot".to_string(), p.display().to_string()])
+        .unwrap_or_default();
+    let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
+    let bin = |name: &str| exe.with_file_name(name);
+    let mut sim = Command::new(bin("slimdog-sim"))
+        .args(["--mode", "realtime", "--link-file"])
+        .arg(&link)
+        .args(&robot_args)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("sim.log"))?)
+        .spawn()
+        .context("slimdog bench: cannot start slimdog-sim (build the workspace)")?;
+    let mut ctl_cmd = Command::new(bin("rt-controller"));
+    ctl_cmd
+        .args(["--mode", "realtime", "--instance", &instance, "--link-file"])
+        .arg(&link)
+        .arg("--report")
+        .arg(&report)
+        .args(&robot_args)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("controller.log"))?);
+    if let Some(cpu) = cpu {
+        ctl_cmd.args(["--cpu", &cpu.to_string()]);
+    }
+    let mut ctl = ctl_cmd
+        .spawn()
+        .context("slimdog bench: cannot start rt-controller (build the workspace)")?;
+    let start = Instant::now();
+    let limit = Duration::from_secs_f64(seconds);
+    let mut early = None;
+    while start.elapsed() < limit {
+        if let Some(status) = ctl.try_wait()? {
+            early = Some(status);
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    for child in [&mut ctl, &mut sim] {
+        // SAFETY: kill with a pid we spawned and a standard signal.
+        unsafe {
+            libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+        }
+        let wait = Instant::now();
+        while child.try_wait()?.is_none() && wait.elapsed() < Duration::from_secs(5) {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+    if let Some(status) = early {
+        let log = std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
+        bail!("slimdog bench: rt-controller stopped early ({status}):\n{log}");
+    }
+    let text = std::fs::read_to_string(&report).with_context(|| {
+        format!(
+            "slimdog bench: the controller wrote no {}",
+            report.display()
+        )
+    })?;
+    let r: serde_json::Value = serde_json::from_str(&text)?;
+    let pct = |key: &str| {
+        serde_json::json!({
+            "p50": r[key][0], "p99": r[key][1], "p99_9": r[key][2], "max": r[key][3]
+        })
+    };
+    let out = serde_json::json!({
+        "bench": "jitter",
+        "seconds": start.elapsed().as_secs_f64(),
+        "ticks": r["ticks"],
+        "lateness_us": pct("lateness_us"),
+        "compute_us": pct("compute_us"),
+        "overruns": r["overruns"],
+        "stale_ticks": r["stale_ticks"],
+        "sched_fifo": r["sched_fifo"],
+        "controller_cpu": cpu,
+    });
+    println!("{out}");
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}

@@ -1,0 +1,192 @@
+//! Faults through all the processes of `slimdog run` (lockstep, simulated robot): a child
+//! killed with SIGKILL in the middle of a run, and Ctrl-C followed by `--resume`. Needs the
+//! workspace's binaries beside `slimdog` (`cargo test --workspace` builds them).
+
+#![allow(clippy::unwrap_used)] // test helpers panic on failure by design
+
+use std::path::Path;
+use std::process::{Child, Command, ExitStatus};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+const ARGS: [&str; 8] = [
+    "run",
+    "reducing-support",
+    "--trials",
+    "8",
+    "--trot-seconds",
+    "2",
+    "--seed",
+    "3",
+];
+
+fn start(out: &Path, viewer: bool) -> Child {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_slimdog"));
+    cmd.args(ARGS).arg("--out").arg(out);
+    if !viewer {
+        cmd.arg("--no-viewer");
+    }
+    cmd.spawn().unwrap()
+}
+
+fn finish(mut child: Child) -> ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
+            "slimdog run did not end"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn journaled(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("journal.jsonl"))
+        .map(|t| t.lines().count().saturating_sub(1))
+        .unwrap_or(0)
+}
+
+/// Wait until `trials` trials are journaled, then SIGKILL (or `signal`) the child `name`.
+fn kill_after(dir: &Path, trials: usize, name: &str, signal: libc::c_int) {
+    let start = Instant::now();
+    while journaled(dir) < trials {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no progress in {}",
+            dir.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let pid: i32 = std::fs::read_to_string(dir.join("logs").join(format!("{name}.pid")))
+        .unwrap()
+        .trim()
+        .parse()
+        .unwrap();
+    // SAFETY: a pid of a process this run started, and a standard signal.
+    let r = unsafe { libc::kill(pid, signal) };
+    assert_eq!(r, 0, "{name} (pid {pid}) was still running when killed");
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+fn csv(dir: &Path) -> String {
+    std::fs::read_to_string(dir.join("trials.csv")).unwrap()
+}
+
+/// The trials of an uninterrupted run, computed once for the tests of this file.
+fn reference() -> String {
+    static REFERENCE: Mutex<Option<String>> = Mutex::new(None);
+    let mut guard = REFERENCE.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(r) = guard.as_ref() {
+        return r.clone();
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("reference");
+    assert!(finish(start(&out, false)).success());
+    let text = csv(&out);
+    assert_eq!(
+        text.lines().count(),
+        1 + 9,
+        "8 search trials and P3: {text}"
+    );
+    *guard = Some(text.clone());
+    text
+}
+
+#[test]
+fn the_optimizer_killed_mid_run_is_restarted_from_its_journal_and_the_result_is_unchanged() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed-optimizer");
+    let child = start(&out, false);
+    kill_after(&out, 3, "optimizer", libc::SIGKILL);
+    assert!(finish(child).success());
+    let s = summary(&out);
+    assert_eq!(s["complete"], true, "{s}");
+    assert_eq!(s["optimizer_restarts"], 1, "{s}");
+    assert_eq!(
+        csv(&out),
+        reference(),
+        "the same trials as an uninterrupted run"
+    );
+    assert!(out.join("logs").join("optimizer.1.log").exists());
+}
+
+#[test]
+fn the_bridge_killed_mid_run_costs_the_recording_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed-bridge");
+    let child = start(&out, true);
+    kill_after(&out, 2, "bridge", libc::SIGKILL);
+    assert!(finish(child).success());
+    let s = summary(&out);
+    assert_eq!(s["complete"], true, "{s}");
+    assert!(s["recording_lost"].is_string(), "{s}");
+    assert_eq!(s["overruns"], 0, "{s}");
+    assert_eq!(s["stale_ticks"], 0, "{s}");
+    assert_eq!(s["safe_stops"], 0, "{s}");
+    assert_eq!(csv(&out), reference());
+}
+
+#[test]
+fn the_simulator_killed_mid_run_makes_the_controller_stop_safely_and_the_run_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("killed-sim");
+    let child = start(&out, false);
+    kill_after(&out, 2, "sim", libc::SIGKILL);
+    let status = finish(child);
+    assert_eq!(status.code(), Some(1), "a failed run");
+    let s = summary(&out);
+    assert_eq!(s["complete"], false, "{s}");
+    let error = s["error"].as_str().unwrap();
+    assert!(error.starts_with("sim exited"), "{error}");
+    assert!(error.contains("the controller made a safe stop"), "{error}");
+    assert_eq!(s["safe_stops"], 1, "{s}");
+    // Nothing of the finished trials is lost.
+    let rows = csv(&out).lines().count() - 1;
+    assert!(rows >= 2, "{rows} trials kept");
+}
+
+#[test]
+fn an_interrupted_run_resumes_with_its_journal_intact() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("interrupted");
+    let child = start(&out, false);
+    let start_wait = Instant::now();
+    while journaled(&out) < 3 {
+        assert!(start_wait.elapsed() < Duration::from_secs(120));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // SAFETY: our child's pid and a standard signal (Ctrl-C).
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let status = finish(child);
+    assert_eq!(status.code(), Some(130), "interrupted");
+    let s = summary(&out);
+    assert_eq!(s["complete"], false);
+    assert!(s["error"].as_str().unwrap().contains("--resume"), "{s}");
+    let before: Vec<String> = csv(&out).lines().map(str::to_string).collect();
+    assert!(before.len() > 3, "a header and at least 3 trials");
+
+    let status = Command::new(env!("CARGO_BIN_EXE_slimdog"))
+        .args(["run", "--resume"])
+        .arg(&out)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let s = summary(&out);
+    assert_eq!(s["complete"], true, "{s}");
+    let after: Vec<String> = csv(&out).lines().map(str::to_string).collect();
+    assert_eq!(after.len(), 1 + 9);
+    assert_eq!(
+        after[..before.len()],
+        before[..],
+        "the journaled trials are kept as they were"
+    );
+    // Before the interruption the run was the reference run.
+    let reference: Vec<String> = reference().lines().map(str::to_string).collect();
+    assert_eq!(before[..], reference[..before.len()]);
+}
