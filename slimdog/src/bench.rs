@@ -58,8 +58,18 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
         .stderr(std::fs::File::create(dir.join("sim.log"))?)
         .spawn()
         .context("slimdog bench: cannot start slimdog-sim (build the workspace)")?;
+    // The controller reads its trial timing from an experiment; it runs no trial here.
+    let experiment = dir.join("experiment.toml");
+    let text = slimdog_config::EMBEDDED_EXPERIMENTS
+        .iter()
+        .find(|(n, _)| *n == "reducing-support")
+        .map(|(_, t)| *t)
+        .unwrap_or_default();
+    std::fs::write(&experiment, text)?;
     let mut ctl_cmd = Command::new(bin("rt-controller"));
     ctl_cmd
+        .arg("--experiment")
+        .arg(&experiment)
         .args(["--mode", "realtime", "--instance", &instance, "--link-file"])
         .arg(&link)
         .arg("--report")
@@ -95,16 +105,16 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
         let _ = child.kill();
         let _ = child.wait();
     }
-    if let Some(status) = early {
-        let log = std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
-        bail!("slimdog bench: rt-controller stopped early ({status}):\n{log}");
-    }
-    let text = std::fs::read_to_string(&report).with_context(|| {
-        format!(
-            "slimdog bench: the controller wrote no {}",
-            report.display()
-        )
-    })?;
+    let text = match std::fs::read_to_string(&report) {
+        Ok(t) => t,
+        Err(_) => {
+            let log = std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
+            bail!(
+                "slimdog bench: rt-controller stopped ({}) without a report:\n{log}",
+                early.map_or("terminated".to_string(), |s| s.to_string())
+            );
+        }
+    };
     let r: serde_json::Value = serde_json::from_str(&text)?;
     let pct = |key: &str| {
         serde_json::json!({
@@ -121,6 +131,11 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
         "stale_ticks": r["stale_ticks"],
         "sched_fifo": r["sched_fifo"],
         "controller_cpu": cpu,
+        // A safe stop (e.g. the simulated device's 100 ms watchdog after a stall of the host)
+        // ends the run early; the figures cover the time up to it.
+        "completed": early.is_none(),
+        "stop": r["stop"],
+        "safe_stop_reason": r["safe_stop_reason"],
     });
     println!("{out}");
     let _ = std::fs::remove_dir_all(&dir);

@@ -28,7 +28,7 @@ enum Command {
         #[arg(required_unless_present = "resume")]
         experiment: Option<String>,
         /// Continue an interrupted run directory with the arguments it was started with.
-        #[arg(long, conflicts_with_all = ["experiment", "out", "seed", "trials", "trot_seconds", "no_viewer", "robot", "serial", "mode"])]
+        #[arg(long, conflicts_with_all = ["experiment", "out", "seed", "trials", "trot_seconds", "no_viewer", "robot", "serial", "mode", "pin"])]
         resume: Option<PathBuf>,
         /// The run directory (default runs/<experiment>-<unix time>).
         #[arg(long)]
@@ -55,6 +55,11 @@ enum Command {
         /// each new support height you are asked to set the rope and press Enter.
         #[arg(long)]
         serial: Option<String>,
+        /// Pin slimdog-sim and rt-controller to CPU 0 and optimizer and viewer-bridge to CPU 1
+        /// (in lockstep the first two take turns, and a pty round trip within one core is
+        /// cheaper than across cores).
+        #[arg(long)]
+        pin: bool,
     },
     /// Run one parameter set of a run's best.toml once (the paper's P3 evaluation, and the runs
     /// behind Fig. 3 and 4), with the simulator's ground truth in ground_truth.csv.
@@ -163,6 +168,7 @@ fn main() -> anyhow::Result<()> {
             robot,
             mode,
             serial,
+            pin,
         } => {
             let args = match resume {
                 Some(dir) => {
@@ -202,6 +208,7 @@ fn main() -> anyhow::Result<()> {
                         serial,
                         fixed: None,
                         truth_csv: false,
+                        pin,
                     }
                 }
             };

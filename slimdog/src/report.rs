@@ -163,6 +163,7 @@ pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
             support: r.support.map(str::to_string),
         }),
         truth_csv: true,
+        pin: false,
     })
 }
 

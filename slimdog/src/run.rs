@@ -89,6 +89,9 @@ pub struct RunArgs {
     pub fixed: Option<FixedRun>,
     /// Have the simulator write its ground truth to `ground_truth.csv`.
     pub truth_csv: bool,
+    /// Pin the simulator and the controller to CPU 0, the optimizer and the bridge to CPU 1.
+    #[serde(default)]
+    pub pin: bool,
 }
 
 impl RunArgs {
@@ -167,17 +170,42 @@ fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
+/// Which CPU a child runs on with `--pin`: the simulator and the controller, which take turns
+/// in lockstep, share CPU 0; the optimizer and the bridge get CPU 1.
+fn pinned_cpu(name: &str) -> usize {
+    match name {
+        "sim" | "controller" => 0,
+        _ => 1,
+    }
+}
+
 fn spawn(
     name: &'static str,
     binary: &str,
     args: &[String],
     dir: &Path,
     piped: bool,
+    pin: bool,
 ) -> anyhow::Result<Proc> {
     let log = dir.join("logs").join(format!("{name}.log"));
     let err = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
     let mut cmd = Command::new(sibling(binary)?);
     cmd.args(args).stderr(err);
+    if pin {
+        let cpu = pinned_cpu(name);
+        // SAFETY: between fork and exec the closure only calls sched_setaffinity on the child
+        // itself, an async-signal-safe system call, with a set built on its own stack.
+        unsafe {
+            std::os::unix::process::CommandExt::pre_exec(&mut cmd, move || {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+    }
     if piped {
         cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
     } else {
@@ -411,7 +439,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             ]);
         }
         sim_args.extend(robot_args.clone());
-        procs.push(spawn("sim", "slimdog-sim", &sim_args, dir, false)?);
+        procs.push(spawn(
+            "sim",
+            "slimdog-sim",
+            &sim_args,
+            dir,
+            false,
+            args.pin,
+        )?);
         let ready = Instant::now();
         while !link.exists() {
             if let Some(status) = procs[0].child.try_wait()? {
@@ -434,7 +469,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             dir.join("recording.rrd").display().to_string(),
         ];
         a.extend(robot_args.clone());
-        procs.push(spawn("bridge", "viewer-bridge", &a, dir, false)?);
+        procs.push(spawn("bridge", "viewer-bridge", &a, dir, false, args.pin)?);
     }
     let mut opt_args = vec![
         "--experiment".into(),
@@ -466,7 +501,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     opt_args.extend(robot_args.clone());
     let (prompt_tx, prompt_rx) = std::sync::mpsc::channel();
     let start_optimizer = || -> anyhow::Result<Proc> {
-        let mut optimizer = spawn("optimizer", "optimizer", &opt_args, dir, confirm)?;
+        let mut optimizer = spawn("optimizer", "optimizer", &opt_args, dir, confirm, args.pin)?;
         if let (Some(stdout), Some(stdin)) =
             (optimizer.child.stdout.take(), optimizer.child.stdin.take())
         {
@@ -492,7 +527,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         None => ctl_args.extend(["--link-file".into(), link.display().to_string()]),
     }
     ctl_args.extend(robot_args);
-    procs.push(spawn("controller", "rt-controller", &ctl_args, dir, false)?);
+    procs.push(spawn(
+        "controller",
+        "rt-controller",
+        &ctl_args,
+        dir,
+        false,
+        args.pin,
+    )?);
 
     let total = match &args.fixed {
         Some(_) => 1,
@@ -678,6 +720,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         "seed": seed,
         "mode": mode,
         "serial": args.serial,
+        "pinned": args.pin,
         "fixed": args.fixed,
         "instance": instance,
         "trials": records.len(),
