@@ -154,6 +154,14 @@ impl Proc {
     }
 }
 
+/// A child left running when `run` returns early (an error while starting the others) is
+/// stopped, not orphaned.
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.terminate();
+    }
+}
+
 fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
     let dir = exe
@@ -468,8 +476,27 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             "--rrd".into(),
             dir.join("recording.rrd").display().to_string(),
         ];
+        let ready = dir.join("logs").join("bridge.ready");
+        let _ = std::fs::remove_file(&ready);
+        a.extend(["--ready-file".into(), ready.display().to_string()]);
         a.extend(robot_args.clone());
         procs.push(spawn("bridge", "viewer-bridge", &a, dir, false, args.pin)?);
+        // The recording should hold the run from its first tick: wait for the subscriptions.
+        let since = Instant::now();
+        while !ready.exists() {
+            if let Some(p) = procs.last_mut()
+                && let Some(status) = p.child.try_wait()?
+            {
+                bail!(
+                    "slimdog: viewer-bridge exited ({status}) before it was ready (--no-viewer runs without it):\n{}",
+                    p.tail()
+                );
+            }
+            if since.elapsed() > Duration::from_secs(30) {
+                bail!("slimdog: viewer-bridge was not ready within 30 s");
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
     }
     let mut opt_args = vec![
         "--experiment".into(),

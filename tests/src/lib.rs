@@ -1,1 +1,24 @@
-//! Shared helpers of the cross-process tests.
+//! Shared helpers of the cross-process tests: the workspace's binaries, found in the target
+//! directory these tests were built into (`cargo test --workspace` builds them all first).
+
+use std::path::PathBuf;
+
+/// The path of the workspace binary `name` (`slimdog`, `slimdog-sim`, `rt-controller`, ...).
+///
+/// # Panics
+/// When it is not built: these tests drive the real binaries.
+pub fn bin(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("the test's own path");
+    // target/<profile>/deps/<test>-<hash> -> target/<profile>/<name>
+    let profile_dir = exe
+        .parent()
+        .and_then(|deps| deps.parent())
+        .expect("a test binary lives in target/<profile>/deps");
+    let path = profile_dir.join(name);
+    assert!(
+        path.exists(),
+        "{} is not built: run the tests with `cargo test --workspace` (or `cargo build --workspace` first)",
+        path.display()
+    );
+    path
+}

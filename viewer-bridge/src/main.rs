@@ -27,6 +27,9 @@ struct Cli {
     /// Write the recording to this .rrd file.
     #[arg(long)]
     rrd: Option<PathBuf>,
+    /// Create this file once subscribed to every service (so a launcher can wait for it).
+    #[arg(long)]
+    ready_file: Option<PathBuf>,
     /// Stream to a running viewer (default rerun+http://127.0.0.1:9876/proxy).
     #[arg(long, num_args = 0..=1, default_missing_value = "rerun+http://127.0.0.1:9876/proxy")]
     connect: Option<String>,
@@ -71,6 +74,10 @@ fn main() -> anyhow::Result<()> {
             let subs = Subscriptions::open(&instance)?;
             let mut bridge = Bridge::new(&robot, &sinks, &instance, cli.scene_hz)?;
             tracing::info!("viewer-bridge: recording slimdog/{instance}/* to {sinks:?}");
+            if let Some(path) = &cli.ready_file {
+                std::fs::write(path, "ready\n")
+                    .with_context(|| format!("viewer-bridge: writing {}", path.display()))?;
+            }
             let stats = run(&subs, &mut bridge, Duration::from_millis(200), &|| false)?;
             tracing::info!("viewer-bridge: done: {stats:?}");
             println!(

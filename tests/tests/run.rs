@@ -1,5 +1,5 @@
 //! End to end through all the processes: `slimdog run` on the simulated robot in lockstep.
-//! Needs the workspace's binaries beside `slimdog` (`cargo test --workspace` builds them).
+//! Needs the workspace's binaries (`cargo test --workspace` builds them).
 
 #![allow(clippy::unwrap_used)] // test helpers panic on failure by design
 
@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::Command;
 
 fn run(out: &Path) {
-    let status = Command::new(env!("CARGO_BIN_EXE_slimdog"))
+    let status = Command::new(slimdog_tests::bin("slimdog"))
         .args([
             "run",
             "reducing-support",
@@ -67,7 +67,7 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
     run(&a);
     // The replay of P1 for 2 s, with ground truth.
     let r = dir.path().join("replay");
-    let status = Command::new(env!("CARGO_BIN_EXE_slimdog"))
+    let status = Command::new(slimdog_tests::bin("slimdog"))
         .arg("replay")
         .arg(a.join("best.toml"))
         .args(["--seconds", "2", "--support", "40", "--no-viewer", "--out"])
@@ -103,7 +103,7 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
 
     // The report (it replays P1 of the run for 15 s itself).
     let out = dir.path().join("report");
-    let status = Command::new(env!("CARGO_BIN_EXE_slimdog"))
+    let status = Command::new(slimdog_tests::bin("slimdog"))
         .arg("report")
         .arg(&a)
         .arg("--out")
@@ -150,7 +150,7 @@ fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
     assert_ne!(text, patched);
     std::fs::write(&robot, patched).unwrap();
     let link = dir.path().join("link");
-    let sim_exe = Path::new(env!("CARGO_BIN_EXE_slimdog")).with_file_name("slimdog-sim");
+    let sim_exe = slimdog_tests::bin("slimdog-sim");
     let mut sim = Command::new(sim_exe)
         .args(["--mode", "realtime", "--link-file"])
         .arg(&link)
@@ -166,7 +166,7 @@ fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
     }
     let port = std::fs::read_to_string(&link).unwrap().trim().to_string();
     let out = dir.path().join("robot");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_slimdog"))
+    let mut child = Command::new(slimdog_tests::bin("slimdog"))
         .args([
             "run",
             "reducing-support",

@@ -21,7 +21,7 @@ const ARGS: [&str; 8] = [
 ];
 
 fn start(out: &Path, viewer: bool) -> Child {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_slimdog"));
+    let mut cmd = Command::new(slimdog_tests::bin("slimdog"));
     cmd.args(ARGS).arg("--out").arg(out);
     if !viewer {
         cmd.arg("--no-viewer");
@@ -171,7 +171,7 @@ fn an_interrupted_run_resumes_with_its_journal_intact() {
     let before: Vec<String> = csv(&out).lines().map(str::to_string).collect();
     assert!(before.len() > 3, "a header and at least 3 trials");
 
-    let status = Command::new(env!("CARGO_BIN_EXE_slimdog"))
+    let status = Command::new(slimdog_tests::bin("slimdog"))
         .args(["run", "--resume"])
         .arg(&out)
         .status()
