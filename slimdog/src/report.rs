@@ -771,13 +771,22 @@ pub fn report(runs: &[PathBuf], out: &Path) -> anyhow::Result<()> {
                 overlap(red.3, min.3)
             )?;
             if let Some(no) = no {
+                let both_overlap = |a: Range, b: Range, c: Range| {
+                    if overlap(a, c).is_empty() && overlap(b, c).is_empty() {
+                        ""
+                    } else {
+                        " (ranges overlap)"
+                    }
+                };
                 writeln!(
                     md,
-                    "- Both beat no support (median fitness {:.2}%, Delta {:.1} mm) in best fitness: {}; in Delta: {}.",
+                    "- Both beat no support (median fitness {:.2}%, Delta {:.1} mm) in best fitness: {}{}; in Delta: {}{}.",
                     no.1,
                     no.2,
                     yes(red.1 > no.1 && min.1 > no.1),
-                    yes(red.2 < no.2 && min.2 < no.2)
+                    both_overlap(red.3, min.3, no.3),
+                    yes(red.2 < no.2 && min.2 < no.2),
+                    both_overlap(red.4, min.4, no.4)
                 )?;
             }
         }
