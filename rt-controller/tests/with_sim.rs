@@ -208,7 +208,11 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
         .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
         .collect();
     assert_eq!(rows.len() as u64, report.stats.commands);
-    assert!(rows.iter().all(|r| r.len() == 23));
+    assert!(rows.iter().all(|r| r.len() == 26));
+    assert!(
+        rows.iter().all(|r| r[25] > 0.9),
+        "upright while trotting Table 2's gait"
+    );
     assert!(
         rows.windows(2).all(|w| w[1][0] - w[0][0] == 5000.0),
         "5 ms apart"

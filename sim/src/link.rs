@@ -112,10 +112,17 @@ struct Truth {
     failures: u64,
 }
 
-/// The columns of the ground-truth CSV.
+/// The world z component of the body's up axis: 1 upright, 0 on its side, -1 upside down.
+fn up_z(q: [f64; 4]) -> f64 {
+    let [x, y, _, _] = q;
+    1.0 - 2.0 * (x * x + y * y)
+}
+
+/// The columns of the ground-truth CSV (joint angles rad, index 3 * leg + joint; `up_z` is the
+/// world z of the body's up axis).
 pub const TRUTH_CSV_HEADER: &str = "device_time_us,cog_height_m,body_z_m,rope_force_n,\
 support_height_m,has_support,servos_enabled,contact_fl,contact_fr,contact_rl,contact_rr,\
-q0,q1,q2,q3,q4,q5,q6,q7,q8,q9,q10,q11";
+q0,q1,q2,q3,q4,q5,q6,q7,q8,q9,q10,q11,body_x_m,body_y_m,up_z";
 
 impl Truth {
     fn publish(&mut self, sample: GroundTruth) -> Result<(), LinkError> {
@@ -138,7 +145,7 @@ impl Truth {
             let q = g.joint_angles_rad;
             writeln!(
                 w,
-                "{},{:.6},{:.6},{:.4},{:.4},{},{},{},{},{},{},{}",
+                "{},{:.6},{:.6},{:.4},{:.4},{},{},{},{},{},{},{},{:.5},{:.5},{:.5}",
                 g.device_time_us,
                 g.cog_height_m,
                 g.body_position_m[2],
@@ -153,7 +160,10 @@ impl Truth {
                 q.iter()
                     .map(|a| format!("{a:.5}"))
                     .collect::<Vec<_>>()
-                    .join(",")
+                    .join(","),
+                g.body_position_m[0],
+                g.body_position_m[1],
+                up_z(g.body_orientation_xyzw),
             )
             .map_err(|source| LinkError::TruthCsv {
                 path: path.clone(),
