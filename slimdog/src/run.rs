@@ -712,7 +712,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         p.terminate();
     }
     // A child killed hard leaves its iceoryx2 node behind; clear what dead processes left.
-    // (After the children, as iceoryx2's node may install its own signal handling.)
+    // (After the children, as iceoryx2's node may install its own signal handling; quietly, as
+    // iceoryx2's notice that it runs on its default config would end the output.)
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     if let Ok(node) =
         iceoryx2::prelude::NodeBuilder::new().create::<iceoryx2::prelude::ipc::Service>()
     {
