@@ -141,6 +141,12 @@ pub struct TrialTiming {
     pub trot_s: f64,
     /// Standing after the trot, s.
     pub rest_s: f64,
+    /// Stand the robot up again before each trial: an operator on the real rig (asked to, with
+    /// `--serial`), a reset of the robot's pose in the simulator (its clock, sensors and rope go
+    /// on). Default false, as the paper says nothing of it: each trial starts as the last one
+    /// left the robot, tipped over on the rope included.
+    #[serde(default)]
+    pub re_stand: bool,
 }
 
 /// The kernel of the Gaussian process.

@@ -421,3 +421,18 @@ fn robot_missing_section() {
     let msg = robot_error(&text);
     assert_has(&msg, &[ROBOT_FILE, "missing field `rig`"]);
 }
+
+#[test]
+fn re_stand_is_off_unless_asked_and_must_be_a_boolean() {
+    let shipped =
+        ExperimentConfig::from_toml_str(Path::new(EXP_FILE), reducing(), &robot()).unwrap();
+    assert!(!shipped.timing.re_stand);
+    let without = edit(reducing(), "re_stand = false", "");
+    let e = ExperimentConfig::from_toml_str(Path::new(EXP_FILE), &without, &robot()).unwrap();
+    assert!(!e.timing.re_stand, "absent: off, as in the paper");
+    let on = edit(reducing(), "re_stand = false", "re_stand = true");
+    let e = ExperimentConfig::from_toml_str(Path::new(EXP_FILE), &on, &robot()).unwrap();
+    assert!(e.timing.re_stand);
+    let bad = edit(reducing(), "re_stand = false", "re_stand = 1");
+    assert_has(&experiment_error(&bad), &[EXP_FILE, "re_stand"]);
+}

@@ -337,8 +337,8 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
 }
 
 /// Run (or resume) the experiment, asking `gate(trial, support_m)` before each trial whose
-/// support differs from the one before (and before the first): a real robot's rope is set by
-/// hand. `false` stops the run as an interruption (the journal stays resumable).
+/// support differs from the one before (and before the first; before every trial with
+/// `timing.re_stand`): a real robot's rope is set, and the robot stood up, by hand. `false` stops the run as an interruption (the journal stays resumable).
 pub fn run_gated(
     spec: &RunSpec,
     gate: &mut dyn FnMut(u32, Option<f64>) -> bool,
@@ -454,7 +454,8 @@ pub fn run_gated(
                 support,
             )
         };
-        if last_support != Some(support) {
+        // A new support height, or a robot to be stood up before every trial.
+        if last_support != Some(support) || spec.experiment.timing.re_stand {
             if !gate(trial, support) {
                 tracing::info!(
                     "optimizer: the support of trial {trial} was not confirmed; stopping (the journal holds {} trials)",

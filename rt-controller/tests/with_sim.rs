@@ -143,6 +143,7 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
         link_file: Some(link_file.clone()),
         instance: None,
         truth_csv: Some(dir.path().join("truth.csv")),
+        re_stand_each_trial: false,
         stop: Some(stop.clone()),
     };
     let sim_robot = robot.clone();

@@ -58,6 +58,8 @@ pub struct DeviceStats {
     pub watchdog_trips: u64,
     /// Hello frames received.
     pub hellos: u64,
+    /// Times the robot was stood up again (`re_stand`).
+    pub re_stands: u64,
 }
 
 /// The simulated microcontroller with its robot.
@@ -83,6 +85,11 @@ pub struct Device {
     platform_height_m: f64,
     pulse_range: (f64, f64),
     control_periods: u64,
+    /// What a re-stand builds the robot from.
+    robot: RobotConfig,
+    standing_q: [f64; SERVO_COUNT],
+    stance_height_m: f64,
+    re_stand_each_trial: bool,
 }
 
 impl Device {
@@ -120,7 +127,33 @@ impl Device {
                 robot.servo_model.pulse_max_us,
             ),
             control_periods: 0,
+            robot: robot.clone(),
+            standing_q: q0,
+            stance_height_m: stance,
+            re_stand_each_trial: false,
         })
+    }
+
+    /// Stand the robot up again (standing pose, at the rig's centre, at rest) whenever a new
+    /// support height arrives, i.e. before each trial: the operator of the real rig.
+    pub fn set_re_stand_each_trial(&mut self, on: bool) {
+        self.re_stand_each_trial = on;
+    }
+
+    /// The robot as built, standing, at rest; the clock, the sensors, the rope and the servo
+    /// commands go on.
+    pub fn re_stand(&mut self) {
+        let mut world = World::new(
+            &self.robot,
+            self.servo_map.clone(),
+            &self.standing_q,
+            self.stance_height_m,
+        );
+        world.continue_clock(self.world.time_s(), self.world.steps());
+        world.set_support(self.world.rope().support_height_m);
+        self.world = world;
+        self.stats.re_stands += 1;
+        self.latch();
     }
 
     /// The world.
@@ -289,6 +322,9 @@ impl Device {
                     (s.height_mm != NO_SUPPORT_MM).then(|| f64::from(s.height_mm) / 1000.0);
                 let ok = height.is_none_or(|h| h < self.platform_height_m);
                 if ok {
+                    if self.re_stand_each_trial {
+                        self.re_stand();
+                    }
                     self.world.set_support(height);
                 }
                 Some(Frame::Ack(Ack {

@@ -76,6 +76,8 @@ pub struct ServeOptions {
     pub instance: Option<String>,
     /// Also write every ground-truth sample (one a control period) to this CSV file.
     pub truth_csv: Option<PathBuf>,
+    /// Stand the robot up again at every new support height (before each trial).
+    pub re_stand_each_trial: bool,
     /// Stop when this flag is set (for running the simulator on a thread, e.g. in tests);
     /// SIGINT/SIGTERM stop it in any case.
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
@@ -236,6 +238,7 @@ fn drain_on_stop(
 /// (SIGINT/SIGTERM, through iceoryx2's handler).
 pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport, LinkError> {
     let mut device = Device::new(robot, options.clocking, options.seed)?;
+    device.set_re_stand_each_trial(options.re_stand_each_trial);
     let (mut master, slave) = TTYPort::pair().map_err(LinkError::Pty)?;
     let pty = slave.name().unwrap_or_default();
     // The slave end stays open here as well, so the master never reads EIO while no controller

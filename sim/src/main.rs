@@ -38,6 +38,10 @@ struct Cli {
     /// Also write the ground truth (one row a control period) to this CSV file.
     #[arg(long)]
     truth_csv: Option<PathBuf>,
+    /// Stand the robot up again before each trial (at every new support height): the
+    /// experiment's `timing.re_stand`.
+    #[arg(long)]
+    re_stand_each_trial: bool,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -84,17 +88,19 @@ fn main() -> anyhow::Result<()> {
                 seed: cli.seed,
                 link_file: cli.link_file,
                 truth_csv: cli.truth_csv,
+                re_stand_each_trial: cli.re_stand_each_trial,
                 instance: cli.instance,
                 stop: None,
             };
             let report = serve(&robot, &options)?;
             tracing::info!(
-                "slimdog-sim: done: {:.1} s simulated in {:.1} s, {} commands, {} bad frames, {} ground-truth samples",
+                "slimdog-sim: done: {:.1} s simulated in {:.1} s, {} commands, {} bad frames, {} ground-truth samples, {} re-stands",
                 report.simulated_s,
                 report.wall_s,
                 report.stats.commands,
                 report.stats.bad_frames,
-                report.truth_published
+                report.truth_published,
+                report.stats.re_stands
             );
         }
     }

@@ -329,6 +329,12 @@ impl World {
         self.dt
     }
 
+    /// Go on from another world's clock (a re-stood robot keeps the device time running).
+    pub fn continue_clock(&mut self, time_s: f64, steps: u64) {
+        self.time_s = time_s;
+        self.steps = steps;
+    }
+
     /// Set the support height (m), or remove the rope (None).
     pub fn set_support(&mut self, height_m: Option<f64>) {
         self.rope.support_height_m = height_m;

@@ -320,3 +320,51 @@ fn support_is_refused_above_the_platform_and_none_removes_the_rope() {
         "the limp robot collapsed"
     );
 }
+
+#[test]
+fn a_re_stand_before_a_trial_puts_a_collapsed_robot_back_on_its_feet_and_time_goes_on() {
+    let robot = robot();
+    for re_stand in [false, true] {
+        let mut d = Driver::new(&robot, 1).unwrap();
+        d.device.set_re_stand_each_trial(re_stand);
+        d.send(Frame::SetSupport(SetSupport {
+            seq: 1,
+            height_mm: NO_SUPPORT_MM,
+        }))
+        .unwrap();
+        // Limp with no rope: the robot collapses.
+        d.send(Frame::EnableServos(EnableServos { seq: 2, enable: 0 }))
+            .unwrap();
+        for _ in 0..400 {
+            d.command(stand_pulses(&robot)).unwrap();
+        }
+        let collapsed = d.device.world().body_state().position[2];
+        assert!(collapsed < 0.3, "{collapsed}");
+        let before_us = d.device.device_time_us();
+        // The next trial's support height.
+        d.send(Frame::SetSupport(SetSupport {
+            seq: 3,
+            height_mm: 390,
+        }))
+        .unwrap();
+        d.send(Frame::EnableServos(EnableServos { seq: 4, enable: 1 }))
+            .unwrap();
+        for _ in 0..200 {
+            d.command(stand_pulses(&robot)).unwrap();
+        }
+        let z = d.device.world().body_state().position[2];
+        assert_eq!(d.device.world().rope().support_height_m, Some(0.39));
+        assert_eq!(
+            d.device.device_time_us(),
+            before_us + 200 * 5000,
+            "the clock goes on"
+        );
+        if re_stand {
+            assert_eq!(d.device.stats().re_stands, 2, "at each support height");
+            assert!(z > 0.38, "standing again after the re-stand: {z}");
+        } else {
+            assert_eq!(d.device.stats().re_stands, 0);
+            assert!(z < 0.38, "without it the robot stays as it was left: {z}");
+        }
+    }
+}

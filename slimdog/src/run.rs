@@ -440,6 +440,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             "--seed".into(),
             seed.to_string(),
         ];
+        if experiment.timing.re_stand {
+            sim_args.push("--re-stand-each-trial".into());
+        }
         if args.truth_csv {
             sim_args.extend([
                 "--truth-csv".into(),
@@ -581,7 +584,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         if let Ok((trial, support, answer)) = prompt_rx.try_recv() {
             let ok = progress.suspend(|| {
                 eprint!(
-                    "slimdog: set the rope for trial {} to {} (support {}), then press Enter (q to stop): ",
+                    "slimdog: {}set the rope for trial {} to {} (support {}), then press Enter (q to stop): ",
+                    if experiment.timing.re_stand {
+                        "stand the robot up, "
+                    } else {
+                        ""
+                    },
                     trial + 1,
                     support.map_or("none: unhook it".to_string(), |m| format!(
                         "{:.1} cm above the ground",
