@@ -338,7 +338,8 @@ pub fn run(spec: &RunSpec) -> Result<Outcome, DaemonError> {
 
 /// Run (or resume) the experiment, asking `gate(trial, support_m)` before each trial whose
 /// support differs from the one before (and before the first; before every trial with
-/// `timing.re_stand`): a real robot's rope is set, and the robot stood up, by hand. `false` stops the run as an interruption (the journal stays resumable).
+/// `timing.re_stand`): a real robot's rope is set, and the robot stood up, by hand. `false`
+/// stops the run as an interruption (the journal stays resumable).
 pub fn run_gated(
     spec: &RunSpec,
     gate: &mut dyn FnMut(u32, Option<f64>) -> bool,

@@ -1,6 +1,6 @@
 //! `slimdog bench jitter`: the controller in real time against the real-time simulator over the
-//! pseudo-terminal, standing (no trials), for a number of seconds; one JSON object of the wake-up
-//! lateness, tick compute time, overruns and stale ticks, as the controller's own report gives them.
+//! pseudo-terminal, standing (no trials), for a number of seconds; one JSON object of the
+//! wake-up lateness, tick compute time, overruns and stale ticks, from the controller's report.
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};

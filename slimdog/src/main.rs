@@ -173,6 +173,8 @@ fn main() -> anyhow::Result<()> {
             let args = match resume {
                 Some(dir) => {
                     let mut args = run::RunArgs::load(&dir)?;
+                    // The directory's own copy of the experiment, wherever it is run from.
+                    args.experiment = dir.join("experiment.toml");
                     args.out = dir;
                     args
                 }
