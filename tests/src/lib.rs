@@ -1,5 +1,7 @@
 //! Shared helpers of the cross-process tests: the workspace's binaries, found in the target
-//! directory these tests were built into (`cargo test --workspace` builds them all first).
+//! directory these tests were built into. `cargo test --workspace` builds a package's binaries
+//! when the package has integration tests, and every package with a binary has some (slimdog's
+//! `tests/cli.rs`, slimdog-sim's `pty.rs`, ...): keep it so, or these tests find nothing.
 
 use std::path::PathBuf;
 
