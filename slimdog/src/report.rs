@@ -252,18 +252,10 @@ struct RunData {
     trot: Trot,
 }
 
+/// The median of the finite values of `v` (NaN when none).
 fn median(v: &[f64]) -> f64 {
     let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
+    slimdog_optimizer::bench::median(&mut v)
 }
 
 fn spread(v: &[f64]) -> (f64, f64) {

@@ -629,15 +629,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         // The controller stops on the optimizer's Done plan: the optimizer follows.
         ended.retain(|(name, status)| !(*name == "controller" && status.success()));
         if let Some(&(name, status)) = ended.first() {
+            let tail = procs
+                .iter()
+                .find(|p| p.name == name)
+                .map(Proc::tail)
+                .unwrap_or_default();
             if name == "optimizer" && optimizer_restarts < MAX_OPTIMIZER_RESTARTS {
                 // Its journal holds every told trial, and the controller answers a re-planned
                 // trial with the summary it sent before: a restart loses nothing.
                 optimizer_restarts += 1;
-                let tail = procs
-                    .iter()
-                    .find(|p| p.name == name)
-                    .map(Proc::tail)
-                    .unwrap_or_default();
                 progress.suspend(|| {
                     eprintln!(
                         "slimdog: the optimizer exited ({status}); restarting it from its journal ({optimizer_restarts} of {MAX_OPTIMIZER_RESTARTS}). Its last lines:\n{tail}"
@@ -653,11 +653,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             }
             if name == "bridge" {
                 // The recording is for people to watch; the experiment does not need it.
-                let tail = procs
-                    .iter()
-                    .find(|p| p.name == name)
-                    .map(Proc::tail)
-                    .unwrap_or_default();
                 progress.suspend(|| {
                     eprintln!(
                         "slimdog: viewer-bridge exited ({status}); the run goes on without a recording from here. Its last lines:\n{tail}"
@@ -667,12 +662,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                 procs.retain(|p| p.name != "bridge");
                 continue;
             }
-            let p = procs
-                .iter()
-                .find(|p| p.name == name)
-                .map(Proc::tail)
-                .unwrap_or_default();
-            let mut text = format!("{name} exited ({status}); the last lines of its log:\n{p}");
+            let mut text = format!("{name} exited ({status}); the last lines of its log:\n{tail}");
             if name == "sim" {
                 // The controller notices the silent link and makes its safe stop: wait for it.
                 let limit = Duration::from_secs_f64(robot.controller.lockstep_timeout_s + 2.0);
