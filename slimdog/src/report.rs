@@ -268,7 +268,7 @@ fn spread(v: &[f64]) -> (f64, f64) {
 }
 
 /// Replay p1 of `dir` for the experiment's trot time at its final support (once).
-fn ensure_replay(dir: &Path, seed: u64) -> anyhow::Result<PathBuf> {
+fn ensure_replay(dir: &Path, seed: u64, robot: Option<&Path>) -> anyhow::Result<PathBuf> {
     let out = dir.join("replay-p1");
     let done = std::fs::read_to_string(out.join("summary.json"))
         .ok()
@@ -282,8 +282,8 @@ fn ensure_replay(dir: &Path, seed: u64) -> anyhow::Result<PathBuf> {
         dir.display()
     );
     let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
-    let status = std::process::Command::new(exe)
-        .arg("replay")
+    let mut cmd = std::process::Command::new(exe);
+    cmd.arg("replay")
         .arg(dir.join("best.toml"))
         .args([
             "--params",
@@ -293,7 +293,12 @@ fn ensure_replay(dir: &Path, seed: u64) -> anyhow::Result<PathBuf> {
             &seed.to_string(),
             "--out",
         ])
-        .arg(&out)
+        .arg(&out);
+    if let Some(robot) = robot {
+        // The robot the run was made with.
+        cmd.arg("--robot").arg(robot);
+    }
+    let status = cmd
         .status()
         .context("slimdog report: cannot start slimdog replay")?;
     if !status.success() {
@@ -306,7 +311,10 @@ fn ensure_replay(dir: &Path, seed: u64) -> anyhow::Result<PathBuf> {
     Ok(out)
 }
 
-fn load_run(dir: &Path, robot: &RobotConfig) -> anyhow::Result<RunData> {
+fn load_run(dir: &Path) -> anyhow::Result<RunData> {
+    // The robot the run was made with (run.json), else the shipped one.
+    let robot_path = RunArgs::load(dir).ok().and_then(|a| a.robot);
+    let robot = &RobotConfig::load_or_default(robot_path.as_deref())?;
     let best_path = dir.join("best.toml");
     let best = read_best(&best_path)
         .with_context(|| format!("{} is not a finished run (no best.toml)", dir.display()))?;
@@ -337,7 +345,7 @@ fn load_run(dir: &Path, robot: &RobotConfig) -> anyhow::Result<RunData> {
         Some(Support::Height(cm)) => format!("{cm} cm"),
         _ => "none".to_string(),
     };
-    let replay = ensure_replay(dir, seed)?;
+    let replay = ensure_replay(dir, seed, robot_path.as_deref())?;
     let trot = read_trot(&replay)?;
     Ok(RunData {
         dir: dir.to_path_buf(),
@@ -576,12 +584,11 @@ fn time_panel<DB: DrawingBackend>(
 
 /// Write the report of `runs` into `out`.
 pub fn report(runs: &[PathBuf], out: &Path) -> anyhow::Result<()> {
-    let robot = RobotConfig::load_or_default(None)?;
     let font = register_font()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let data: Vec<RunData> = runs
         .iter()
-        .map(|d| load_run(d, &robot).with_context(|| format!("slimdog report: {}", d.display())))
+        .map(|d| load_run(d).with_context(|| format!("slimdog report: {}", d.display())))
         .collect::<anyhow::Result<_>>()?;
     let mut groups: BTreeMap<String, Vec<&RunData>> = BTreeMap::new();
     for r in &data {
