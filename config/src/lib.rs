@@ -13,6 +13,8 @@
 
 mod error;
 mod experiment;
+#[cfg(feature = "logging")]
+pub mod logging;
 mod robot;
 mod validate;
 
@@ -47,6 +49,14 @@ pub const EMBEDDED_EXPERIMENTS: [(&str, &str); 3] = [
     ),
     ("no-support", include_str!("../experiments/no-support.toml")),
 ];
+
+/// The text of the shipped experiment `name`, if there is one.
+pub fn embedded_experiment_text(name: &str) -> Option<&'static str> {
+    EMBEDDED_EXPERIMENTS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, text)| *text)
+}
 
 /// Parse `text` (from `file`, for messages) into `T`, with the key path and line of any error.
 fn parse<T: DeserializeOwned>(file: &Path, text: &str) -> Result<T, ConfigError> {
@@ -143,12 +153,9 @@ impl ExperimentConfig {
     /// One of the shipped experiments by name (`minimum-support`, `reducing-support`,
     /// `no-support`).
     pub fn embedded(name: &str, robot: &RobotConfig) -> Option<Result<Self, ConfigError>> {
-        EMBEDDED_EXPERIMENTS
-            .iter()
-            .find(|(n, _)| *n == name)
-            .map(|(n, text)| {
-                let file = PathBuf::from(format!("config/experiments/{n}.toml"));
-                Self::from_toml_str(&file, text, robot)
-            })
+        embedded_experiment_text(name).map(|text| {
+            let file = PathBuf::from(format!("config/experiments/{name}.toml"));
+            Self::from_toml_str(&file, text, robot)
+        })
     }
 }

@@ -97,13 +97,7 @@ fn report_json(
 }
 
 fn main() {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
+    slimdog_config::logging::init();
     match run() {
         Ok(()) => {}
         Err(e) => {

@@ -61,13 +61,7 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
+    slimdog_config::logging::init();
     let cli = Cli::parse();
     let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
     match cli.command {

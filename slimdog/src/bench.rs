@@ -60,11 +60,7 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
         .context("slimdog bench: cannot start slimdog-sim (build the workspace)")?;
     // The controller reads its trial timing from an experiment; it runs no trial here.
     let experiment = dir.join("experiment.toml");
-    let text = slimdog_config::EMBEDDED_EXPERIMENTS
-        .iter()
-        .find(|(n, _)| *n == "reducing-support")
-        .map(|(_, t)| *t)
-        .unwrap_or_default();
+    let text = slimdog_config::embedded_experiment_text("reducing-support").unwrap_or_default();
     std::fs::write(&experiment, text)?;
     let mut ctl_cmd = Command::new(bin("rt-controller"));
     ctl_cmd

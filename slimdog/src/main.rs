@@ -146,11 +146,9 @@ fn experiment_text(given: &str, robot: &RobotConfig) -> anyhow::Result<(String, 
     let e = ExperimentConfig::embedded(given, robot).with_context(|| {
         format!("slimdog: no experiment file {given} and no shipped experiment of that name")
     })??;
-    let text = slimdog_config::EMBEDDED_EXPERIMENTS
-        .iter()
-        .find(|(n, _)| *n == given)
-        .map(|(_, t)| (*t).to_string())
-        .unwrap_or_default();
+    let text = slimdog_config::embedded_experiment_text(given)
+        .unwrap_or_default()
+        .to_string();
     Ok((text, e.name))
 }
 

@@ -99,11 +99,9 @@ fn run_experiment(
             dir.display()
         )
     })??;
-    let text = slimdog_config::EMBEDDED_EXPERIMENTS
-        .iter()
-        .find(|(n, _)| *n == name)
-        .map(|(_, t)| (*t).to_string())
-        .unwrap_or_default();
+    let text = slimdog_config::embedded_experiment_text(name)
+        .unwrap_or_default()
+        .to_string();
     Ok((text, e))
 }
 
