@@ -141,12 +141,17 @@ pub struct TrialTiming {
     pub trot_s: f64,
     /// Standing after the trot, s.
     pub rest_s: f64,
-    /// Stand the robot up again before each trial: an operator on the real rig (asked to, with
-    /// `--serial`), a reset of the robot's pose in the simulator (its clock, sensors and rope go
-    /// on). Default false, as the paper says nothing of it: each trial starts as the last one
-    /// left the robot, tipped over on the rope included.
-    #[serde(default)]
+    /// Stand the robot up before each trial: an operator on the real rig (asked to, with
+    /// `--serial`), a reset of the robot's pose in the simulator (standing at the rig's centre,
+    /// its clock, sensors, rope and command stream going on). Default true: the paper's operator
+    /// stood the robot up, and the optimiser assumes trials that do not depend on the one before.
+    /// false: each trial starts as the last one left the robot, tipped over on the rope included.
+    #[serde(default = "default_re_stand")]
     pub re_stand: bool,
+}
+
+fn default_re_stand() -> bool {
+    true
 }
 
 /// The kernel of the Gaussian process.

@@ -28,14 +28,41 @@ pub use experiment::{
     PARAM_COUNT, PARAM_NAMES, ParameterBounds, ScheduleBlock, Support, SupportWord, TrialTiming,
 };
 pub use robot::{
-    ControllerConfig, GRAVITY_M_S2, GaugeConfig, ImuConfig, Joint, Leg, LegGeometry, RigConfig,
-    RobotBody, RobotConfig, SERVO_COUNT, SerialConfig, ServoCalibration, ServoModel, SimConfig,
+    ControllerConfig, GRAVITY_M_S2, GaugeConfig, HX711_MAX_COUNTS, ImuConfig, Joint, Leg,
+    LegGeometry, MAX_ROPE_LINES, RigConfig, RobotBody, RobotConfig, RopeConfig, RopeLine,
+    SERVO_COUNT, SerialConfig, ServoCalibration, ServoModel, SimConfig,
 };
 
 use validate::Check;
 
 /// The default robot description, `config/slimdog.toml`, as shipped.
 pub const DEFAULT_ROBOT_TOML: &str = include_str!("../slimdog.toml");
+
+/// The rig layouts shipped beside the robot description (`config/rigs/*.toml`, each a `[rig]`
+/// table): (name, file text). `slimdog.toml` holds the one in use (`two-ropes-four-lines`); the
+/// others are the alternatives that docs/ARCHITECTURE.md compares it with.
+pub const EMBEDDED_RIGS: [(&str, &str); 4] = [
+    (
+        "two-ropes-four-lines",
+        include_str!("../rigs/two-ropes-four-lines.toml"),
+    ),
+    ("single-belly", include_str!("../rigs/single-belly.toml")),
+    (
+        "two-lines-centreline",
+        include_str!("../rigs/two-lines-centreline.toml"),
+    ),
+    (
+        "two-sliding-slings",
+        include_str!("../rigs/two-sliding-slings.toml"),
+    ),
+];
+
+/// A file holding only a `[rig]` table.
+#[derive(Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RigFile {
+    rig: RigConfig,
+}
 
 /// The shipped experiments, by name: (name, file text).
 pub const EMBEDDED_EXPERIMENTS: [(&str, &str); 3] = [
@@ -121,6 +148,25 @@ impl RobotConfig {
     /// The shipped `config/slimdog.toml`.
     pub fn embedded_default() -> Result<Self, ConfigError> {
         Self::from_toml_str(Path::new("config/slimdog.toml"), DEFAULT_ROBOT_TOML)
+    }
+
+    /// This robot on the rig of `text` (a file holding only a `[rig]` table, as in
+    /// `config/rigs/`); `file` names it in messages. The result is validated whole.
+    pub fn with_rig_toml_str(&self, file: &Path, text: &str) -> Result<Self, ConfigError> {
+        let rig: RigFile = parse(file, text)?;
+        let mut robot = self.clone();
+        robot.rig = rig.rig;
+        robot.validate(&Check::new(file))?;
+        Ok(robot)
+    }
+
+    /// [`RobotConfig::with_rig_toml_str`] from a file, or a shipped layout by its name.
+    pub fn with_rig(&self, file_or_name: &str) -> Result<Self, ConfigError> {
+        if let Some((name, text)) = EMBEDDED_RIGS.iter().find(|(n, _)| *n == file_or_name) {
+            return self.with_rig_toml_str(Path::new(&format!("config/rigs/{name}.toml")), text);
+        }
+        let path = Path::new(file_or_name);
+        self.with_rig_toml_str(path, &read(path)?)
     }
 
     /// The description at `path`, or the shipped one when no path is given (the `--robot`

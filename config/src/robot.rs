@@ -73,9 +73,17 @@ pub struct LegGeometry {
     pub lower_leg_m: f64,
     /// Radius of the round foot, m.
     pub foot_radius_m: f64,
-    /// Radius of a leg link's mass about its own long axis (servo, horn and bracket), m: sets
-    /// the links' inertia about that axis.
+    /// Radius of the hip bracket and the upper leg (a servo and its bracket), m: their colliders
+    /// (capsules) and their inertia about their own long axis (solid cylinders).
     pub link_radius_m: f64,
+    /// Radius of the lower leg (a carbon tube with printed clamps), m: its collider and inertia.
+    pub shank_radius_m: f64,
+    /// Where the upper leg's centre of mass lies along it, from the hip-pitch axis, as a share
+    /// of its length (0.5: the knee servo at the knee balances the hip end's horn and bracket).
+    pub upper_leg_com_ratio: f64,
+    /// Where the lower leg's centre of mass lies along it, from the knee axis, as a share of its
+    /// length (the rubber foot and its clamp sit at the far end).
+    pub lower_leg_com_ratio: f64,
     /// Mass of the hip bracket (hip-roll to hip-pitch), kg.
     pub hip_mass_kg: f64,
     /// Mass of the upper leg including the knee servo, kg.
@@ -98,11 +106,15 @@ pub struct ServoModel {
     pub pulse_max_us: f64,
     /// Dead band of the servo's position loop, µs of pulse width.
     pub deadband_us: f64,
-    /// Proportional gain of the servo's internal position loop, N·m/rad.
+    /// Proportional gain of the servo's internal position loop, N·m/rad: the drive torque is
+    /// `gain × error`, saturated at the stall torque; the motor's back-EMF then takes
+    /// `stall / no_load_speed` N·m per rad/s off it (the torque-speed line, in both quadrants).
     pub position_gain_nm_per_rad: f64,
-    /// Damping of the servo's internal position loop, N·m·s/rad.
-    pub damping_nm_s_per_rad: f64,
-    /// Damping of a disabled (limp) servo: gearbox and motor drag, N·m·s/rad.
+    /// Reflected rotor inertia at the output shaft (rotor inertia × gear ratio²), kg·m².
+    pub armature_kg_m2: f64,
+    /// Dry (Coulomb) friction of the gear train at the output shaft, N·m.
+    pub friction_nm: f64,
+    /// Viscous drag of a disabled (limp) servo, its motor open: gear train only, N·m·s/rad.
     pub limp_damping_nm_s_per_rad: f64,
     /// Rate at which the pulse is refreshed to the servos, Hz (Arduino Servo library: 50;
     /// PCA9685-class drivers: 240-330).
@@ -200,6 +212,8 @@ pub struct ImuConfig {
     pub accel_range_g: f64,
     /// Gyroscope full scale, ±°/s: 250, 500, 1000 or 2000.
     pub gyro_range_dps: f64,
+    /// Bandwidth of the digital low-pass filter (DLPF_CFG), Hz: 260, 184, 94, 44, 21, 10 or 5.
+    pub dlpf_hz: f64,
     /// White noise of each accelerometer axis (standard deviation), m/s².
     pub accel_noise_m_s2: f64,
     /// White noise of each gyro axis (standard deviation), rad/s.
@@ -234,20 +248,100 @@ pub struct GaugeConfig {
     pub offset_counts: f64,
     /// Noise of one reading (standard deviation), counts.
     pub noise_counts: f64,
-    /// Rated load of the cell, N; the reading saturates beyond it.
-    pub full_scale_n: f64,
+    /// Rated capacity of the load cell, N. The cell stays linear well past it (safe overload is
+    /// typically 150 %); the reading is limited only by the HX711's 24-bit range, so a fall
+    /// reads as the force it was. Readings above the rating are flagged by the tools.
+    pub rated_capacity_n: f64,
 }
 
-/// The support rig: a fixed platform, a strain gauge and an elastic rope to the robot's belly.
+impl GaugeConfig {
+    /// The largest force the HX711 can report, N (its 24-bit range over the calibration).
+    pub fn adc_range_n(&self) -> f64 {
+        (HX711_MAX_COUNTS - self.offset_counts) / self.counts_per_newton
+    }
+}
+
+/// The HX711's largest reading: 24-bit two's complement.
+pub const HX711_MAX_COUNTS: f64 = 8_388_607.0;
+
+/// Most rope lines a rig may have (the ground truth carries one tension per line).
+pub use slimdog_protocol::MAX_ROPE_LINES;
+
+/// The support rig: the strain gauge hangs below a fixed platform, and elastic ropes run from
+/// its hook (or from points around it) to the robot. The gauge is a load cell in line with the
+/// hook: it measures the force along its axis, the vertical, i.e. the vertical sum of the lines.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RigConfig {
-    /// Height of the platform above the ground, m.
+    /// Height of the gauge's hook above the ground, m (directly above the rig's centre).
     pub platform_height_m: f64,
-    /// Stiffness of the elastic rope once taut, N/m.
-    pub rope_stiffness_n_per_m: f64,
-    /// Damping of the rope while taut, N·s/m.
-    pub rope_damping_n_s_per_m: f64,
+    /// The ropes.
+    pub ropes: Vec<RopeConfig>,
+}
+
+/// One rope of the rig: one or more straight lines, each from its anchor to its attachment
+/// point on the body. The support height sets every line's rest length: a line is just taut
+/// when the body is level at the rig's centre with its bottom at the support height.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RopeConfig {
+    /// A name for logs and the recording.
+    pub name: String,
+    /// Stiffness of each line of this rope once taut, N/m.
+    pub stiffness_n_per_m: f64,
+    /// Damping of each line while taut, N·s/m.
+    pub damping_n_s_per_m: f64,
+    /// true: the rope slides freely over the hook (or under the body), so all its lines carry
+    /// one tension, set by the rope's total stretch; false: each line is tied at both ends.
+    pub sliding: bool,
+    /// The rope's lines.
+    pub lines: Vec<RopeLine>,
+}
+
+/// One straight line of a rope.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RopeLine {
+    /// Where the line pulls on the body, body frame (origin at the body centre), m.
+    #[serde(deserialize_with = "point")]
+    pub attach_m: [f64; 3],
+    /// Where the line is anchored, relative to the gauge's hook, m (`[0, 0, 0]`: on the hook).
+    #[serde(deserialize_with = "point")]
+    pub anchor_m: [f64; 3],
+}
+
+/// Read an `[x, y, z]` point, refusing any other count (serde's fixed arrays would silently drop
+/// extra elements).
+fn point<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<[f64; 3], D::Error> {
+    let values = Vec::<f64>::deserialize(deserializer)?;
+    match values.as_slice() {
+        [x, y, z] => Ok([*x, *y, *z]),
+        other => Err(serde::de::Error::invalid_length(
+            other.len(),
+            &"a point of three numbers [x, y, z]",
+        )),
+    }
+}
+
+impl RigConfig {
+    /// Every line of every rope, in order, with its rope's index.
+    pub fn lines(&self) -> impl Iterator<Item = (usize, &RopeLine)> {
+        self.ropes
+            .iter()
+            .enumerate()
+            .flat_map(|(i, r)| r.lines.iter().map(move |l| (i, l)))
+    }
+
+    /// Number of lines in all.
+    pub fn line_count(&self) -> usize {
+        self.ropes.iter().map(|r| r.lines.len()).sum()
+    }
+
+    /// The world position of a line's anchor, m.
+    pub fn anchor_world_m(&self, line: &RopeLine) -> [f64; 3] {
+        let [x, y, z] = line.anchor_m;
+        [x, y, self.platform_height_m + z]
+    }
 }
 
 /// The serial link to the microcontroller.
@@ -303,8 +397,13 @@ pub struct SimConfig {
     pub solver_iterations: u32,
     /// Projected Gauss-Seidel iterations inside each solver iteration.
     pub internal_pgs_iterations: u32,
-    /// Coulomb friction coefficient between feet and ground.
+    /// Coulomb friction coefficient between the rubber feet and the ground.
     pub ground_friction: f64,
+    /// Coulomb friction coefficient between any other part (carbon, ABS, servo cases) and the
+    /// ground or another part.
+    pub link_friction: f64,
+    /// Restitution of every contact (0: no bounce).
+    pub restitution: f64,
     /// The device goes limp when no command has arrived for this long, ms.
     pub watchdog_ms: f64,
 }
@@ -340,6 +439,19 @@ impl RobotConfig {
         check.positive("geometry.lower_leg_m", g.lower_leg_m)?;
         check.positive("geometry.foot_radius_m", g.foot_radius_m)?;
         check.within("geometry.link_radius_m", g.link_radius_m, 0.001, 0.2)?;
+        check.within("geometry.shank_radius_m", g.shank_radius_m, 0.001, 0.2)?;
+        check.within(
+            "geometry.upper_leg_com_ratio",
+            g.upper_leg_com_ratio,
+            0.0,
+            1.0,
+        )?;
+        check.within(
+            "geometry.lower_leg_com_ratio",
+            g.lower_leg_com_ratio,
+            0.0,
+            1.0,
+        )?;
         check.positive("geometry.hip_mass_kg", g.hip_mass_kg)?;
         check.positive("geometry.upper_leg_mass_kg", g.upper_leg_mass_kg)?;
         check.positive("geometry.lower_leg_mass_kg", g.lower_leg_mass_kg)?;
@@ -392,7 +504,18 @@ impl RobotConfig {
             "servo_model.position_gain_nm_per_rad",
             s.position_gain_nm_per_rad,
         )?;
-        check.non_negative("servo_model.damping_nm_s_per_rad", s.damping_nm_s_per_rad)?;
+        check.non_negative("servo_model.armature_kg_m2", s.armature_kg_m2)?;
+        check.non_negative("servo_model.friction_nm", s.friction_nm)?;
+        if s.friction_nm >= s.stall_torque_nm {
+            return Err(check.fail(
+                "servo_model.friction_nm",
+                s.friction_nm,
+                format!(
+                    "must be below the stall torque ({} N·m), or the servo cannot move",
+                    s.stall_torque_nm
+                ),
+            ));
+        }
         check.non_negative(
             "servo_model.limp_damping_nm_s_per_rad",
             s.limp_damping_nm_s_per_rad,
@@ -407,6 +530,11 @@ impl RobotConfig {
             "imu.gyro_range_dps",
             i.gyro_range_dps,
             &[250.0, 500.0, 1000.0, 2000.0],
+        )?;
+        check.one_of(
+            "imu.dlpf_hz",
+            i.dlpf_hz,
+            &[260.0, 184.0, 94.0, 44.0, 21.0, 10.0, 5.0],
         )?;
         check.non_negative("imu.accel_noise_m_s2", i.accel_noise_m_s2)?;
         check.non_negative("imu.gyro_noise_rad_s", i.gyro_noise_rad_s)?;
@@ -423,12 +551,14 @@ impl RobotConfig {
             8_388_607.0,
         )?;
         check.non_negative("gauge.noise_counts", ga.noise_counts)?;
-        check.positive("gauge.full_scale_n", ga.full_scale_n)?;
-        if ga.offset_counts.abs() + ga.full_scale_n * ga.counts_per_newton > 8_388_607.0 {
+        check.positive("gauge.rated_capacity_n", ga.rated_capacity_n)?;
+        if ga.offset_counts.abs() + 2.0 * ga.rated_capacity_n * ga.counts_per_newton
+            > HX711_MAX_COUNTS
+        {
             return Err(check.fail(
                 "gauge.counts_per_newton",
                 ga.counts_per_newton,
-                "offset plus full scale must fit the HX711's 24-bit signed range",
+                "offset plus twice the rated capacity (a fall) must fit the HX711's 24-bit signed range",
             ));
         }
 
@@ -444,8 +574,7 @@ impl RobotConfig {
                 ),
             ));
         }
-        check.positive("rig.rope_stiffness_n_per_m", rig.rope_stiffness_n_per_m)?;
-        check.non_negative("rig.rope_damping_n_s_per_m", rig.rope_damping_n_s_per_m)?;
+        self.validate_rig(check)?;
 
         check.within_int("serial.baud", u64::from(self.serial.baud), 300, 4_000_000)?;
         check.within_int(
@@ -510,7 +639,65 @@ impl RobotConfig {
             64,
         )?;
         check.within("sim.ground_friction", sim.ground_friction, 0.0, 5.0)?;
+        check.within("sim.link_friction", sim.link_friction, 0.0, 5.0)?;
+        check.within("sim.restitution", sim.restitution, 0.0, 1.0)?;
         check.positive("sim.watchdog_ms", sim.watchdog_ms)?;
+        Ok(())
+    }
+
+    fn validate_rig(&self, check: &Check) -> Result<(), ConfigError> {
+        let rig = &self.rig;
+        let r = &self.robot;
+        if rig.line_count() == 0 {
+            return Err(check.fail(
+                "rig.ropes",
+                "no lines",
+                "must hold at least one rope with at least one line",
+            ));
+        }
+        if rig.line_count() > MAX_ROPE_LINES {
+            return Err(check.fail(
+                "rig.ropes",
+                format!("{} lines", rig.line_count()),
+                format!("must hold at most {MAX_ROPE_LINES} lines in all"),
+            ));
+        }
+        for (i, rope) in rig.ropes.iter().enumerate() {
+            let key = |k: &str| format!("rig.ropes[{i}].{k}");
+            check.positive(&key("stiffness_n_per_m"), rope.stiffness_n_per_m)?;
+            check.non_negative(&key("damping_n_s_per_m"), rope.damping_n_s_per_m)?;
+            if rope.lines.is_empty() {
+                return Err(check.fail(&key("lines"), "[]", "must hold at least one line"));
+            }
+            for (j, line) in rope.lines.iter().enumerate() {
+                let lkey = |k: &str| format!("rig.ropes[{i}].lines[{j}].{k}");
+                for (k, v) in line.attach_m.iter().enumerate() {
+                    check.finite(&format!("{}[{k}]", lkey("attach_m")), *v)?;
+                }
+                for (k, v) in line.anchor_m.iter().enumerate() {
+                    check.finite(&format!("{}[{k}]", lkey("anchor_m")), *v)?;
+                }
+                let [x, y, z] = line.attach_m;
+                if x.abs() > r.body_length_m || y.abs() > r.body_width_m || z.abs() > 0.5 {
+                    return Err(check.fail(
+                        &lkey("attach_m"),
+                        format!("[{x}, {y}, {z}]"),
+                        "must lie on or near the body (within its length, width and 0.5 m)",
+                    ));
+                }
+                let anchor_z = rig.platform_height_m + line.anchor_m[2];
+                if anchor_z <= r.extended_height_m {
+                    return Err(check.fail(
+                        &lkey("anchor_m"),
+                        format!("{:?}", line.anchor_m),
+                        format!(
+                            "puts the anchor {anchor_z} m up, not above the robot's extended height ({} m)",
+                            r.extended_height_m
+                        ),
+                    ));
+                }
+            }
+        }
         Ok(())
     }
 

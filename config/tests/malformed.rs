@@ -385,7 +385,7 @@ fn robot_unknown_leg() {
 fn robot_dt_must_divide_the_period() {
     let text = edit(
         DEFAULT_ROBOT_TOML,
-        "physics_dt_s = 0.0025",
+        "physics_dt_s = 0.005",
         "physics_dt_s = 0.0015",
     );
     let msg = robot_error(&text);
@@ -423,16 +423,19 @@ fn robot_missing_section() {
 }
 
 #[test]
-fn re_stand_is_off_unless_asked_and_must_be_a_boolean() {
+fn re_stand_is_on_unless_turned_off_and_must_be_a_boolean() {
+    // The operator stands the robot up before each trial (the paper's protocol); false carries
+    // the last trial's state over.
+    const LINE: &str = "re_stand = true               # stand the robot up before each trial, as the paper's operator did (false: carry over)";
     let shipped =
         ExperimentConfig::from_toml_str(Path::new(EXP_FILE), reducing(), &robot()).unwrap();
-    assert!(!shipped.timing.re_stand);
-    let without = edit(reducing(), "re_stand = false", "");
+    assert!(shipped.timing.re_stand);
+    let without = edit(reducing(), LINE, "");
     let e = ExperimentConfig::from_toml_str(Path::new(EXP_FILE), &without, &robot()).unwrap();
-    assert!(!e.timing.re_stand, "absent: off, as in the paper");
-    let on = edit(reducing(), "re_stand = false", "re_stand = true");
-    let e = ExperimentConfig::from_toml_str(Path::new(EXP_FILE), &on, &robot()).unwrap();
-    assert!(e.timing.re_stand);
-    let bad = edit(reducing(), "re_stand = false", "re_stand = 1");
+    assert!(e.timing.re_stand, "absent: on");
+    let off = edit(reducing(), LINE, "re_stand = false");
+    let e = ExperimentConfig::from_toml_str(Path::new(EXP_FILE), &off, &robot()).unwrap();
+    assert!(!e.timing.re_stand);
+    let bad = edit(reducing(), LINE, "re_stand = 1");
     assert_has(&experiment_error(&bad), &[EXP_FILE, "re_stand"]);
 }

@@ -11,3 +11,7 @@ pub mod shm;
 pub mod wire;
 
 pub use link::LinkBudget;
+
+/// Most lines a support rig may have: the ground truth carries one tension per line
+/// ([`shm::GroundTruth::rope_line_tension_n`]), and the robot description is refused beyond it.
+pub const MAX_ROPE_LINES: usize = 8;

@@ -209,7 +209,7 @@ pub struct EpisodeSummary {
 /// The simulator's ground truth, published every control period (the analogue of the paper's
 /// video analysis). The controller never reads it.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("slimdog.GroundTruth.v1")]
+#[type_name("slimdog.GroundTruth.v2")]
 #[repr(C)]
 pub struct GroundTruth {
     /// Physics step count.
@@ -228,8 +228,11 @@ pub struct GroundTruth {
     pub joint_angles_rad: [f32; SERVO_COUNT],
     /// Height of the whole robot's centre of gravity above the ground, m.
     pub cog_height_m: f64,
-    /// True rope tension, N.
+    /// What the gauge feels, N: the vertical sum of the rope lines' pulls (the force along the
+    /// load cell's axis), before the ADC.
     pub rope_force_n: f64,
+    /// Tension of each rope line, N, in the order of the rig's ropes and lines (unused: 0).
+    pub rope_line_tension_n: [f32; crate::MAX_ROPE_LINES],
     /// Support height, m (valid when `has_support` is 1).
     pub support_height_m: f64,
     /// 1 per foot in contact with the ground (FL, FR, RL, RR).
@@ -238,8 +241,10 @@ pub struct GroundTruth {
     pub has_support: u8,
     /// 1 when the servos are enabled.
     pub servos_enabled: u8,
+    /// Number of rope lines in `rope_line_tension_n`.
+    pub rope_line_count: u8,
     /// Reserved, 0.
-    pub reserved: [u8; 2],
+    pub reserved: [u8; 1],
 }
 
 /// The services of one run.

@@ -116,5 +116,5 @@ fn payload_layouts_are_fixed() {
     assert_eq!(std::mem::size_of::<Telemetry>(), 184);
     assert_eq!(std::mem::size_of::<TrialPlan>(), 96);
     assert_eq!(std::mem::size_of::<EpisodeSummary>(), 176);
-    assert_eq!(std::mem::size_of::<GroundTruth>(), 200);
+    assert_eq!(std::mem::size_of::<GroundTruth>(), 232);
 }

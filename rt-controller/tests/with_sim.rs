@@ -56,9 +56,13 @@ fn table2_plan(trial: u32, support_m: f64, trot_s: f64) -> TrialPlan {
 }
 
 fn run_in_process(plans: Vec<TrialPlan>) -> (Vec<EpisodeSummary>, f64) {
+    run_in_process_seeded(plans, 5)
+}
+
+fn run_in_process_seeded(plans: Vec<TrialPlan>, seed: u64) -> (Vec<EpisodeSummary>, f64) {
     let (robot, exp) = configs();
     let link = InProcess {
-        device: SimDevice::new(&robot, Clocking::Lockstep, 5).unwrap(),
+        device: SimDevice::new(&robot, Clocking::Lockstep, seed).unwrap(),
         outbox: Vec::new(),
     };
     let mut plans = plans;
@@ -128,6 +132,49 @@ fn table_2_parameters_trot_on_the_simulated_robot_and_runs_repeat_exactly() {
         strip(&a),
         strip(&b),
         "lockstep runs with the same seed are identical"
+    );
+}
+
+#[test]
+fn table_2_scores_the_same_fresh_and_after_other_trials() {
+    // The same parameters at 39 cm, five times as a fresh replay and five times as the fifth
+    // trial of a run whose first four trials (at the reducing schedule's heights, with the
+    // box's corners as parameters) may leave the robot anywhere: each trial starts with the
+    // robot stood up at the rig's centre, its sensors' and servos' phases aligned, so only the
+    // sensor noise (a seed per run) differs. The fitness must agree within 5 points.
+    let corners = [
+        [120.0, 1.0, 1.0, 1.0, 1.0],
+        [60.0, -1.0, -1.0, -1.0, -1.0],
+        [120.0, -1.0, 1.0, -1.0, 1.0],
+        [60.0, 1.0, -1.0, 1.0, -1.0],
+    ];
+    let supports = [0.475, 0.45, 0.42, 0.39];
+    let mut fresh = Vec::new();
+    let mut fifth = Vec::new();
+    for seed in 1..=5u64 {
+        let (s, _) = run_in_process_seeded(vec![table2_plan(0, 0.39, 15.0)], seed);
+        fresh.push(s[0].fitness_pct);
+        let mut plans: Vec<TrialPlan> = corners
+            .iter()
+            .zip(supports)
+            .enumerate()
+            .map(|(i, (x, h))| TrialPlan {
+                params: *x,
+                ..table2_plan(i as u32, h, 15.0)
+            })
+            .collect();
+        plans.push(table2_plan(4, 0.39, 15.0));
+        let (s, _) = run_in_process_seeded(plans, seed);
+        assert_eq!(s.len(), 5);
+        fifth.push(s[4].fitness_pct);
+    }
+    let all: Vec<f64> = fresh.iter().chain(&fifth).copied().collect();
+    let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    assert!(
+        hi - lo <= 5.0,
+        "fresh {fresh:?}, fifth trial {fifth:?}: spread {:.2} points",
+        hi - lo
     );
 }
 

@@ -2,6 +2,7 @@
 //! with a sensor frame, handle hello, enable/disable and set-support, latch servo pulses at the
 //! servo refresh rate, go limp when the commands stop (watchdog), count and drop bad frames.
 
+use slimdog_config::MAX_ROPE_LINES;
 use slimdog_config::{RobotConfig, SERVO_COUNT};
 use slimdog_protocol::shm::GroundTruth;
 use slimdog_protocol::wire::{
@@ -37,6 +38,9 @@ pub enum DeviceError {
     /// A reply could not be encoded (a bug: every reply fits `MAX_WIRE_LEN`).
     #[error("slimdog-sim: {0}")]
     Encode(#[from] EncodeError),
+    /// The physics world could not be built.
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
 }
 
 /// Counts of what the device has seen.
@@ -100,7 +104,7 @@ impl Device {
         let geometry = Geometry::new(robot);
         let stance = robot.controller.stance_height_m;
         let q0 = geometry.standing_pose(stance);
-        let world = World::new(robot, servo_map.clone(), &q0, stance);
+        let world = World::new(robot, servo_map.clone(), &q0, stance)?;
         let sensors = Sensors::new(&robot.imu, &robot.gauge, seed);
         let steps = (robot.controller.period_s() / robot.sim.physics_dt_s).round() as u64;
         Ok(Self {
@@ -130,35 +134,54 @@ impl Device {
             robot: robot.clone(),
             standing_q: q0,
             stance_height_m: stance,
-            re_stand_each_trial: false,
+            re_stand_each_trial: true,
         })
     }
 
-    /// Stand the robot up again (standing pose, at the rig's centre, at rest) whenever a new
-    /// support height arrives, i.e. before each trial: the operator of the real rig.
+    /// Whether to stand the robot up again (standing pose, at the rig's centre, at rest) at each
+    /// trial's start, as the paper's operator did: on by default; off, each trial starts from
+    /// whatever the last one left.
     pub fn set_re_stand_each_trial(&mut self, on: bool) {
         self.re_stand_each_trial = on;
     }
 
-    /// The robot as built, standing, at rest; the clock, the sensors, the rope and the servo
-    /// commands go on.
-    pub fn re_stand(&mut self) {
+    /// The robot as built, standing, at rest, with the standing pose latched on its servos (if
+    /// they are enabled), not the last trot command; the clock, the sensors, the rope and the
+    /// command stream go on.
+    pub fn re_stand(&mut self) -> Result<(), DeviceError> {
         let mut world = World::new(
             &self.robot,
             self.servo_map.clone(),
             &self.standing_q,
             self.stance_height_m,
-        );
+        )?;
         world.continue_clock(self.world.time_s(), self.world.steps());
         world.set_support(self.world.rope().support_height_m);
         self.world = world;
         self.stats.re_stands += 1;
+        if self.pulses.is_some() {
+            self.pulses = Some(self.servo_map.pulses_for(&self.standing_q));
+        }
         self.latch();
+        Ok(())
+    }
+
+    /// A trial starts (a support height arrives): the servo refresh and the sensors' sampling
+    /// restart at this instant, so their phase is the same at every trial's start.
+    fn align_to_trial_start(&mut self) {
+        let t = self.world.time_s();
+        self.next_refresh_s = t;
+        self.sensors.align(t);
     }
 
     /// The world.
     pub fn world(&self) -> &World {
         &self.world
+    }
+
+    /// The world, to act on it from outside the protocol (a push in the self-test).
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
     }
 
     /// What the device has seen.
@@ -323,9 +346,14 @@ impl Device {
                 let ok = height.is_none_or(|h| h < self.platform_height_m);
                 if ok {
                     if self.re_stand_each_trial {
-                        self.re_stand();
+                        // A failure here is a bug (the same world was built at start); keep
+                        // the old world rather than stop answering.
+                        if let Err(e) = self.re_stand() {
+                            tracing::error!("{e}");
+                        }
                     }
                     self.world.set_support(height);
+                    self.align_to_trial_start();
                 }
                 Some(Frame::Ack(Ack {
                     seq: s.seq,
@@ -410,6 +438,10 @@ impl Device {
         }
         let contacts = w.foot_contacts();
         let rope = w.rope();
+        let mut rope_line_tension_n = [0.0f32; MAX_ROPE_LINES];
+        for (o, t) in rope_line_tension_n.iter_mut().zip(rope.line_tension_n) {
+            *o = t as f32;
+        }
         GroundTruth {
             step: w.steps(),
             device_time_us: self.device_time_us(),
@@ -420,11 +452,13 @@ impl Device {
             joint_angles_rad,
             cog_height_m: w.cog_height_m(),
             rope_force_n: rope.tension_n,
+            rope_line_tension_n,
             support_height_m: rope.support_height_m.unwrap_or(0.0),
             foot_contact: contacts.map(u8::from),
             has_support: u8::from(rope.support_height_m.is_some()),
             servos_enabled: u8::from(self.enabled),
-            reserved: [0; 2],
+            rope_line_count: rope.line_count as u8,
+            reserved: [0; 1],
         }
     }
 }

@@ -121,10 +121,12 @@ fn up_z(q: [f64; 4]) -> f64 {
 }
 
 /// The columns of the ground-truth CSV (joint angles rad, index 3 * leg + joint; `up_z` is the
-/// world z of the body's up axis).
+/// world z of the body's up axis; `rope_force_n` is what the gauge feels, the vertical sum of the
+/// lines; `line<k>_n` each rope line's tension in the rig's order, 0 for lines it does not have).
 pub const TRUTH_CSV_HEADER: &str = "device_time_us,cog_height_m,body_z_m,rope_force_n,\
 support_height_m,has_support,servos_enabled,contact_fl,contact_fr,contact_rl,contact_rr,\
-q0,q1,q2,q3,q4,q5,q6,q7,q8,q9,q10,q11,body_x_m,body_y_m,up_z";
+q0,q1,q2,q3,q4,q5,q6,q7,q8,q9,q10,q11,body_x_m,body_y_m,up_z,\
+line0_n,line1_n,line2_n,line3_n,line4_n,line5_n,line6_n,line7_n";
 
 impl Truth {
     fn publish(&mut self, sample: GroundTruth) -> Result<(), LinkError> {
@@ -147,7 +149,7 @@ impl Truth {
             let q = g.joint_angles_rad;
             writeln!(
                 w,
-                "{},{:.6},{:.6},{:.4},{:.4},{},{},{},{},{},{},{},{:.5},{:.5},{:.5}",
+                "{},{:.6},{:.6},{:.4},{:.4},{},{},{},{},{},{},{},{:.5},{:.5},{:.5},{}",
                 g.device_time_us,
                 g.cog_height_m,
                 g.body_position_m[2],
@@ -166,6 +168,11 @@ impl Truth {
                 g.body_position_m[0],
                 g.body_position_m[1],
                 up_z(g.body_orientation_xyzw),
+                g.rope_line_tension_n
+                    .iter()
+                    .map(|t| format!("{t:.4}"))
+                    .collect::<Vec<_>>()
+                    .join(","),
             )
             .map_err(|source| LinkError::TruthCsv {
                 path: path.clone(),

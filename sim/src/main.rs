@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! slimdog-sim [--mode lockstep|realtime] [--seed N] [--instance NAME] [--link-file PATH] [--robot PATH]
-//! slimdog-sim selftest [--json] [--seed N] [--robot PATH]
+//! slimdog-sim selftest [--json] [--seed N] [--robot PATH] [--rig NAME|PATH]
 //! ```
 
 use std::path::PathBuf;
@@ -38,10 +38,11 @@ struct Cli {
     /// Also write the ground truth (one row a control period) to this CSV file.
     #[arg(long)]
     truth_csv: Option<PathBuf>,
-    /// Stand the robot up again before each trial (at every new support height): the
-    /// experiment's `timing.re_stand`.
+    /// Let each trial start from whatever the last one left (a robot tipped over on its rope
+    /// included) instead of standing it up at the rig's centre first, as the paper's operator
+    /// did: the experiment's `timing.re_stand = false`.
     #[arg(long)]
-    re_stand_each_trial: bool,
+    carry_over: bool,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -57,6 +58,18 @@ enum Command {
         /// Print one JSON object.
         #[arg(long)]
         json: bool,
+        /// Test the robot on another rig: a shipped layout by name (two-ropes-four-lines,
+        /// single-belly, two-lines-centreline, two-sliding-slings) or a file with a `[rig]` table.
+        #[arg(long)]
+        rig: Option<String>,
+    },
+    /// Time a scripted trot period by period and print where rapier spends it (its stage
+    /// counters need the `profiler` feature: `cargo run --release -p slimdog-sim --features
+    /// profiler -- profile`).
+    Profile {
+        /// Control periods to run.
+        #[arg(long, default_value_t = 2000)]
+        periods: u32,
     },
 }
 
@@ -65,13 +78,21 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
     match cli.command {
-        Some(Command::Selftest { json }) => {
+        Some(Command::Selftest { json, rig }) => {
+            let robot = match rig {
+                Some(rig) => robot.with_rig(&rig)?,
+                None => robot,
+            };
             let report = slimdog_sim::selftest::run(&robot, cli.seed).context("self-test")?;
             if json {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             }
+        }
+        Some(Command::Profile { periods }) => {
+            let report = slimdog_sim::selftest::profile(&robot, cli.seed, periods)?;
+            println!("{}", serde_json::to_string_pretty(&report)?);
         }
         None => {
             let options = ServeOptions {
@@ -82,7 +103,7 @@ fn main() -> anyhow::Result<()> {
                 seed: cli.seed,
                 link_file: cli.link_file,
                 truth_csv: cli.truth_csv,
-                re_stand_each_trial: cli.re_stand_each_trial,
+                re_stand_each_trial: !cli.carry_over,
                 instance: cli.instance,
                 stop: None,
             };

@@ -1,19 +1,42 @@
-//! Slimdog on its rope as a rapier3d world: a body and four 3-joint legs on impulse revolute
-//! joints driven like hobby position servos, round feet on a ground plane, and an elastic rope
-//! from a fixed platform to the belly.
+//! Slimdog on its rig as a rapier3d world: a body and four 3-joint legs as one multibody
+//! (reduced coordinates: exact joint limits, the servos' reflected rotor inertia and gear-train
+//! friction per joint), driven like geared hobby position servos; capsule colliders on every link
+//! against the ground and against each other; elastic rope lines from the gauge's hook to the
+//! body.
 //!
-//! World frame: z up, ground at z = 0, the robot starts at the origin facing +x. The body frame
-//! and joint conventions are those of `slimdog_robot` (all link frames line up with the body
-//! when every joint angle is 0, legs straight down).
+//! World frame: z up, ground at z = 0, the rig's centre at x = y = 0, the robot facing +x. The
+//! body frame and joint conventions are those of `slimdog_robot` (all link frames line up with
+//! the body when every joint angle is 0, legs straight down).
 
 use rapier3d::prelude::*;
-use slimdog_config::{RobotConfig, SERVO_COUNT};
+use slimdog_config::{MAX_ROPE_LINES, RobotConfig, SERVO_COUNT};
 use slimdog_robot::{Geometry, LegAngles, ServoMap};
 
-/// Collision group of the robot's colliders.
-const ROBOT_GROUP: Group = Group::GROUP_1;
 /// Collision group of the ground.
-const GROUND_GROUP: Group = Group::GROUP_2;
+const GROUND_GROUP: Group = Group::GROUP_1;
+/// Collision group of the body.
+const BODY_GROUP: Group = Group::GROUP_2;
+/// Collision groups of the four legs (FL, FR, RL, RR): a leg's own links never collide with
+/// each other (neighbours are jointed; the hip bracket and the shank cannot meet).
+const LEG_GROUPS: [Group; 4] = [
+    Group::GROUP_3,
+    Group::GROUP_4,
+    Group::GROUP_5,
+    Group::GROUP_6,
+];
+
+/// Why the world could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// rapier refused a joint of the leg tree (a bug: the tree is built root first).
+    #[error("slimdog-sim: rapier refused the multibody joint of leg {leg}, link {link}")]
+    Joint {
+        /// Leg index.
+        leg: usize,
+        /// Link index within the leg.
+        link: usize,
+    },
+}
 
 /// The servo drive of one joint, as the device last set it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -22,13 +45,19 @@ pub struct ServoState {
     pub target_rad: Option<f64>,
 }
 
-/// The rope between the platform and the belly.
+/// The rig's state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rope {
-    /// Height of the belly at which the rope goes taut, m; None: no rope.
+    /// Height of the body's bottom at which the lines go taut (body level, at the rig's
+    /// centre), m; None: no rope.
     pub support_height_m: Option<f64>,
-    /// Tension during the last physics step, N.
+    /// What the gauge feels during the last physics step, N: the vertical sum of the lines'
+    /// pulls on the hook.
     pub tension_n: f64,
+    /// Each line's tension during the last step, N (rig order; `line_count` are used).
+    pub line_tension_n: [f64; MAX_ROPE_LINES],
+    /// Number of lines.
+    pub line_count: usize,
 }
 
 /// Figures of the world after a step (for the sensors and the ground truth).
@@ -46,39 +75,68 @@ pub struct BodyState {
     pub acceleration: [f64; 3],
 }
 
-/// One leg's bodies and joints.
+/// One leg's bodies and colliders.
 #[derive(Debug, Clone)]
 struct LegParts {
     links: [RigidBodyHandle; 3],
-    joints: [ImpulseJointHandle; 3],
+    colliders: [ColliderHandle; 3],
     foot: ColliderHandle,
+}
+
+/// One rope line as the world uses it.
+#[derive(Debug, Clone, Copy)]
+struct Line {
+    /// Attachment on the body, body frame, m.
+    attach: Vector,
+    /// Anchor, world, m.
+    anchor: [f64; 3],
+    /// Rest length at the current support height, m.
+    rest_m: f64,
+}
+
+/// One rope: its lines (a range of `World::lines`) and how they share their load.
+#[derive(Debug, Clone)]
+struct RopeParts {
+    lines: std::ops::Range<usize>,
+    stiffness: f64,
+    damping: f64,
+    sliding: bool,
 }
 
 /// The simulated robot and rig.
 pub struct World {
     physics: PhysicsWorld,
     body: RigidBodyHandle,
+    ground: ColliderHandle,
+    body_collider: ColliderHandle,
     legs: Vec<LegParts>,
+    /// Any joint of the multibody (they all share it).
+    multibody: MultibodyJointHandle,
+    /// Index of each joint's degree of freedom in the multibody (joint index order).
+    dof: [usize; SERVO_COUNT],
     geometry: Geometry,
     servo_map: ServoMap,
     servos: [ServoState; SERVO_COUNT],
-    servo_gain: f32,
-    servo_damping: f32,
+    servo_gain: f64,
     stall_torque: f64,
-    no_load_speed: f64,
+    back_emf_damping: f64,
+    limp_damping: f64,
     deadband_rad: [f64; SERVO_COUNT],
-    limp_damping: f32,
     rope: Rope,
-    rope_anchor_z: f64,
-    rope_stiffness: f64,
-    rope_damping: f64,
-    belly_offset: f64,
-    foot_radius: f64,
+    lines: Vec<Line>,
+    ropes: Vec<RopeParts>,
+    body_half_extents: [f64; 3],
     dt: f64,
     time_s: f64,
     steps: u64,
     last_velocity: [f64; 3],
     last_acceleration: [f64; 3],
+    prev_angular_velocity: [f64; 3],
+    prev_orientation: Rotation,
+    /// The body and the twelve links.
+    all_bodies: [RigidBodyHandle; 1 + SERVO_COUNT],
+    /// A push for the next step: force (world, N) at a point (body frame, m).
+    pending_push: Option<([f64; 3], [f64; 3])>,
 }
 
 impl std::fmt::Debug for World {
@@ -99,6 +157,14 @@ fn vec(v: [f64; 3]) -> Vector {
     Vector::new(v[0] as f32, v[1] as f32, v[2] as f32)
 }
 
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
 /// Mass properties of a solid box of `mass` kg with edge lengths `size` m, centred.
 fn cuboid_mass(mass: f64, size: [f64; 3]) -> MassProperties {
     let [a, b, c] = size;
@@ -110,6 +176,14 @@ fn cuboid_mass(mass: f64, size: [f64; 3]) -> MassProperties {
     MassProperties::new(Vector::ZERO, mass as f32, vec(inertia))
 }
 
+/// Principal inertia of a solid cylinder of `mass` kg, `radius` and `length` m, about its centre:
+/// (across, along).
+fn cylinder_inertia(mass: f64, radius: f64, length: f64) -> (f32, f32) {
+    let across = mass * (3.0 * radius * radius + length * length) / 12.0;
+    let along = mass * radius * radius / 2.0;
+    (across as f32, along as f32)
+}
+
 /// Rotation of a link with joint angles: hip link Rx(a), upper Rx(a)Ry(b), lower Rx(a)Ry(b+c).
 fn link_rotations(q: LegAngles) -> [Rotation; 3] {
     let rx = Rotation::from_axis_angle(Vector::X, q[0] as f32);
@@ -118,69 +192,88 @@ fn link_rotations(q: LegAngles) -> [Rotation; 3] {
     [rx, rx * ry1, rx * ry2]
 }
 
+/// The joint axes of a leg in the parent link's frame: hip roll about x, hip pitch and knee
+/// about y.
+const JOINT_AXES: [Vector; 3] = [Vector::X, Vector::Y, Vector::Y];
+
 impl World {
     /// Build the world for `robot`, standing with joint angles `q0` (rad, joint index order) and
-    /// the hips `hip_height_m` above the ground, with no rope.
+    /// the hips `hip_height_m` above the ground, at the rig's centre, with no rope.
     pub fn new(
         robot: &RobotConfig,
         servo_map: ServoMap,
         q0: &[f64; SERVO_COUNT],
         hip_height_m: f64,
-    ) -> Self {
+    ) -> Result<Self, ModelError> {
         let geometry = Geometry::new(robot);
         let mut physics = PhysicsWorld::new();
         physics.gravity = Vector::new(0.0, 0.0, -slimdog_config::GRAVITY_M_S2 as f32);
-        physics.integration_parameters.dt = robot.sim.physics_dt_s as f32;
-        physics.integration_parameters.num_solver_iterations = robot.sim.solver_iterations as usize;
-        physics.integration_parameters.num_internal_pgs_iterations =
-            robot.sim.internal_pgs_iterations as usize;
+        let ip = &mut physics.integration_parameters;
+        ip.dt = robot.sim.physics_dt_s as f32;
+        ip.num_solver_iterations = robot.sim.solver_iterations as usize;
+        ip.num_internal_pgs_iterations = robot.sim.internal_pgs_iterations as usize;
+        ip.warmstart_joints = true;
 
-        let robot_groups =
-            InteractionGroups::new(ROBOT_GROUP, GROUND_GROUP, InteractionTestMode::And);
-        let ground_groups =
-            InteractionGroups::new(GROUND_GROUP, ROBOT_GROUP, InteractionTestMode::And);
+        let sim = &robot.sim;
+        let all_legs = LEG_GROUPS.iter().fold(Group::NONE, |acc, g| acc | *g);
+        // Friction and restitution: each part carries its own coefficient and a contact takes
+        // the smaller (the ground's is the largest of them, so a part on the ground gets its own).
+        let material = |b: ColliderBuilder, friction: f64| {
+            b.friction(friction as f32)
+                .friction_combine_rule(CoefficientCombineRule::Min)
+                .restitution(sim.restitution as f32)
+                .density(0.0)
+        };
 
         // Ground: a large fixed slab whose top face is z = 0.
-        let ground = physics
+        let ground_body = physics
             .bodies
             .insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.5)));
-        let ground_collider = ColliderBuilder::cuboid(20.0, 20.0, 0.5)
-            .friction(robot.sim.ground_friction as f32)
-            .collision_groups(ground_groups);
-        physics
-            .colliders
-            .insert_with_parent(ground_collider, ground, &mut physics.bodies);
+        let ground_collider = material(
+            ColliderBuilder::cuboid(20.0, 20.0, 0.5),
+            sim.ground_friction.max(sim.link_friction),
+        )
+        .collision_groups(InteractionGroups::new(
+            GROUND_GROUP,
+            BODY_GROUP | all_legs,
+            InteractionTestMode::And,
+        ));
+        let ground =
+            physics
+                .colliders
+                .insert_with_parent(ground_collider, ground_body, &mut physics.bodies);
 
-        // Body.
+        // Body: the frame between the hip-roll axes, its full length, its thickness.
         let r = &robot.robot;
+        let g = &robot.geometry;
+        let body_size = [r.body_length_m, 2.0 * g.hip_y_m, r.body_thickness_m];
         let base = [0.0, 0.0, hip_height_m];
         let body = physics.bodies.insert(
             RigidBodyBuilder::dynamic()
                 .translation(vec(base))
                 .can_sleep(false)
-                .additional_mass_properties(cuboid_mass(
-                    r.body_mass_kg,
-                    [
-                        r.body_length_m,
-                        r.body_width_m - 2.0 * robot.geometry.hip_offset_m,
-                        r.body_thickness_m,
-                    ],
-                )),
+                .additional_mass_properties(cuboid_mass(r.body_mass_kg, body_size)),
         );
-        let body_collider = ColliderBuilder::cuboid(
-            (r.body_length_m / 2.0) as f32,
-            (2.0 * robot.geometry.hip_y_m / 2.0) as f32,
-            (r.body_thickness_m / 2.0) as f32,
+        let body_collider = material(
+            ColliderBuilder::cuboid(
+                (body_size[0] / 2.0) as f32,
+                (body_size[1] / 2.0) as f32,
+                (body_size[2] / 2.0) as f32,
+            ),
+            sim.link_friction,
         )
-        .density(0.0)
-        .friction(robot.sim.ground_friction as f32)
-        .collision_groups(robot_groups);
-        physics
-            .colliders
-            .insert_with_parent(body_collider, body, &mut physics.bodies);
+        .collision_groups(InteractionGroups::new(
+            BODY_GROUP,
+            GROUND_GROUP | all_legs,
+            InteractionTestMode::And,
+        ));
+        let body_collider =
+            physics
+                .colliders
+                .insert_with_parent(body_collider, body, &mut physics.bodies);
 
-        let g = &robot.geometry;
         let mut legs = Vec::with_capacity(4);
+        let mut multibody = None;
         for leg in 0..4 {
             let s = geometry.side[leg];
             let q: LegAngles = [q0[3 * leg], q0[3 * leg + 1], q0[3 * leg + 2]];
@@ -189,20 +282,27 @@ impl World {
             let hip = geometry.hip[leg];
             let origins = [hip, points[0], points[1]];
             let masses = [g.hip_mass_kg, g.upper_leg_mass_kg, g.lower_leg_mass_kg];
+            let lengths = [g.hip_offset_m, g.upper_leg_m, g.lower_leg_m];
+            let radii = [g.link_radius_m, g.link_radius_m, g.shank_radius_m];
             // Centres of mass in each link's own frame.
             let coms = [
                 [0.0, s * g.hip_offset_m / 2.0, 0.0],
-                [0.0, 0.0, -g.upper_leg_m / 2.0],
-                [0.0, 0.0, -g.lower_leg_m * 0.6],
+                [0.0, 0.0, -g.upper_leg_m * g.upper_leg_com_ratio],
+                [0.0, 0.0, -g.lower_leg_m * g.lower_leg_com_ratio],
             ];
-            let lengths = [g.hip_offset_m.max(0.02), g.upper_leg_m, g.lower_leg_m];
+            // Each link's far end in its own frame: the hip bracket runs outwards along y, the
+            // legs down along -z.
+            let ends = [
+                Vector::new(0.0, (s * g.hip_offset_m) as f32, 0.0),
+                Vector::new(0.0, 0.0, -g.upper_leg_m as f32),
+                Vector::new(0.0, 0.0, -g.lower_leg_m as f32),
+            ];
+            let others = all_legs & !LEG_GROUPS[leg];
             let mut links = [body; 3];
+            let mut colliders = [ground; 3];
             for k in 0..3 {
-                let m = masses[k];
-                let l = lengths[k];
-                // A rod: m l²/12 across, a solid cylinder of the link radius along.
-                let across = (m * l * l / 12.0) as f32;
-                let along = (m * g.link_radius_m * g.link_radius_m / 2.0) as f32;
+                // Solid cylinders of the link's radius along the link.
+                let (across, along) = cylinder_inertia(masses[k], radii[k], lengths[k]);
                 let inertia = if k == 0 {
                     Vector::new(across, along, across)
                 } else {
@@ -219,89 +319,169 @@ impl World {
                         .can_sleep(false)
                         .additional_mass_properties(MassProperties::new(
                             vec(coms[k]),
-                            m as f32,
+                            masses[k] as f32,
                             inertia,
                         )),
                 );
+                // The hip bracket sits against the body at the hip: it meets only the ground and
+                // the other legs; the upper and lower legs also meet the body.
+                let filter = if k == 0 {
+                    GROUND_GROUP | others
+                } else {
+                    GROUND_GROUP | BODY_GROUP | others
+                };
+                let shape =
+                    ColliderBuilder::capsule_from_endpoints(Vector::ZERO, ends[k], radii[k] as f32);
+                let collider = material(shape, sim.link_friction).collision_groups(
+                    InteractionGroups::new(LEG_GROUPS[leg], filter, InteractionTestMode::And),
+                );
+                colliders[k] =
+                    physics
+                        .colliders
+                        .insert_with_parent(collider, links[k], &mut physics.bodies);
             }
-            let foot_collider = ColliderBuilder::ball(g.foot_radius_m as f32)
-                .translation(Vector::new(0.0, 0.0, -g.lower_leg_m as f32))
-                .density(0.0)
-                .friction(robot.sim.ground_friction as f32)
-                .collision_groups(robot_groups);
+            let foot_collider = material(
+                ColliderBuilder::ball(g.foot_radius_m as f32).translation(ends[2]),
+                sim.ground_friction,
+            )
+            .collision_groups(InteractionGroups::new(
+                LEG_GROUPS[leg],
+                GROUND_GROUP | BODY_GROUP | others,
+                InteractionTestMode::And,
+            ));
             let foot =
                 physics
                     .colliders
                     .insert_with_parent(foot_collider, links[2], &mut physics.bodies);
 
             let anchors = [
-                (body, links[0], vec(hip), Vector::X),
-                (
-                    links[0],
-                    links[1],
-                    Vector::new(0.0, (s * g.hip_offset_m) as f32, 0.0),
-                    Vector::Y,
-                ),
-                (
-                    links[1],
-                    links[2],
-                    Vector::new(0.0, 0.0, -g.upper_leg_m as f32),
-                    Vector::Y,
-                ),
+                (body, links[0], vec(hip)),
+                (links[0], links[1], ends[0]),
+                (links[1], links[2], ends[1]),
             ];
-            let mut joints = [ImpulseJointHandle::invalid(); 3];
-            for (k, (parent, child, anchor, axis)) in anchors.into_iter().enumerate() {
+            for (k, (parent, child, anchor)) in anchors.into_iter().enumerate() {
                 let cal = &servo_map.joints[3 * leg + k];
-                let joint = RevoluteJointBuilder::new(axis)
+                let joint = RevoluteJointBuilder::new(JOINT_AXES[k])
                     .local_anchor1(anchor)
                     .local_anchor2(Vector::ZERO)
                     .limits([cal.min_rad as f32, cal.max_rad as f32])
-                    .motor_model(MotorModel::ForceBased)
                     .contacts_enabled(false);
-                joints[k] = physics.impulse_joints.insert(parent, child, joint, true);
+                let handle = physics
+                    .multibody_joints
+                    .insert(parent, child, joint, true)
+                    .ok_or(ModelError::Joint { leg, link: k })?;
+                multibody.get_or_insert(handle);
             }
             legs.push(LegParts {
                 links,
-                joints,
+                colliders,
                 foot,
             });
         }
+        let multibody = multibody.ok_or(ModelError::Joint { leg: 0, link: 0 })?;
 
+        // The multibody's generalized coordinates start at zero (root at the origin, legs
+        // straight): move them to the pose built above, and set each joint's servo figures.
         let model = &robot.servo_model;
+        let mut dof = [0usize; SERVO_COUNT];
+        {
+            let links = &legs;
+            let (mb, _) = physics
+                .multibody_joints
+                .get_mut_internal(multibody)
+                .ok_or(ModelError::Joint { leg: 0, link: 0 })?;
+            mb.forward_kinematics(&physics.bodies, false);
+            let mut disp = vec![0.0f32; mb.ndofs()];
+            disp[0] = base[0] as f32;
+            disp[1] = base[1] as f32;
+            disp[2] = base[2] as f32;
+            for (leg, parts) in links.iter().enumerate() {
+                for k in 0..3 {
+                    let j = 3 * leg + k;
+                    let link = mb
+                        .links()
+                        .find(|l| l.rigid_body_handle() == parts.links[k])
+                        .ok_or(ModelError::Joint { leg, link: k })?;
+                    dof[j] = link.assembly_id();
+                }
+            }
+            for j in 0..SERVO_COUNT {
+                disp[dof[j]] = q0[j] as f32;
+                mb.armature_mut()[dof[j]] = model.armature_kg_m2 as f32;
+                mb.frictions_mut()[dof[j]] = model.friction_nm as f32;
+                mb.damping_mut()[dof[j]] = model.limp_damping_nm_s_per_rad as f32;
+            }
+            mb.apply_displacements(&disp);
+            mb.forward_kinematics(&physics.bodies, false);
+            mb.update_rigid_bodies(&mut physics.bodies, true);
+        }
+
         let mut deadband_rad = [0.0; SERVO_COUNT];
         for (j, d) in deadband_rad.iter_mut().enumerate() {
             *d = model.deadband_us / servo_map.joints[j].us_per_rad;
         }
+
+        let mut lines = Vec::with_capacity(robot.rig.line_count());
+        let mut ropes = Vec::with_capacity(robot.rig.ropes.len());
+        for rope in &robot.rig.ropes {
+            let start = lines.len();
+            for line in &rope.lines {
+                lines.push(Line {
+                    attach: vec(line.attach_m),
+                    anchor: robot.rig.anchor_world_m(line),
+                    rest_m: 0.0,
+                });
+            }
+            ropes.push(RopeParts {
+                lines: start..lines.len(),
+                stiffness: rope.stiffness_n_per_m,
+                damping: rope.damping_n_s_per_m,
+                sliding: rope.sliding,
+            });
+        }
+        let line_count = lines.len();
+        let mut all_bodies = [body; 1 + SERVO_COUNT];
+        for (leg, parts) in legs.iter().enumerate() {
+            all_bodies[1 + 3 * leg..4 + 3 * leg].copy_from_slice(&parts.links);
+        }
+
         let mut world = Self {
             physics,
             body,
+            ground,
+            body_collider,
             legs,
+            multibody,
+            dof,
             geometry,
             servo_map,
             servos: [ServoState { target_rad: None }; SERVO_COUNT],
-            servo_gain: model.position_gain_nm_per_rad as f32,
-            servo_damping: model.damping_nm_s_per_rad as f32,
+            servo_gain: model.position_gain_nm_per_rad,
             stall_torque: model.stall_torque_nm,
-            no_load_speed: model.no_load_speed_rad_s,
+            back_emf_damping: model.stall_torque_nm / model.no_load_speed_rad_s,
+            limp_damping: model.limp_damping_nm_s_per_rad,
             deadband_rad,
-            limp_damping: model.limp_damping_nm_s_per_rad as f32,
             rope: Rope {
                 support_height_m: None,
                 tension_n: 0.0,
+                line_tension_n: [0.0; MAX_ROPE_LINES],
+                line_count,
             },
-            rope_anchor_z: robot.rig.platform_height_m,
-            rope_stiffness: robot.rig.rope_stiffness_n_per_m,
-            rope_damping: robot.rig.rope_damping_n_s_per_m,
-            belly_offset: r.body_thickness_m / 2.0,
-            foot_radius: g.foot_radius_m,
+            lines,
+            ropes,
+            body_half_extents: body_size.map(|v| v / 2.0),
             dt: robot.sim.physics_dt_s,
             time_s: 0.0,
             steps: 0,
             last_velocity: [0.0; 3],
             last_acceleration: [0.0; 3],
+            prev_angular_velocity: [0.0; 3],
+            prev_orientation: Rotation::IDENTITY,
+            all_bodies,
+            pending_push: None,
         };
-        world.apply_servos();
-        world
+        world.set_servo_targets(&[None; SERVO_COUNT]);
+        Ok(world)
     }
 
     /// The servo map in use.
@@ -335,30 +515,63 @@ impl World {
         self.steps = steps;
     }
 
-    /// Set the support height (m), or remove the rope (None).
+    /// Set the support height (m: the height of the body's bottom at which the lines go taut,
+    /// the body level at the rig's centre), or remove the rope (None).
     pub fn set_support(&mut self, height_m: Option<f64>) {
         self.rope.support_height_m = height_m;
+        if let Some(h) = height_m {
+            // The body's centre when its bottom is at the support height.
+            let centre_z = h + self.body_half_extents[2];
+            for line in &mut self.lines {
+                let a = v3(line.attach);
+                let p = [a[0], a[1], centre_z + a[2]];
+                let d = sub(line.anchor, p);
+                line.rest_m = dot(d, d).sqrt();
+            }
+        }
     }
 
-    /// The rope.
+    /// The rig.
     pub fn rope(&self) -> Rope {
         self.rope
     }
 
-    /// Set the servo targets: Some(angle) per joint drives it, None makes it limp.
+    /// Each rope line's attachment point and anchor in the world now, m (rig order).
+    pub fn rope_lines_world(&self) -> impl Iterator<Item = ([f64; 3], [f64; 3])> + '_ {
+        let pose = self.physics.bodies.get(self.body).map(|b| *b.position());
+        self.lines.iter().filter_map(move |l| {
+            let pose = pose?;
+            Some((v3(pose.transform_point(l.attach)), l.anchor))
+        })
+    }
+
+    /// Set the servo targets: Some(angle) per joint drives it, None makes it limp. A servo's
+    /// motor brakes by its back-EMF while powered; unpowered (motor open), only the gear train
+    /// drags.
     pub fn set_servo_targets(&mut self, targets: &[Option<f64>; SERVO_COUNT]) {
+        let powered_before = self.servos.map(|s| s.target_rad.is_some());
         for (s, t) in self.servos.iter_mut().zip(targets) {
             s.target_rad = *t;
+        }
+        let powered = self.servos.map(|s| s.target_rad.is_some());
+        if powered == powered_before && self.steps > 0 {
+            return;
+        }
+        let (emf, limp) = (self.back_emf_damping as f32, self.limp_damping as f32);
+        if let Some((mb, _)) = self
+            .physics
+            .multibody_joints
+            .get_mut_internal(self.multibody)
+        {
+            for (j, on) in powered.iter().enumerate() {
+                mb.damping_mut()[self.dof[j]] = if *on { emf } else { limp };
+            }
         }
     }
 
     /// The current servo targets.
     pub fn servo_targets(&self) -> [Option<f64>; SERVO_COUNT] {
-        let mut out = [None; SERVO_COUNT];
-        for (o, s) in out.iter_mut().zip(&self.servos) {
-            *o = s.target_rad;
-        }
-        out
+        self.servos.map(|s| s.target_rad)
     }
 
     /// Angle and rate of each joint, rad and rad/s (joint index order).
@@ -368,14 +581,13 @@ impl World {
         let bodies = &self.physics.bodies;
         for (leg, parts) in self.legs.iter().enumerate() {
             let chain = [self.body, parts.links[0], parts.links[1], parts.links[2]];
-            let axes = [Vector::X, Vector::Y, Vector::Y];
             for k in 0..3 {
                 let (Some(parent), Some(child)) = (bodies.get(chain[k]), bodies.get(chain[k + 1]))
                 else {
                     continue;
                 };
                 let rel = parent.rotation().inverse() * *child.rotation();
-                let axial = axes[k].dot(Vector::new(rel.x, rel.y, rel.z));
+                let axial = JOINT_AXES[k].dot(Vector::new(rel.x, rel.y, rel.z));
                 let angle = 2.0 * f64::from(axial).atan2(f64::from(rel.w));
                 let wrapped = if angle > std::f64::consts::PI {
                     angle - std::f64::consts::TAU
@@ -384,7 +596,7 @@ impl World {
                 } else {
                     angle
                 };
-                let axis_world = *parent.rotation() * axes[k];
+                let axis_world = *parent.rotation() * JOINT_AXES[k];
                 let rate = (child.angvel() - parent.angvel()).dot(axis_world);
                 angles[3 * leg + k] = wrapped;
                 rates[3 * leg + k] = f64::from(rate);
@@ -393,98 +605,118 @@ impl World {
         (angles, rates)
     }
 
-    /// Set each joint motor from its servo state: a position loop whose torque limit falls
-    /// linearly from the stall torque at rest to zero at the no-load speed, with a dead band;
-    /// limp servos only drag.
+    /// The servos' drive torques for this step: `gain × error`, saturated at the stall torque,
+    /// off inside the dead band and when unpowered. The back-EMF (`stall / no-load speed` per
+    /// rad/s, applied implicitly by the multibody's joint damping) completes the torque-speed
+    /// line: at speed ω the drive nets `stall − b·ω` forwards and up to `stall + b·ω` braking.
+    /// Each torque acts on the child link and, opposite, on its parent.
     fn apply_servos(&mut self) {
-        let (angles, rates) = self.joint_states();
+        let (angles, _) = self.joint_states();
         for (leg, parts) in self.legs.iter().enumerate() {
+            let chain = [self.body, parts.links[0], parts.links[1], parts.links[2]];
             for k in 0..3 {
                 let j = 3 * leg + k;
-                let Some(joint) = self.physics.impulse_joints.get_mut(parts.joints[k], false)
-                else {
+                let Some(target) = self.servos[j].target_rad else {
                     continue;
                 };
-                match self.servos[j].target_rad {
-                    Some(target) => {
-                        let target = self.servo_map.clamp_angle(j, target);
-                        let goal = if (target - angles[j]).abs() <= self.deadband_rad[j] {
-                            angles[j]
-                        } else {
-                            target
-                        };
-                        let available = self.stall_torque
-                            * (1.0 - rates[j].abs() / self.no_load_speed).max(0.0);
-                        joint.data.set_motor_position(
-                            JointAxis::AngX,
-                            goal as f32,
-                            self.servo_gain,
-                            self.servo_damping,
-                        );
-                        joint
-                            .data
-                            .set_motor_max_force(JointAxis::AngX, available as f32);
-                    }
-                    None => {
-                        joint
-                            .data
-                            .set_motor_velocity(JointAxis::AngX, 0.0, self.limp_damping);
-                        joint
-                            .data
-                            .set_motor_max_force(JointAxis::AngX, self.stall_torque as f32);
-                    }
+                let target = self.servo_map.clamp_angle(j, target);
+                let error = target - angles[j];
+                if error.abs() <= self.deadband_rad[j] {
+                    continue;
+                }
+                let torque = (self.servo_gain * error).clamp(-self.stall_torque, self.stall_torque);
+                let Some(parent) = self.physics.bodies.get(chain[k]) else {
+                    continue;
+                };
+                let axis = (*parent.rotation() * JOINT_AXES[k]) * torque as f32;
+                if let Some(p) = self.physics.bodies.get_mut(chain[k]) {
+                    p.add_torque(-axis, false);
+                }
+                if let Some(c) = self.physics.bodies.get_mut(chain[k + 1]) {
+                    c.add_torque(axis, false);
                 }
             }
         }
     }
 
-    /// The belly point (rope attachment) in the world, m, and its velocity, m/s.
-    fn belly(&self) -> Option<([f64; 3], [f64; 3])> {
-        let body = self.physics.bodies.get(self.body)?;
-        let local = Vector::new(0.0, 0.0, -self.belly_offset as f32);
-        let point = body.position().transform_point(local);
-        let velocity = body.velocity_at_point(point);
-        Some((v3(point), v3(velocity)))
-    }
-
-    /// Apply the rope's force for this step: a spring-damper that pulls only while taut.
+    /// Apply the rope lines' forces for this step: spring-dampers that pull only while taut,
+    /// each line on its own, or one tension for all the lines of a sliding rope (set by the
+    /// rope's total stretch, its lines in series).
     fn apply_rope(&mut self) {
-        let mut tension = 0.0;
-        if let (Some(support), Some((belly, belly_vel))) =
-            (self.rope.support_height_m, self.belly())
-        {
-            let anchor = [0.0, 0.0, self.rope_anchor_z];
-            let d = [
-                anchor[0] - belly[0],
-                anchor[1] - belly[1],
-                anchor[2] - belly[2],
-            ];
-            let length = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-            let rest = self.rope_anchor_z - support;
-            if length > rest && length > 1e-9 {
-                let u = [d[0] / length, d[1] / length, d[2] / length];
-                let stretch_rate =
-                    -(u[0] * belly_vel[0] + u[1] * belly_vel[1] + u[2] * belly_vel[2]);
-                tension = (self.rope_stiffness * (length - rest)
-                    + self.rope_damping * stretch_rate)
-                    .max(0.0);
-                let force = vec([u[0] * tension, u[1] * tension, u[2] * tension]);
-                if let Some(body) = self.physics.bodies.get_mut(self.body) {
-                    body.add_force_at_point(force, vec(belly), true);
+        let mut tensions = [0.0f64; MAX_ROPE_LINES];
+        let mut gauge = 0.0;
+        if self.rope.support_height_m.is_none() {
+            self.rope.tension_n = 0.0;
+            self.rope.line_tension_n = tensions;
+            return;
+        }
+        let Some(body) = self.physics.bodies.get(self.body) else {
+            return;
+        };
+        // Per line: application point, unit vector towards the anchor, stretch, stretch rate.
+        let mut geometry = [([0.0f64; 3], [0.0f64; 3], 0.0f64, 0.0f64); MAX_ROPE_LINES];
+        for (i, line) in self.lines.iter().enumerate() {
+            let p = body.position().transform_point(line.attach);
+            let v = v3(body.velocity_at_point(p));
+            let p = v3(p);
+            let d = sub(line.anchor, p);
+            let length = dot(d, d).sqrt().max(1e-9);
+            let u = d.map(|c| c / length);
+            geometry[i] = (p, u, length - line.rest_m, -dot(u, v));
+        }
+        for rope in &self.ropes {
+            if rope.sliding {
+                let n = rope.lines.len() as f64;
+                let stretch: f64 = geometry[rope.lines.clone()].iter().map(|g| g.2).sum();
+                let rate: f64 = geometry[rope.lines.clone()].iter().map(|g| g.3).sum();
+                if stretch > 0.0 {
+                    let t = (rope.stiffness / n * stretch + rope.damping / n * rate).max(0.0);
+                    for i in rope.lines.clone() {
+                        tensions[i] = t;
+                    }
+                }
+            } else {
+                for i in rope.lines.clone() {
+                    let (_, _, stretch, rate) = geometry[i];
+                    if stretch > 0.0 {
+                        tensions[i] = (rope.stiffness * stretch + rope.damping * rate).max(0.0);
+                    }
                 }
             }
         }
-        self.rope.tension_n = tension;
+        if let Some(body) = self.physics.bodies.get_mut(self.body) {
+            for (i, (p, u, _, _)) in geometry.iter().take(self.lines.len()).enumerate() {
+                let t = tensions[i];
+                if t > 0.0 {
+                    body.add_force_at_point(vec(u.map(|c| c * t)), vec(*p), false);
+                    gauge += t * u[2];
+                }
+            }
+        }
+        self.rope.tension_n = gauge;
+        self.rope.line_tension_n = tensions;
     }
 
     /// Advance the world by one physics step.
     pub fn step(&mut self) {
-        if let Some(body) = self.physics.bodies.get_mut(self.body) {
-            body.reset_forces(false);
-            body.reset_torques(false);
+        for h in self.all_bodies {
+            if let Some(b) = self.physics.bodies.get_mut(h) {
+                b.reset_forces(false);
+                b.reset_torques(false);
+            }
+        }
+        if let Some(body) = self.physics.bodies.get(self.body) {
+            self.prev_angular_velocity = v3(body.angvel());
+            self.prev_orientation = *body.rotation();
         }
         self.apply_servos();
         self.apply_rope();
+        if let Some((force, point)) = self.pending_push.take()
+            && let Some(body) = self.physics.bodies.get_mut(self.body)
+        {
+            let p = body.position().transform_point(vec(point));
+            body.add_force_at_point(vec(force), p, false);
+        }
         self.physics.step();
         self.steps += 1;
         self.time_s = self.steps as f64 * self.dt;
@@ -522,6 +754,26 @@ impl World {
         }
     }
 
+    /// What a body-mounted IMU measures at a fraction `frac` (0..=1) of the last step: specific
+    /// force (the step's acceleration minus gravity) and angular velocity (interpolated), both
+    /// in the body frame at the interpolated orientation, m/s² and rad/s.
+    pub fn imu_at(&self, frac: f64) -> ([f64; 3], [f64; 3]) {
+        let Some(body) = self.physics.bodies.get(self.body) else {
+            return ([0.0; 3], [0.0; 3]);
+        };
+        let f = frac.clamp(0.0, 1.0);
+        let rot = self
+            .prev_orientation
+            .slerp(*body.rotation(), f as f32)
+            .inverse();
+        let w1 = v3(body.angvel());
+        let w0 = self.prev_angular_velocity;
+        let omega = [0, 1, 2].map(|i| w0[i] + (w1[i] - w0[i]) * f);
+        let a = self.last_acceleration;
+        let specific = [a[0], a[1], a[2] + slimdog_config::GRAVITY_M_S2];
+        (v3(rot * vec(specific)), v3(rot * vec(omega)))
+    }
+
     /// Rotate a world vector into the body frame.
     pub fn to_body_frame(&self, v: [f64; 3]) -> [f64; 3] {
         match self.physics.bodies.get(self.body) {
@@ -532,17 +784,28 @@ impl World {
 
     /// The height of the whole robot's centre of gravity above the ground, m.
     pub fn cog_height_m(&self) -> f64 {
+        self.cog_m()[2]
+    }
+
+    /// The whole robot's centre of gravity in the world, m.
+    pub fn cog_m(&self) -> [f64; 3] {
         let mut mass = 0.0;
-        let mut moment = 0.0;
-        let handles = std::iter::once(self.body).chain(self.legs.iter().flat_map(|l| l.links));
-        for h in handles {
+        let mut moment = [0.0; 3];
+        for h in self.all_bodies {
             if let Some(b) = self.physics.bodies.get(h) {
                 let m = f64::from(b.mass());
                 mass += m;
-                moment += m * f64::from(b.center_of_mass().z);
+                let c = v3(b.center_of_mass());
+                for i in 0..3 {
+                    moment[i] += m * c[i];
+                }
             }
         }
-        if mass > 0.0 { moment / mass } else { 0.0 }
+        if mass > 0.0 {
+            moment.map(|v| v / mass)
+        } else {
+            [0.0; 3]
+        }
     }
 
     /// Whether each foot touches the ground.
@@ -552,8 +815,8 @@ impl World {
             *o = self
                 .physics
                 .narrow_phase
-                .contact_pairs_with(leg.foot)
-                .any(|p| p.has_any_active_contact());
+                .contact_pair(leg.foot, self.ground)
+                .is_some_and(|p| p.has_any_active_contact());
         }
         out
     }
@@ -563,31 +826,113 @@ impl World {
     pub fn foot_vertical_force_n(&self) -> f64 {
         let mut impulse = 0.0;
         for leg in &self.legs {
-            for pair in self.physics.narrow_phase.contact_pairs_with(leg.foot) {
+            if let Some(pair) = self
+                .physics
+                .narrow_phase
+                .contact_pair(leg.foot, self.ground)
+            {
                 impulse += f64::from(pair.total_impulse().z).abs();
             }
         }
         impulse / self.dt
     }
 
+    /// Whether any part of the robot but the feet touches the ground (a fall).
+    pub fn body_or_link_on_ground(&self) -> bool {
+        let colliders =
+            std::iter::once(self.body_collider).chain(self.legs.iter().flat_map(|l| l.colliders));
+        colliders.into_iter().any(|c| {
+            self.physics
+                .narrow_phase
+                .contact_pair(c, self.ground)
+                .is_some_and(|p| p.has_any_active_contact())
+        })
+    }
+
+    /// The deepest penetration of any contact of the robot's colliders (with the ground or with
+    /// each other) in the last step, m (0 when nothing overlaps).
+    pub fn max_penetration_m(&self) -> f64 {
+        let mut deepest = 0.0f64;
+        let colliders = std::iter::once(self.body_collider).chain(
+            self.legs
+                .iter()
+                .flat_map(|l| l.colliders.into_iter().chain(std::iter::once(l.foot))),
+        );
+        for c in colliders {
+            for pair in self.physics.narrow_phase.contact_pairs_with(c) {
+                if let PairContacts::Rigid(rigid) = &pair.contacts {
+                    for m in &rigid.manifolds {
+                        for p in &m.points {
+                            deepest = deepest.max(-f64::from(p.dist));
+                        }
+                    }
+                }
+            }
+        }
+        deepest
+    }
+
     /// How far each foot sinks into the ground, m (0 when above it).
     pub fn foot_penetrations_m(&self) -> [f64; 4] {
         let mut out = [0.0; 4];
+        let radius = self.geometry.foot_radius;
         for (o, leg) in out.iter_mut().zip(&self.legs) {
             if let Some(c) = self.physics.colliders.get(leg.foot) {
                 let z = f64::from(c.position().translation.z);
-                *o = (self.foot_radius - z).max(0.0);
+                *o = (radius - z).max(0.0);
             }
         }
         out
     }
 
+    /// How deep any rope line runs inside the body's box now, m (0: every line clears it). Each
+    /// line is checked from 1 mm off its attachment point to 0.5 m along it.
+    pub fn rope_line_body_penetration_m(&self) -> f64 {
+        let Some(body) = self.physics.bodies.get(self.body) else {
+            return 0.0;
+        };
+        let inverse = body.position().inverse();
+        let h = self.body_half_extents;
+        let mut deepest = 0.0f64;
+        for (attach, anchor) in self.rope_lines_world() {
+            let d = sub(anchor, attach);
+            let length = dot(d, d).sqrt().max(1e-9);
+            let u = d.map(|c| c / length);
+            for k in 0..=100 {
+                let s = 0.001 + 0.499 * f64::from(k) / 100.0;
+                let p = [0, 1, 2].map(|i| attach[i] + u[i] * s);
+                let local = v3(inverse.transform_point(vec(p)));
+                let depth = (0..3)
+                    .map(|i| h[i] - local[i].abs())
+                    .fold(f64::INFINITY, f64::min);
+                deepest = deepest.max(depth);
+            }
+        }
+        deepest
+    }
+
     /// Total mass of the robot's bodies, kg.
     pub fn total_mass_kg(&self) -> f64 {
-        let handles = std::iter::once(self.body).chain(self.legs.iter().flat_map(|l| l.links));
-        handles
-            .filter_map(|h| self.physics.bodies.get(h))
+        self.all_bodies
+            .iter()
+            .filter_map(|h| self.physics.bodies.get(*h))
             .map(|b| f64::from(b.mass()))
             .sum()
+    }
+
+    /// Push the body: an impulse (world, N·s) at a point of its own frame (m), delivered as a
+    /// force over the next physics step (the multibody takes forces, not velocity changes).
+    pub fn push_body(&mut self, impulse_world: [f64; 3], point_body: [f64; 3]) {
+        self.pending_push = Some((impulse_world.map(|j| j / self.dt), point_body));
+    }
+
+    /// rapier's own timing counters (enable with [`World::enable_counters`]).
+    pub fn counters(&self) -> &rapier3d::counters::Counters {
+        &self.physics.physics_pipeline.counters
+    }
+
+    /// Switch rapier's profiler counters on.
+    pub fn enable_counters(&mut self) {
+        self.physics.physics_pipeline.counters.enable();
     }
 }

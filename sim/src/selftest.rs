@@ -1,5 +1,5 @@
-//! The self-test a user can run (`slimdog-sim selftest --json`): physical checks of the model,
-//! each measured on the spot in lockstep through the device's own protocol handling.
+//! The self-test a user can run (`slimdog-sim selftest --json`): physical checks of the model and
+//! its rig, each measured on the spot in lockstep through the device's own protocol handling.
 
 use std::time::Instant;
 
@@ -12,31 +12,60 @@ use slimdog_protocol::wire::{
 use slimdog_robot::{Geometry, ServoMap};
 
 use crate::device::{Clocking, Device, DeviceError};
+use crate::model::World;
+
+/// The support heights of the shipped schedules, m (reducing: 47.5 → 32.5 cm; minimum: 32.5).
+pub const SCHEDULE_HEIGHTS_M: [f64; 5] = [0.475, 0.45, 0.42, 0.39, 0.325];
+
+/// The sideways push of the knock test, N·s, at the top of the body: 0.48 m/s on the whole
+/// robot, a firm shove by hand.
+pub const KNOCK_IMPULSE_N_S: f64 = 1.0;
 
 /// The figures of the self-test.
 #[derive(Debug, Clone, Serialize)]
 pub struct SelfTest {
-    /// Servos disabled, support at 32.5 cm, after settling: the share of the weight on the rope.
+    /// Number of rope lines of the rig tested.
+    pub rig_lines: usize,
+    /// Servos disabled, hung at each schedule height for 10 s from the standing pose: the lowest
+    /// world z of the body's up axis (1 upright, 0 on its side).
+    pub limp_up_z_min: f64,
+    /// Servos disabled, support at 32.5 cm, the last second of the hang: the share of the weight
+    /// on the rope.
     pub limp_rope_share: f64,
-    /// Standing pose, rope slack: the share of the weight the feet carry (ground contact force).
+    /// Servos disabled, support at 39 cm, after 10 s: the body's height, m (where a passive robot
+    /// hangs).
+    pub limp_body_height_39_m: f64,
+    /// Standing pose, support at 32.5 cm: the share of the weight the feet carry.
     pub stand_robot_share: f64,
     /// Standing pose, support at 47.5 cm: the share of the weight on the rope.
     pub high_support_rope_share: f64,
     /// Deepest foot penetration into the ground over the standing checks, mm.
     pub max_foot_penetration_mm: f64,
-    /// Body height while standing with the rope slack, m.
+    /// Deepest penetration of any contact of any collider (every link, the body; the ground
+    /// and each other) over all the checks, mm.
+    pub max_link_penetration_mm: f64,
+    /// How deep any rope line ran inside the body's box over the hangs and the knock, mm (0:
+    /// the lines clear the body).
+    pub rope_line_body_penetration_mm: f64,
+    /// Body height while standing at 32.5 cm, m.
     pub stand_body_height_m: f64,
+    /// A standing robot at 39 cm pushed sideways (`KNOCK_IMPULSE_N_S` at the top of the body),
+    /// its servos then disabled: the world z of its up axis after 5 s (1: upright on the rope).
+    pub knock_recovery_up_z: f64,
     /// A scripted open-loop trot (diagonal pairs lift in turn at 2 Hz, support 39 cm): the
     /// lowest body height after the first second, m.
     pub scripted_trot_min_body_height_m: f64,
-    /// The same trot: how far any joint went past its limit, rad (0 when the solver keeps the
-    /// limits; a large value means the physics step is too coarse).
+    /// The same trot: the mean share of the weight on the feet after the first second.
+    pub scripted_trot_robot_share: f64,
+    /// The same trot: how far any joint went past its limit, rad.
     pub scripted_trot_max_limit_excess_rad: f64,
-    /// Simulated seconds per wall second of physics plus the device side, lockstep.
+    /// The same trot: the median wall time of one control period (physics and device side), µs.
+    pub trot_period_us: f64,
+    /// The same trot: simulated seconds per wall second, lockstep.
     pub lockstep_realtime_factor: f64,
-    /// Median wall time of one control period (physics and device side), µs.
+    /// Median wall time of one control period standing, µs.
     pub period_median_us: f64,
-    /// Whether this was an optimised build (the factor of a debug build means little).
+    /// Whether this was an optimised build (the timings of a debug build mean little).
     pub optimized_build: bool,
 }
 
@@ -88,9 +117,20 @@ impl Driver {
             seq,
             protocol_version: PROTOCOL_VERSION,
         }))?;
+        self.set_support(support_m)?;
+        self.enable(enable)
+    }
+
+    /// A new support height (m or None): a trial's start.
+    pub fn set_support(&mut self, support_m: Option<f64>) -> Result<(), DeviceError> {
         let height_mm = support_m.map_or(NO_SUPPORT_MM, |h| (h * 1000.0).round() as u16);
         let seq = self.next_seq();
         self.send(Frame::SetSupport(SetSupport { seq, height_mm }))?;
+        Ok(())
+    }
+
+    /// Servos on or off.
+    pub fn enable(&mut self, enable: bool) -> Result<(), DeviceError> {
         let seq = self.next_seq();
         self.send(Frame::EnableServos(EnableServos {
             seq,
@@ -109,8 +149,25 @@ impl Driver {
         }))
     }
 
+    /// Hold `pulses` for `seconds` of device time, calling `each` with the world and the period
+    /// index after every period.
+    pub fn run(
+        &mut self,
+        pulses: [u16; SERVO_COUNT],
+        seconds: f64,
+        period_s: f64,
+        each: &mut dyn FnMut(&World, u64),
+    ) -> Result<(), DeviceError> {
+        let periods = (seconds / period_s).round() as u64;
+        for k in 0..periods {
+            self.command(pulses)?;
+            each(self.device.world(), k);
+        }
+        Ok(())
+    }
+
     /// Hold `pulses` for `seconds` of device time; return the mean rope share, mean foot share
-    /// and deepest penetration (m) over the last `measure_s` seconds.
+    /// and deepest foot penetration (m) over the last `measure_s` seconds.
     pub fn hold(
         &mut self,
         pulses: [u16; SERVO_COUNT],
@@ -121,62 +178,112 @@ impl Driver {
         let periods = (seconds / period_s).round() as u64;
         let measure = (measure_s / period_s).round() as u64;
         let (mut rope, mut feet, mut n, mut pen) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        for k in 0..periods {
-            self.command(pulses)?;
+        self.run(pulses, seconds, period_s, &mut |w, k| {
             if k + measure >= periods {
-                let w = self.device.world();
                 rope += w.rope().tension_n;
                 feet += w.foot_vertical_force_n();
                 n += 1.0;
                 pen = w.foot_penetrations_m().iter().fold(pen, |a, b| a.max(*b));
             }
-        }
+        })?;
         let n = n.max(1.0);
         Ok((rope / n / self.weight_n, feet / n / self.weight_n, pen))
     }
+
+    /// The robot's weight, N.
+    pub fn weight_n(&self) -> f64 {
+        self.weight_n
+    }
 }
 
-/// Run the self-test for `robot`.
+/// The world z of the body's up axis: 1 upright, 0 on its side, -1 upside down.
+pub fn up_z(world: &World) -> f64 {
+    let [x, y, _, _] = world.body_state().orientation_xyzw;
+    1.0 - 2.0 * (x * x + y * y)
+}
+
+/// Run the self-test for `robot` (its rig included).
 pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
     let period = robot.controller.period_s();
     let geometry = Geometry::new(robot);
     let map = ServoMap::new(robot)?;
     let stand = map.pulses_for(&geometry.standing_pose(robot.controller.stance_height_m));
+    let mut link_pen = 0.0f64;
+    let mut line_pen = 0.0f64;
 
-    // Limp on the rope at 32.5 cm.
-    let mut d = Driver::new(robot, seed)?;
-    d.setup(Some(0.325), false)?;
-    let (limp_rope_share, _, _) = d.hold(stand, 4.0, 1.0, period)?;
+    // Limp on the rope at every schedule height, 10 s each.
+    let (mut limp_up_z_min, mut limp_rope_share, mut limp_body_height_39_m) =
+        (f64::INFINITY, 0.0, 0.0);
+    for height in SCHEDULE_HEIGHTS_M {
+        let mut d = Driver::new(robot, seed)?;
+        d.setup(Some(height), false)?;
+        let periods = (10.0 / period).round() as u64;
+        let last_second = (1.0 / period).round() as u64;
+        let (mut rope, mut n) = (0.0, 0.0);
+        d.run(stand, 10.0, period, &mut |w, k| {
+            limp_up_z_min = limp_up_z_min.min(up_z(w));
+            link_pen = link_pen.max(w.max_penetration_m());
+            line_pen = line_pen.max(w.rope_line_body_penetration_m());
+            if k + last_second >= periods {
+                rope += w.rope().tension_n;
+                n += 1.0;
+            }
+        })?;
+        if (height - 0.325).abs() < 1e-9 {
+            limp_rope_share = rope / f64::max(n, 1.0) / d.weight_n();
+        }
+        if (height - 0.39).abs() < 1e-9 {
+            limp_body_height_39_m = d.device.world().body_state().position[2];
+        }
+    }
 
-    // Standing, rope slack (support far below the body).
+    // Standing at 32.5 cm: the rope slack unless the robot sags.
     let mut d = Driver::new(robot, seed)?;
-    d.setup(Some(0.05), true)?;
+    d.setup(Some(0.325), true)?;
     let (_, stand_robot_share, pen1) = d.hold(stand, 3.0, 1.0, period)?;
     let stand_body_height_m = d.device.world().body_state().position[2];
+    link_pen = link_pen.max(d.device.world().max_penetration_m());
 
     // Standing at the reducing schedule's first height.
     let mut d = Driver::new(robot, seed)?;
     d.setup(Some(0.475), true)?;
     let (high_support_rope_share, _, pen2) = d.hold(stand, 3.0, 1.0, period)?;
+    link_pen = link_pen.max(d.device.world().max_penetration_m());
+
+    // A knock: standing at 39 cm, pushed sideways at the top of the body, then limp.
+    let mut d = Driver::new(robot, seed)?;
+    d.setup(Some(0.39), true)?;
+    d.hold(stand, 1.0, 0.1, period)?;
+    let top = robot.robot.body_thickness_m / 2.0;
+    d.device
+        .world_mut()
+        .push_body([0.0, KNOCK_IMPULSE_N_S, 0.0], [0.0, 0.0, top]);
+    d.enable(false)?;
+    d.run(stand, 5.0, period, &mut |w, _| {
+        link_pen = link_pen.max(w.max_penetration_m());
+        line_pen = line_pen.max(w.rope_line_body_penetration_m());
+    })?;
+    let knock_recovery_up_z = up_z(d.device.world());
 
     // A scripted trot: the diagonal pairs lift in turn, no attitude control.
     let mut d = Driver::new(robot, seed)?;
     d.setup(Some(0.39), true)?;
-    let (mut min_height, mut excess) = (f64::INFINITY, 0.0f64);
-    let lift_rad = 0.5;
-    for k in 0..1000u32 {
+    let (mut min_height, mut excess, mut feet, mut n) = (f64::INFINITY, 0.0f64, 0.0, 0.0);
+    let trot_periods = 1000u32;
+    let mut samples = Vec::with_capacity(trot_periods as usize);
+    let start = Instant::now();
+    for k in 0..trot_periods {
         let t = f64::from(k) * period;
-        let mut q = geometry.standing_pose(robot.controller.stance_height_m);
-        let wave = (t * std::f64::consts::TAU * 2.0).sin();
-        for (leg, sign) in [(0usize, 1.0), (3, 1.0), (1, -1.0), (2, -1.0)] {
-            let lift = (wave * sign).max(0.0) * lift_rad;
-            q[3 * leg + 1] -= lift;
-            q[3 * leg + 2] += 2.0 * lift;
-        }
-        d.command(map.pulses_for(&q))?;
+        let pulses = map.pulses_for(&scripted_trot_pose(robot, &geometry, t));
+        let t0 = Instant::now();
+        d.command(pulses)?;
+        samples.push(t0.elapsed().as_secs_f64());
         if t > 1.0 {
             let w = d.device.world();
             min_height = min_height.min(w.body_state().position[2]);
+            feet += w.foot_vertical_force_n();
+            n += 1.0;
+            link_pen = link_pen.max(w.max_penetration_m());
             let (angles, _) = w.joint_states();
             for (j, a) in angles.iter().enumerate() {
                 let cal = &map.joints[j];
@@ -184,32 +291,138 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
             }
         }
     }
+    let trot_wall = start.elapsed().as_secs_f64();
+    let trot_period_us = median(&mut samples) * 1e6;
 
-    // Speed: standing, lockstep, one period per command.
+    // Speed standing, lockstep, one period per command.
     let mut d = Driver::new(robot, seed)?;
     d.setup(Some(0.39), true)?;
     let periods = 2000;
     let mut samples = Vec::with_capacity(periods);
-    let start = Instant::now();
     for _ in 0..periods {
         let t0 = Instant::now();
         d.command(stand)?;
         samples.push(t0.elapsed().as_secs_f64());
     }
-    let wall = start.elapsed().as_secs_f64();
-    samples.sort_by(f64::total_cmp);
-    let median = samples[samples.len() / 2];
 
     Ok(SelfTest {
+        rig_lines: robot.rig.line_count(),
+        limp_up_z_min,
         limp_rope_share,
+        limp_body_height_39_m,
         stand_robot_share,
         high_support_rope_share,
         max_foot_penetration_mm: pen1.max(pen2) * 1000.0,
+        max_link_penetration_mm: link_pen * 1000.0,
+        rope_line_body_penetration_mm: line_pen * 1000.0,
         stand_body_height_m,
+        knock_recovery_up_z,
         scripted_trot_min_body_height_m: min_height,
+        scripted_trot_robot_share: feet / f64::max(n, 1.0) / d.weight_n(),
         scripted_trot_max_limit_excess_rad: excess,
-        lockstep_realtime_factor: periods as f64 * period / wall,
-        period_median_us: median * 1e6,
+        trot_period_us,
+        lockstep_realtime_factor: f64::from(trot_periods) * period / trot_wall,
+        period_median_us: median(&mut samples) * 1e6,
         optimized_build: !cfg!(debug_assertions),
     })
+}
+
+/// Where the time of a trotting period goes.
+#[derive(Debug, Clone, Serialize)]
+pub struct Profile {
+    /// Control periods run.
+    pub periods: u32,
+    /// Median wall time of one control period (physics and device side), µs.
+    pub period_median_us: f64,
+    /// rapier's counters were on (the `profiler` feature): the stage figures below are real.
+    pub counters_enabled: bool,
+    /// Mean per physics step, µs: rapier's whole step.
+    pub step_us: f64,
+    /// Mean per physics step, µs: collision detection (broad and narrow phase).
+    pub collision_detection_us: f64,
+    /// Mean per physics step, µs: the solver (constraints, multibody dynamics, integration).
+    pub solver_us: f64,
+    /// Mean per physics step, µs: island computation.
+    pub island_us: f64,
+    /// Mean per physics step, µs: user changes (bodies and joints touched by the model).
+    pub user_changes_us: f64,
+    /// Mean per physics step, µs: the bodies' update after the solve (multibody forward
+    /// kinematics, mass properties).
+    pub update_us: f64,
+    /// Mean per physics step, µs: assembling the solver's constraints (within `solver_us`).
+    pub velocity_assembly_us: f64,
+    /// Mean per physics step, µs: the constraint iterations (within `solver_us`).
+    pub velocity_resolution_us: f64,
+    /// Mean solver constraints per step.
+    pub contacts: f64,
+}
+
+/// Run a scripted trot at 39 cm for `periods` and read rapier's stage counters.
+pub fn profile(robot: &RobotConfig, seed: u64, periods: u32) -> Result<Profile, DeviceError> {
+    let period = robot.controller.period_s();
+    let geometry = Geometry::new(robot);
+    let map = ServoMap::new(robot)?;
+    let mut d = Driver::new(robot, seed)?;
+    d.setup(Some(0.39), true)?;
+    d.device.world_mut().enable_counters();
+    let (mut step, mut cd, mut solver, mut island, mut user, mut contacts, mut n) =
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    let (mut update, mut assembly, mut resolution) = (0.0, 0.0, 0.0);
+    let mut samples = Vec::with_capacity(periods as usize);
+    for k in 0..periods {
+        let pulses = map.pulses_for(&scripted_trot_pose(robot, &geometry, f64::from(k) * period));
+        let t0 = Instant::now();
+        d.command(pulses)?;
+        samples.push(t0.elapsed().as_secs_f64());
+        // The counters hold the last step of the period.
+        let c = d.device.world().counters();
+        step += c.step_time_ms() * 1e3;
+        cd += c.stages.collision_detection_time.time_ms() * 1e3;
+        solver += c.stages.solver_time.time_ms() * 1e3;
+        island += c.stages.island_construction_time.time_ms() * 1e3;
+        user += c.stages.user_changes.time_ms() * 1e3;
+        update += c.stages.update_time.time_ms() * 1e3;
+        assembly += c.solver.velocity_assembly_time.time_ms() * 1e3;
+        resolution += c.solver.velocity_resolution_time.time_ms() * 1e3;
+        contacts += c.solver.nconstraints as f64;
+        n += 1.0;
+    }
+    let counters_enabled = d.device.world().counters().enabled() && step > 0.0;
+    Ok(Profile {
+        periods,
+        period_median_us: median(&mut samples) * 1e6,
+        counters_enabled,
+        step_us: step / n,
+        collision_detection_us: cd / n,
+        solver_us: solver / n,
+        island_us: island / n,
+        user_changes_us: user / n,
+        update_us: update / n,
+        velocity_assembly_us: assembly / n,
+        velocity_resolution_us: resolution / n,
+        contacts: contacts / n,
+    })
+}
+
+/// The self-test's open-loop trot at time `t_s` (joint angles, rad): the diagonal pairs lift in
+/// turn at 2 Hz, 0.5 rad of hip pitch and twice that of knee.
+pub fn scripted_trot_pose(
+    robot: &RobotConfig,
+    geometry: &Geometry,
+    t_s: f64,
+) -> [f64; SERVO_COUNT] {
+    let lift_rad = 0.5;
+    let mut q = geometry.standing_pose(robot.controller.stance_height_m);
+    let wave = (t_s * std::f64::consts::TAU * 2.0).sin();
+    for (leg, sign) in [(0usize, 1.0), (3, 1.0), (1, -1.0), (2, -1.0)] {
+        let lift = (wave * sign).max(0.0) * lift_rad;
+        q[3 * leg + 1] -= lift;
+        q[3 * leg + 2] += 2.0 * lift;
+    }
+    q
+}
+
+fn median(samples: &mut [f64]) -> f64 {
+    samples.sort_by(f64::total_cmp);
+    samples.get(samples.len() / 2).copied().unwrap_or(f64::NAN)
 }

@@ -1,15 +1,24 @@
-//! The simulated sensors: an MPU6050-class IMU and an HX711-class strain-gauge ADC, sampled at
-//! their own rates with noise, bias and quantisation, from a seeded generator.
+//! The simulated sensors: an MPU6050-class IMU and an HX711-class strain-gauge ADC, each at its
+//! own rate with noise, bias and quantisation, from a seeded generator.
+//!
+//! - IMU: a sample every `1 / sample_rate_hz` (1 kHz) of device time, between physics steps
+//!   too: the body's angular velocity and orientation are interpolated over the step, its
+//!   acceleration is the step's. The digital low-pass filter (DLPF_CFG) is a first-order filter
+//!   of the configured bandwidth run at the sample rate; noise and bias are added after it, as
+//!   the data sheet's noise figures are for the filtered output.
+//! - Gauge: the HX711 converts continuously; a reading is the mean force over its conversion
+//!   period (1 / 80 s), offset and scaled, with noise, limited only by the ADC's 24 bits: a fall
+//!   that the load cell feels is read as it was, past the cell's rated capacity too.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use slimdog_config::{GRAVITY_M_S2, GaugeConfig, ImuConfig};
+use slimdog_config::{GaugeConfig, ImuConfig};
 
 use crate::model::World;
 
 /// The HX711's output range: 24-bit two's complement.
-const HX711_MAX: f64 = 8_388_607.0;
+const HX711_MAX: f64 = slimdog_config::HX711_MAX_COUNTS;
 
 /// The latest raw readings and whether each is new since the last sensor frame.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -38,6 +47,12 @@ pub struct Sensors {
     gauge_period_s: f64,
     next_imu_s: f64,
     next_gauge_s: f64,
+    /// The DLPF's weight per sample and its state (specific force, angular rate; body frame).
+    dlpf_alpha: f64,
+    filtered: Option<([f64; 3], [f64; 3])>,
+    /// The gauge's conversion: force summed over the physics steps since the last reading.
+    gauge_sum_n: f64,
+    gauge_steps: u32,
     readings: Readings,
 }
 
@@ -76,48 +91,77 @@ impl Sensors {
             gauge_period_s: 1.0 / gauge.sample_rate_hz,
             next_imu_s: 0.0,
             next_gauge_s: 0.0,
+            dlpf_alpha: {
+                let dt = 1.0 / imu.sample_rate_hz;
+                let tau = 1.0 / (std::f64::consts::TAU * imu.dlpf_hz);
+                dt / (tau + dt)
+            },
+            filtered: None,
+            gauge_sum_n: 0.0,
+            gauge_steps: 0,
             readings: Readings::default(),
         }
     }
 
-    /// Take any samples that fall due by the world's current time.
+    /// Restart both sensors' sampling grids at `t_s` (the start of a trial), so a trial's
+    /// samples fall at the same phase of its clock whatever the trial before left.
+    pub fn align(&mut self, t_s: f64) {
+        self.next_imu_s = t_s;
+        self.next_gauge_s = t_s + self.gauge_period_s;
+        self.gauge_sum_n = 0.0;
+        self.gauge_steps = 0;
+    }
+
+    /// Take the samples that fell due during the world's last physics step.
     pub fn sample(&mut self, world: &World) {
         let t = world.time_s();
-        if t + 1e-12 >= self.next_imu_s {
-            self.sample_imu(world);
-            while self.next_imu_s <= t + 1e-12 {
-                self.next_imu_s += self.imu_period_s;
-            }
+        let t0 = t - world.dt();
+        while self.next_imu_s <= t + 1e-12 {
+            let frac = ((self.next_imu_s - t0) / world.dt()).clamp(0.0, 1.0);
+            self.sample_imu(world, frac);
+            self.next_imu_s += self.imu_period_s;
         }
+        self.gauge_sum_n += world.rope().tension_n;
+        self.gauge_steps += 1;
         if t + 1e-12 >= self.next_gauge_s {
-            self.sample_gauge(world.rope().tension_n);
+            let mean = self.gauge_sum_n / f64::from(self.gauge_steps.max(1));
+            self.sample_gauge(mean);
+            self.gauge_sum_n = 0.0;
+            self.gauge_steps = 0;
             while self.next_gauge_s <= t + 1e-12 {
                 self.next_gauge_s += self.gauge_period_s;
             }
         }
     }
 
-    fn sample_imu(&mut self, world: &World) {
-        let state = world.body_state();
+    fn sample_imu(&mut self, world: &World, frac: f64) {
         // An accelerometer measures specific force: acceleration minus gravity.
-        let a = state.acceleration;
-        let specific = world.to_body_frame([a[0], a[1], a[2] + GRAVITY_M_S2]);
-        let omega = world.to_body_frame(state.angular_velocity);
+        let (specific, omega) = world.imu_at(frac);
+        let (accel, gyro) = match self.filtered {
+            None => (specific, omega),
+            Some((fa, fw)) => {
+                let k = self.dlpf_alpha;
+                (
+                    [0, 1, 2].map(|i| fa[i] + k * (specific[i] - fa[i])),
+                    [0, 1, 2].map(|i| fw[i] + k * (omega[i] - fw[i])),
+                )
+            }
+        };
+        self.filtered = Some((accel, gyro));
         let ka = self.imu.accel_counts_per_m_s2();
         let kg = self.imu.gyro_counts_per_rad_s();
         for i in 0..3 {
-            let accel =
-                specific[i] + self.accel_bias[i] + gauss(&mut self.rng, self.imu.accel_noise_m_s2);
-            let gyro =
-                omega[i] + self.gyro_bias[i] + gauss(&mut self.rng, self.imu.gyro_noise_rad_s);
-            self.readings.accel_raw[i] = to_i16(accel * ka);
-            self.readings.gyro_raw[i] = to_i16(gyro * kg);
+            let a = accel[i] + self.accel_bias[i] + gauss(&mut self.rng, self.imu.accel_noise_m_s2);
+            let w = gyro[i] + self.gyro_bias[i] + gauss(&mut self.rng, self.imu.gyro_noise_rad_s);
+            self.readings.accel_raw[i] = to_i16(a * ka);
+            self.readings.gyro_raw[i] = to_i16(w * kg);
         }
         self.readings.imu_new = true;
     }
 
-    fn sample_gauge(&mut self, tension_n: f64) {
-        let force = tension_n.clamp(0.0, self.gauge.full_scale_n);
+    fn sample_gauge(&mut self, force_n: f64) {
+        // The hook only pulls; a load cell in tension reads no push.
+        let force = force_n.max(0.0);
         let noise = gauss(&mut self.rng, self.gauge.noise_counts);
         let counts = self.gauge.offset_counts + self.gauge.counts_per_newton * force + noise;
         self.readings.gauge_raw = counts.round().clamp(-HX711_MAX - 1.0, HX711_MAX) as i32;

@@ -27,25 +27,50 @@ fn sensor(frame: Option<Frame>) -> Sensor {
 #[test]
 fn self_test_figures_hold() {
     let r = selftest::run(&robot(), 1).unwrap();
-    // The issue expected at least 0.9; the model gives 0.89: limp legs fold onto their joint
-    // stops and prop up about a tenth of the weight. Reported, not tuned away.
-    assert!(r.limp_rope_share >= 0.85, "{r:?}");
+    // The rig holds a limp robot upright at every schedule height and after a knock.
+    assert!(r.limp_up_z_min >= 0.95, "{r:?}");
+    assert!(r.knock_recovery_up_z >= 0.9, "{r:?}");
+    assert!(r.limp_rope_share >= 0.9, "{r:?}");
+    assert_eq!(
+        r.rope_line_body_penetration_mm, 0.0,
+        "no rope line passes through the body: {r:?}"
+    );
     assert!(r.stand_robot_share >= 0.95, "{r:?}");
     assert!(
         r.high_support_rope_share > 0.2 && r.high_support_rope_share < 1.0,
         "at 47.5 cm the rope carries a clear part, not all: {r:?}"
     );
     assert!(r.max_foot_penetration_mm <= 5.0, "{r:?}");
+    assert!(r.max_link_penetration_mm <= 5.0, "{r:?}");
+    // A passive hang at 39 cm puts the body at limp_body_height_39_m; a trotting robot that
+    // carries itself keeps it clearly higher (measured: 0.388 m against 0.335 m) and carries
+    // most of its weight (measured: 0.65).
     assert!(
-        r.scripted_trot_min_body_height_m > 0.3,
-        "the robot stays up through the trot: {r:?}"
+        r.scripted_trot_min_body_height_m > r.limp_body_height_39_m + 0.03,
+        "the robot holds itself up through the trot: {r:?}"
     );
-    // Joint stops are soft constraints in rapier: a few degrees of overshoot under impact.
+    assert!(r.scripted_trot_robot_share >= 0.5, "{r:?}");
+    // The legs are a multibody: the limits are exact joint-space constraints.
     assert!(
-        r.scripted_trot_max_limit_excess_rad < 0.1,
+        r.scripted_trot_max_limit_excess_rad <= 0.01,
         "joint limits hold: {r:?}"
     );
-    assert!(r.lockstep_realtime_factor.is_finite() && r.lockstep_realtime_factor > 0.0);
+    // Speed is measured by `cargo bench -p slimdog-sim` and reported, never asserted here.
+}
+
+#[test]
+fn the_other_rig_layouts_fail_what_the_shipped_one_holds() {
+    // docs/ARCHITECTURE.md, "The rig": one belly rope, two lines on the centreline and two
+    // slings sliding over the hook each fail at least one of: upright when hung limp, upright
+    // after a knock, lines clear of the body.
+    for name in ["single-belly", "two-lines-centreline", "two-sliding-slings"] {
+        let robot = robot().with_rig(name).unwrap();
+        let r = selftest::run(&robot, 1).unwrap();
+        let holds = r.limp_up_z_min >= 0.95
+            && r.knock_recovery_up_z >= 0.9
+            && r.rope_line_body_penetration_mm == 0.0;
+        assert!(!holds, "{name}: {r:?}");
+    }
 }
 
 /// Run a fixed script of frames through a fresh lockstep device and return every byte it sent.
@@ -347,12 +372,13 @@ fn a_re_stand_before_a_trial_puts_a_collapsed_robot_back_on_its_feet_and_time_go
             height_mm: 390,
         }))
         .unwrap();
+        // What the trial starts from, before any command of it.
+        let z = d.device.world().body_state().position[2];
         d.send(Frame::EnableServos(EnableServos { seq: 4, enable: 1 }))
             .unwrap();
         for _ in 0..200 {
             d.command(stand_pulses(&robot)).unwrap();
         }
-        let z = d.device.world().body_state().position[2];
         assert_eq!(d.device.world().rope().support_height_m, Some(0.39));
         assert_eq!(
             d.device.device_time_us(),
@@ -361,10 +387,13 @@ fn a_re_stand_before_a_trial_puts_a_collapsed_robot_back_on_its_feet_and_time_go
         );
         if re_stand {
             assert_eq!(d.device.stats().re_stands, 2, "at each support height");
-            assert!(z > 0.38, "standing again after the re-stand: {z}");
+            assert!(z > 0.38, "standing again at the trial's start: {z}");
         } else {
             assert_eq!(d.device.stats().re_stands, 0);
-            assert!(z < 0.38, "without it the robot stays as it was left: {z}");
+            assert!(
+                (z - collapsed).abs() < 1e-9,
+                "without it the trial starts as the last one left the robot: {z}"
+            );
         }
     }
 }

@@ -440,8 +440,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             "--seed".into(),
             seed.to_string(),
         ];
-        if experiment.timing.re_stand {
-            sim_args.push("--re-stand-each-trial".into());
+        if !experiment.timing.re_stand {
+            sim_args.push("--carry-over".into());
         }
         if args.truth_csv {
             sim_args.extend([

@@ -170,7 +170,8 @@ pub struct Bridge {
     body_half: [f32; 3],
     stance_height: f64,
     platform_height: f64,
-    belly_offset: f64,
+    /// Each rope line: attachment (body frame, m), anchor (world, m), name.
+    rope_lines: Vec<([f64; 3], [f64; 3], String)>,
     weight_n: f64,
     scene_period_us: u64,
     next_scene_us: u64,
@@ -225,7 +226,20 @@ impl Bridge {
             ],
             stance_height: robot.controller.stance_height_m,
             platform_height: robot.rig.platform_height_m,
-            belly_offset: r.body_thickness_m / 2.0,
+            rope_lines: robot
+                .rig
+                .ropes
+                .iter()
+                .flat_map(|rope| {
+                    rope.lines.iter().enumerate().map(|(k, l)| {
+                        (
+                            l.attach_m,
+                            robot.rig.anchor_world_m(l),
+                            format!("{} {}", rope.name, k),
+                        )
+                    })
+                })
+                .collect(),
             weight_n: robot.weight_n(),
             scene_period_us: (1e6 / scene_hz.max(1.0)) as u64,
             next_scene_us: 0,
@@ -412,6 +426,13 @@ impl Bridge {
         self.rec
             .log("truth/rope_force_n", &rerun::Scalars::new([g.rope_force_n]))
             .map_err(rr)?;
+        let lines = (g.rope_line_count as usize).min(g.rope_line_tension_n.len());
+        self.rec
+            .log(
+                "truth/rope_line_tension_n",
+                &rerun::Scalars::new(g.rope_line_tension_n[..lines].iter().map(|t| f64::from(*t))),
+            )
+            .map_err(rr)?;
         if g.device_time_us + self.scene_period_us < self.next_scene_us {
             return Ok(());
         }
@@ -445,30 +466,32 @@ impl Bridge {
                     .with_radii([0.02f32]),
             )
             .map_err(rr)?;
-        // The rope: from the platform to the belly, red as it carries the whole weight.
-        let belly = {
-            let b = rotate(g.body_orientation_xyzw, [0.0, 0.0, -self.belly_offset]);
-            [
-                g.body_position_m[0] + b[0],
-                g.body_position_m[1] + b[1],
-                g.body_position_m[2] + b[2],
-            ]
-        };
-        let share = (g.rope_force_n / self.weight_n).clamp(0.0, 1.0);
-        let color = rerun::Color::from_rgb(
-            (80.0 + 175.0 * share) as u8,
-            (200.0 * (1.0 - share)) as u8,
-            60,
-        );
-        if g.has_support == 1 {
+        // The rope lines, each from its anchor to its attachment on the body, green when
+        // slack, red as it carries its share of the whole weight, labelled with its tension.
+        let n = (g.rope_line_count as usize).min(self.rope_lines.len());
+        if g.has_support == 1 && n > 0 {
+            let mut strips = Vec::with_capacity(n);
+            let mut colors = Vec::with_capacity(n);
+            let mut labels = Vec::with_capacity(n);
+            for (k, (attach, anchor, name)) in self.rope_lines.iter().take(n).enumerate() {
+                let a = rotate(g.body_orientation_xyzw, *attach);
+                let p = [0, 1, 2].map(|i| g.body_position_m[i] + a[i]);
+                let tension = f64::from(g.rope_line_tension_n[k]);
+                let share = (tension * n as f64 / self.weight_n).clamp(0.0, 1.0);
+                strips.push([f32x3(*anchor), f32x3(p)]);
+                colors.push(rerun::Color::from_rgb(
+                    (80.0 + 175.0 * share) as u8,
+                    (200.0 * (1.0 - share)) as u8,
+                    60,
+                ));
+                labels.push(format!("{name}: {tension:.1} N"));
+            }
             self.rec
                 .log(
                     "rig/rope",
-                    &rerun::LineStrips3D::new([[
-                        f32x3([0.0, 0.0, self.platform_height]),
-                        f32x3(belly),
-                    ]])
-                    .with_colors([color]),
+                    &rerun::LineStrips3D::new(strips)
+                        .with_colors(colors)
+                        .with_labels(labels),
                 )
                 .map_err(rr)?;
             let h = g.support_height_m as f32;
