@@ -469,7 +469,7 @@ impl Bridge {
         // The rope lines, each from its anchor to its attachment on the body, green when
         // slack, red as it carries its share of the whole weight, labelled with its tension.
         let n = (g.rope_line_count as usize).min(self.rope_lines.len());
-        if g.has_support == 1 && n > 0 {
+        if g.has_support == 1 {
             let mut strips = Vec::with_capacity(n);
             let mut colors = Vec::with_capacity(n);
             let mut labels = Vec::with_capacity(n);
@@ -486,14 +486,16 @@ impl Bridge {
                 ));
                 labels.push(format!("{name}: {tension:.1} N"));
             }
-            self.rec
-                .log(
-                    "rig/rope",
-                    &rerun::LineStrips3D::new(strips)
-                        .with_colors(colors)
-                        .with_labels(labels),
-                )
-                .map_err(rr)?;
+            if n > 0 {
+                self.rec
+                    .log(
+                        "rig/rope",
+                        &rerun::LineStrips3D::new(strips)
+                            .with_colors(colors)
+                            .with_labels(labels),
+                    )
+                    .map_err(rr)?;
+            }
             let h = g.support_height_m as f32;
             self.rec
                 .log(
