@@ -256,6 +256,22 @@ fn median(v: &[f64]) -> f64 {
     slimdog_optimizer::bench::median(&mut v)
 }
 
+/// How much a run learned: the mean fitness of the last third of its search trials minus that
+/// of the first sixth, points (for 60 trials: trials 41-60 against 1-10). None below 6 trials.
+fn learning_gain(records: &[TrialRecord]) -> Option<f64> {
+    let y: Vec<f64> = records
+        .iter()
+        .filter(|r| r.kind == "search")
+        .map(|r| r.y)
+        .collect();
+    let n = y.len();
+    if n < 6 {
+        return None;
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    Some(mean(&y[n - n / 3..]) - mean(&y[..n / 6]))
+}
+
 fn spread(v: &[f64]) -> (f64, f64) {
     v.iter()
         .copied()
@@ -682,9 +698,13 @@ pub fn report(runs: &[PathBuf], out: &Path) -> anyhow::Result<()> {
     writeln!(md, "\n## Per schedule (median, and min-max over seeds)\n")?;
     writeln!(
         md,
-        "| experiment | seeds | best fitness P1, % | P2, % | P3, % | Delta, mm |"
+        "Learning gain: the mean fitness of a run's last third of search trials minus that of its first sixth (for 60 trials: trials 41-60 against 1-10), points.\n"
     )?;
-    writeln!(md, "|---|---|---|---|---|---|")?;
+    writeln!(
+        md,
+        "| experiment | seeds | best fitness P1, % | P2, % | P3, % | Delta, mm | learning gain, points |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|")?;
     // (name, median P1, median Delta, P1 range, Delta range)
     type Range = (f64, f64);
     let mut medians: Vec<(String, f64, f64, Range, Range)> = Vec::new();
@@ -696,6 +716,10 @@ pub fn report(runs: &[PathBuf], out: &Path) -> anyhow::Result<()> {
             .filter_map(|r| r.p3.as_ref().map(|p| p.fitness_pct))
             .collect();
         let delta: Vec<f64> = runs.iter().map(|r| r.trot.delta_mm()).collect();
+        let gain: Vec<f64> = runs
+            .iter()
+            .filter_map(|r| learning_gain(&r.records))
+            .collect();
         let cell = |v: &[f64], digits: usize| -> String {
             if v.is_empty() {
                 return "-".into();
@@ -705,12 +729,13 @@ pub fn report(runs: &[PathBuf], out: &Path) -> anyhow::Result<()> {
         };
         writeln!(
             md,
-            "| {name} | {} | {} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {} |",
             runs.len(),
             cell(&p1, 2),
             cell(&p2, 2),
             cell(&p3, 2),
-            cell(&delta, 1)
+            cell(&delta, 1),
+            cell(&gain, 1)
         )?;
         medians.push((
             name.clone(),
@@ -803,4 +828,43 @@ pub fn report(runs: &[PathBuf], out: &Path) -> anyhow::Result<()> {
         path.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(kind: &str, y: f64) -> TrialRecord {
+        TrialRecord {
+            trial: 0,
+            kind: kind.to_string(),
+            x: vec![0.0; 5],
+            support_m: None,
+            y,
+            figures: Default::default(),
+        }
+    }
+
+    #[test]
+    fn learning_gain_compares_the_last_third_with_the_first_sixth_of_the_search_trials() {
+        // 60 search trials: 1-10 score 10, 11-40 score 50, 41-60 score 40; a replay of 90 is
+        // not a search trial.
+        let mut records: Vec<TrialRecord> = (0..60)
+            .map(|i| {
+                record(
+                    "search",
+                    if i < 10 {
+                        10.0
+                    } else if i < 40 {
+                        50.0
+                    } else {
+                        40.0
+                    },
+                )
+            })
+            .collect();
+        records.push(record("replay", 90.0));
+        assert_eq!(learning_gain(&records), Some(30.0));
+        assert_eq!(learning_gain(&records[..5]), None);
+    }
 }
