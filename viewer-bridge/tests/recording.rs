@@ -122,6 +122,9 @@ fn the_recording_holds_the_entities_and_the_values() {
             body_orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
             cog_height_m: 0.40 + k as f64 * 1e-4,
             rope_force_n: 3.0,
+            // The shipped rig's four lines, 0.75 N each.
+            rope_line_tension_n: [0.75, 0.75, 0.75, 0.75, 0.0, 0.0, 0.0, 0.0],
+            rope_line_count: 4,
             support_height_m: 0.475,
             foot_contact: [1, 0, 0, 1],
             has_support: 1,
@@ -174,6 +177,7 @@ fn the_recording_holds_the_entities_and_the_values() {
         "/telemetry/joints_cmd_rad/11",
         "/telemetry/timing/lateness_us",
         "/truth/cog_height_m",
+        "/truth/rope_line_tension_n",
         "/trial/fitness_pct",
         "/trial/best_fitness_pct",
         "/trial/params/h_mm",
