@@ -378,6 +378,12 @@ pub struct ControllerConfig {
     pub stale_limit_ticks: u32,
     /// In lockstep, how long to wait for a sensor frame before the link counts as lost, s.
     pub lockstep_timeout_s: f64,
+    /// A stop (Ctrl-C, the end of a run) first brings the robot to its standing pose through the
+    /// rate limiter over this long, s, ...
+    pub stop_ramp_s: f64,
+    /// ... then holds it this long, s, before it disables the servos, so the robot is left
+    /// standing (a dead link or the device's watchdog goes limp at once: nothing else can be done).
+    pub stop_hold_s: f64,
 }
 
 impl ControllerConfig {
@@ -612,6 +618,8 @@ impl RobotConfig {
             1000,
         )?;
         check.positive("controller.lockstep_timeout_s", c.lockstep_timeout_s)?;
+        check.within("controller.stop_ramp_s", c.stop_ramp_s, 0.0, 10.0)?;
+        check.within("controller.stop_hold_s", c.stop_hold_s, 0.0, 10.0)?;
 
         let sim = &self.sim;
         check.within("sim.physics_dt_s", sim.physics_dt_s, 1e-5, 0.01)?;

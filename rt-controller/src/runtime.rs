@@ -158,6 +158,10 @@ pub struct RuntimeConfig {
     pub gauge_floor_n: f64,
     /// Ticks of standing pose a safe stop sends before disabling the servos.
     pub safe_stop_ticks: u32,
+    /// Ticks of a stop's ramp to the standing pose through the rate limiter.
+    pub stop_ramp_ticks: u32,
+    /// Ticks the standing pose is then held before the servos are disabled.
+    pub stop_hold_ticks: u32,
 }
 
 impl RuntimeConfig {
@@ -172,6 +176,10 @@ impl RuntimeConfig {
             gauge_counts_per_newton: robot.gauge.counts_per_newton,
             gauge_floor_n: (robot.gauge.noise_counts / robot.gauge.counts_per_newton).max(1e-3),
             safe_stop_ticks: 1,
+            stop_ramp_ticks: (robot.controller.stop_ramp_s * robot.controller.rate_hz).round()
+                as u32,
+            stop_hold_ticks: (robot.controller.stop_hold_s * robot.controller.rate_hz).round()
+                as u32,
         }
     }
 }
@@ -466,13 +474,52 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             }
             if self.bus.termination_requested() {
                 tracing::info!("rt-controller: termination requested: standing, then servos off");
-                self.shutdown_servos()?;
+                self.stand_then_disable()?;
                 return Ok(Stop::Terminated);
             }
             if let Some(stop) = self.tick()? {
                 return Ok(stop);
             }
         }
+    }
+
+    /// A stop that leaves the robot standing: `stop_ramp_ticks` commands that take the joints to
+    /// the standing pose through the rate limiter, `stop_hold_ticks` more that hold it, paced as
+    /// the loop is (real time: on the period grid; lockstep: each command waits for its answer),
+    /// then the servos disabled. A link that stops answering ends the ramp early (lockstep).
+    fn stand_then_disable(&mut self) -> Result<(), LinkError> {
+        let stand = self.law.standing();
+        let p = self.cfg.period_us;
+        for _ in 0..self.cfg.stop_ramp_ticks + self.cfg.stop_hold_ticks {
+            match self.pacing {
+                Pacing::Realtime => {
+                    self.clock.sleep_until_us(self.next_deadline);
+                    let now = self.clock.now_us();
+                    self.next_deadline = (self.next_deadline + p).max(now.div_ceil(p) * p);
+                    self.drain(Duration::ZERO)?;
+                }
+                Pacing::Lockstep { timeout } => {
+                    if self.sent_command {
+                        let step = Duration::from_millis(10);
+                        let tries = (timeout.as_millis() / 10).max(1);
+                        let mut waited = 0;
+                        while self.fresh.is_none() && waited < tries {
+                            self.drain(step)?;
+                            waited += 1;
+                        }
+                        if self.fresh.is_none() {
+                            break;
+                        }
+                    }
+                }
+            }
+            self.fresh = None;
+            let joints = self.limiter.apply(&stand);
+            let pulses = self.servo_map.pulses_for(&joints);
+            self.send_command(0, pulses)?;
+            self.sent_command = true;
+        }
+        self.shutdown_servos()
     }
 
     fn shutdown_servos(&mut self) -> Result<(), LinkError> {
@@ -668,7 +715,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             match self.bus.poll_plan() {
                 Some(plan) => {
                     if let Some(stop) = self.start_trial(plan) {
-                        self.shutdown_servos()?;
+                        self.stand_then_disable()?;
                         return Ok(Some(stop));
                     }
                     if self.trial.is_none() {
@@ -751,7 +798,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             && let Some(plan) = self.bus.poll_plan()
             && let Some(stop) = self.start_trial(plan)
         {
-            self.shutdown_servos()?;
+            self.stand_then_disable()?;
             return Ok(Some(stop));
         }
 

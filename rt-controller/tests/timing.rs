@@ -7,7 +7,8 @@ mod common;
 
 use common::*;
 use rt_controller::mock::SplitMix;
-use rt_controller::runtime::RuntimeError;
+use rt_controller::runtime::{RuntimeError, Stop};
+use slimdog_protocol::shm::{PlanKind, TrialPlan};
 use slimdog_protocol::wire::{Frame, SENSOR_FLAG_IMU_NEW};
 
 #[test]
@@ -275,4 +276,57 @@ fn a_completed_trial_planned_again_is_answered_with_its_summary_not_run_twice() 
     assert_eq!(summaries[2].trial, 5);
     assert_eq!(rt.stats().repeated_summaries, 1);
     assert_eq!(rt.stats().trials, 2, "trial 4 ran once");
+}
+
+#[test]
+fn the_end_of_a_run_ramps_to_standing_holds_it_then_disables_the_servos() {
+    // A trial, then the Done plan: the stop takes the joints from the trot to the standing pose
+    // through the rate limiter, holds it, and only then disables the servos (controller.stop_*).
+    let done = TrialPlan {
+        kind: PlanKind::Done as u32,
+        ..plan(1, 1.0)
+    };
+    let (mut rt, clock) = runtime_with(
+        Box::new(|_| Some(1000)),
+        |l| l,
+        |_| {},
+        vec![plan(0, 0.5), done],
+    );
+    let (robot, _) = configs();
+    let ramp = (robot.controller.stop_ramp_s * robot.controller.rate_hz).round() as u64;
+    let hold = (robot.controller.stop_hold_s * robot.controller.rate_hz).round() as u64;
+    let mut stop = None;
+    let mut sent_before = 0;
+    let mut time_before = 0;
+    for _ in 0..1000 {
+        sent_before = rt.device().link().sent.count;
+        time_before = clock.now_us();
+        if let Some(s) = rt.tick().unwrap() {
+            stop = Some(s);
+            break;
+        }
+    }
+    assert_eq!(stop, Some(Stop::Done));
+    let link = rt.device().link();
+    // The ramp and the hold, then the standing command and the disable.
+    assert_eq!(link.sent.count - sent_before, ramp + hold + 2);
+    assert!(
+        clock.now_us() - time_before >= (ramp + hold - 1) * PERIOD_US,
+        "paced on the period grid, not sent in a burst"
+    );
+    let newest = link.sent.newest(8);
+    let map = slimdog_robot::ServoMap::new(&robot).unwrap();
+    let stand = map.pulses_for(
+        &slimdog_robot::Geometry::new(&robot).standing_pose(robot.controller.stance_height_m),
+    );
+    for frame in &newest[..7] {
+        let Frame::Command(c) = frame else {
+            panic!("{newest:?}")
+        };
+        assert_eq!(c.pulses_us, stand, "holding the standing pose: {newest:?}");
+    }
+    assert!(
+        matches!(newest[7], Frame::EnableServos(e) if e.enable == 0),
+        "then servos off: {newest:?}"
+    );
 }

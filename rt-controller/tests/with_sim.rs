@@ -256,11 +256,12 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
     assert!((79..=81).contains(&s.gauge_samples), "{s:?}");
     stop.store(true, Ordering::Relaxed);
     let report = sim.join().unwrap();
-    // Settle, trot and rest ticks, then the standing command of the shutdown: the sim acts on
-    // what was written before it was told to stop.
+    // Settle, trot and rest ticks, then the stop: 200 ticks of ramp and 100 of hold
+    // (controller.stop_ramp_s, stop_hold_s) and the standing command sent with the disable; the
+    // sim acts on what was written before it was told to stop.
     assert_eq!(
         report.stats.commands,
-        200 + 200 + 100 + 1,
+        200 + 200 + 100 + 200 + 100 + 1,
         "{:?}",
         report.stats
     );

@@ -93,10 +93,12 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
         "P1's parameters"
     );
     let truth = std::fs::read_to_string(r.join("ground_truth.csv")).unwrap();
-    // settle 2 s + trot 2 s + rest 1 s at 200 Hz, one row a period, and the header.
+    // settle 2 s + trot 2 s + rest 1 s at 200 Hz, one row a period, then the stop (1 s of ramp
+    // and 0.5 s of hold to standing, controller.stop_*, and the standing command sent with the
+    // disable), and the header.
     assert_eq!(
         truth.lines().count(),
-        1 + 1000 + 1,
+        1 + 1000 + 300 + 1,
         "{}",
         truth.lines().count()
     );
