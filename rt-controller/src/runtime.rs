@@ -162,6 +162,9 @@ pub struct RuntimeConfig {
     pub stop_ramp_ticks: u32,
     /// Ticks the standing pose is then held before the servos are disabled.
     pub stop_hold_ticks: u32,
+    /// The highest support height a plan may ask for, m: the robot's height with its legs
+    /// straight (the experiments' own rule).
+    pub max_support_m: f64,
 }
 
 impl RuntimeConfig {
@@ -180,6 +183,7 @@ impl RuntimeConfig {
                 as u32,
             stop_hold_ticks: (robot.controller.stop_hold_s * robot.controller.rate_hz).round()
                 as u32,
+            max_support_m: robot.robot.extended_height_m,
         }
     }
 }
@@ -594,7 +598,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             .iter()
             .all(|t| t.is_finite() && *t >= 0.0 && *t < 3600.0);
         let support_ok = plan.has_support == 0
-            || (plan.support_height_m.is_finite() && (0.0..60.0).contains(&plan.support_height_m));
+            || (plan.support_height_m.is_finite()
+                && (0.0..=self.cfg.max_support_m).contains(&plan.support_height_m));
         if !times_ok || !support_ok || plan.trot_s <= 0.0 {
             self.stats.rejected_plans += 1;
             tracing::error!(

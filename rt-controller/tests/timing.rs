@@ -219,6 +219,31 @@ fn nan_and_saturated_imu_samples_are_rejected_and_counted() {
 }
 
 #[test]
+fn a_support_above_the_robot_is_refused_in_metres() {
+    // 0.7 m is above the robot's 0.63 m with its legs straight: no rope could support it there
+    // (the check once took 0-60 "m").
+    let mut bad = plan(0, 1.0);
+    bad.support_height_m = 0.7;
+    let (mut rt, _clock) = runtime_with(Box::new(|_| Some(1000)), |l| l, |_| {}, vec![bad]);
+    for _ in 0..400 {
+        rt.tick().unwrap();
+    }
+    assert_eq!(rt.stats().rejected_plans, 1);
+    assert!(rt.bus().summaries.is_empty());
+    let mut ok = plan(0, 1.0);
+    ok.support_height_m = 0.63;
+    let (mut rt, _clock) = runtime_with(Box::new(|_| Some(1000)), |l| l, |_| {}, vec![ok]);
+    for _ in 0..10 {
+        rt.tick().unwrap();
+    }
+    assert_eq!(
+        rt.stats().rejected_plans,
+        0,
+        "the extended height itself is allowed"
+    );
+}
+
+#[test]
 fn a_plan_outside_the_bounds_is_refused_and_never_run() {
     let mut bad = plan(0, 1.0);
     bad.params[3] = 1.5;
