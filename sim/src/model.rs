@@ -184,6 +184,11 @@ fn cylinder_inertia(mass: f64, radius: f64, length: f64) -> (f32, f32) {
     (across as f32, along as f32)
 }
 
+/// A collider that belongs to `member` and meets `filter`.
+fn groups(member: Group, filter: Group) -> InteractionGroups {
+    InteractionGroups::new(member, filter, InteractionTestMode::And)
+}
+
 /// Rotation of a link with joint angles: hip link Rx(a), upper Rx(a)Ry(b), lower Rx(a)Ry(b+c).
 fn link_rotations(q: LegAngles) -> [Rotation; 3] {
     let rx = Rotation::from_axis_angle(Vector::X, q[0] as f32);
@@ -233,11 +238,7 @@ impl World {
             ColliderBuilder::cuboid(20.0, 20.0, 0.5),
             sim.ground_friction.max(sim.link_friction),
         )
-        .collision_groups(InteractionGroups::new(
-            GROUND_GROUP,
-            BODY_GROUP | all_legs,
-            InteractionTestMode::And,
-        ));
+        .collision_groups(groups(GROUND_GROUP, BODY_GROUP | all_legs));
         let ground =
             physics
                 .colliders
@@ -262,11 +263,7 @@ impl World {
             ),
             sim.link_friction,
         )
-        .collision_groups(InteractionGroups::new(
-            BODY_GROUP,
-            GROUND_GROUP | all_legs,
-            InteractionTestMode::And,
-        ));
+        .collision_groups(groups(BODY_GROUP, GROUND_GROUP | all_legs));
         let body_collider =
             physics
                 .colliders
@@ -332,9 +329,8 @@ impl World {
                 };
                 let shape =
                     ColliderBuilder::capsule_from_endpoints(Vector::ZERO, ends[k], radii[k] as f32);
-                let collider = material(shape, sim.link_friction).collision_groups(
-                    InteractionGroups::new(LEG_GROUPS[leg], filter, InteractionTestMode::And),
-                );
+                let collider = material(shape, sim.link_friction)
+                    .collision_groups(groups(LEG_GROUPS[leg], filter));
                 colliders[k] =
                     physics
                         .colliders
@@ -344,11 +340,7 @@ impl World {
                 ColliderBuilder::ball(g.foot_radius_m as f32).translation(ends[2]),
                 sim.ground_friction,
             )
-            .collision_groups(InteractionGroups::new(
-                LEG_GROUPS[leg],
-                GROUND_GROUP | BODY_GROUP | others,
-                InteractionTestMode::And,
-            ));
+            .collision_groups(groups(LEG_GROUPS[leg], GROUND_GROUP | BODY_GROUP | others));
             let foot =
                 physics
                     .colliders
