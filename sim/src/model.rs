@@ -877,8 +877,10 @@ impl World {
         out
     }
 
-    /// How deep any rope line runs inside the body's box now, m (0: every line clears it). Each
-    /// line is checked from 1 mm off its attachment point to 0.5 m along it.
+    /// How deep any rope line runs inside the body's box now, m (0: every line clears it): for
+    /// each line from 1 mm off its attachment point to its anchor, the largest depth of a point
+    /// of it inside the box (the depth, the smallest distance to a face, is concave along a
+    /// straight line, so a ternary search finds its maximum).
     pub fn rope_line_body_penetration_m(&self) -> f64 {
         let Some(body) = self.physics.bodies.get(self.body) else {
             return 0.0;
@@ -890,15 +892,26 @@ impl World {
             let d = sub(anchor, attach);
             let length = dot(d, d).sqrt().max(1e-9);
             let u = d.map(|c| c / length);
-            for k in 0..=100 {
-                let s = 0.001 + 0.499 * f64::from(k) / 100.0;
+            let depth = |s: f64| {
                 let p = [0, 1, 2].map(|i| attach[i] + u[i] * s);
                 let local = v3(inverse.transform_point(vec(p)));
-                let depth = (0..3)
+                (0..3)
                     .map(|i| h[i] - local[i].abs())
-                    .fold(f64::INFINITY, f64::min);
-                deepest = deepest.max(depth);
+                    .fold(f64::INFINITY, f64::min)
+            };
+            let (mut lo, mut hi) = (0.001f64.min(length), length);
+            for _ in 0..60 {
+                let a = lo + (hi - lo) / 3.0;
+                let b = hi - (hi - lo) / 3.0;
+                if depth(a) < depth(b) {
+                    lo = a;
+                } else {
+                    hi = b;
+                }
             }
+            deepest = deepest
+                .max(depth(0.5 * (lo + hi)))
+                .max(depth(0.001f64.min(length)));
         }
         deepest
     }
