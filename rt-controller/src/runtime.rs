@@ -355,6 +355,19 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.seq
     }
 
+    /// Lockstep: wait for the answer to the last command in 10 ms polls, up to `timeout`.
+    /// Whether it came.
+    fn await_answer(&mut self, timeout: Duration) -> Result<bool, LinkError> {
+        let step = Duration::from_millis(10);
+        let tries = (timeout.as_millis() / 10).max(1);
+        let mut waited = 0;
+        while self.fresh.is_none() && waited < tries {
+            self.drain(step)?;
+            waited += 1;
+        }
+        Ok(self.fresh.is_some())
+    }
+
     /// Take every frame that has arrived, waiting up to `wait` when none has.
     fn drain(&mut self, wait: Duration) -> Result<(), LinkError> {
         let expect = self.last_command_seq;
@@ -503,17 +516,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                     self.drain(Duration::ZERO)?;
                 }
                 Pacing::Lockstep { timeout } => {
-                    if self.sent_command {
-                        let step = Duration::from_millis(10);
-                        let tries = (timeout.as_millis() / 10).max(1);
-                        let mut waited = 0;
-                        while self.fresh.is_none() && waited < tries {
-                            self.drain(step)?;
-                            waited += 1;
-                        }
-                        if self.fresh.is_none() {
-                            break;
-                        }
+                    if self.sent_command && !self.await_answer(timeout)? {
+                        break;
                     }
                 }
             }
@@ -745,20 +749,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             }
             Pacing::Lockstep { timeout } => {
                 lateness = 0;
-                if self.sent_command {
-                    let step = Duration::from_millis(10);
-                    let tries = (timeout.as_millis() / 10).max(1);
-                    let mut waited = 0;
-                    while self.fresh.is_none() && waited < tries {
-                        self.drain(step)?;
-                        waited += 1;
-                    }
-                    if self.fresh.is_none() {
-                        return Err(self.safe_stop(format!(
-                            "no sensor frame within the lockstep timeout of {:.1} s (link lost?)",
-                            timeout.as_secs_f64()
-                        )));
-                    }
+                if self.sent_command && !self.await_answer(timeout)? {
+                    return Err(self.safe_stop(format!(
+                        "no sensor frame within the lockstep timeout of {:.1} s (link lost?)",
+                        timeout.as_secs_f64()
+                    )));
                 }
             }
         }
