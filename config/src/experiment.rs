@@ -121,14 +121,7 @@ impl ParameterBounds {
 /// Read a `[lo, hi]` pair, refusing any other count (serde's fixed arrays would silently drop
 /// extra elements).
 fn interval<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<[f64; 2], D::Error> {
-    let values = Vec::<f64>::deserialize(deserializer)?;
-    match values.as_slice() {
-        [lo, hi] => Ok([*lo, *hi]),
-        other => Err(serde::de::Error::invalid_length(
-            other.len(),
-            &"an interval of two numbers [lo, hi]",
-        )),
-    }
+    crate::validate::fixed_numbers(deserializer, "an interval of two numbers [lo, hi]")
 }
 
 /// How long each phase of a trial lasts.

@@ -313,14 +313,7 @@ pub struct RopeLine {
 /// Read an `[x, y, z]` point, refusing any other count (serde's fixed arrays would silently drop
 /// extra elements).
 fn point<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<[f64; 3], D::Error> {
-    let values = Vec::<f64>::deserialize(deserializer)?;
-    match values.as_slice() {
-        [x, y, z] => Ok([*x, *y, *z]),
-        other => Err(serde::de::Error::invalid_length(
-            other.len(),
-            &"a point of three numbers [x, y, z]",
-        )),
-    }
+    crate::validate::fixed_numbers(deserializer, "a point of three numbers [x, y, z]")
 }
 
 impl RigConfig {

@@ -115,3 +115,14 @@ impl Check {
         }
     }
 }
+
+/// Read exactly `N` numbers (serde's fixed arrays would silently drop extra TOML elements); any
+/// other count is refused with `expected` in the message.
+pub(crate) fn fixed_numbers<'de, D: serde::Deserializer<'de>, const N: usize>(
+    deserializer: D,
+    expected: &'static str,
+) -> Result<[f64; N], D::Error> {
+    let values = <Vec<f64> as serde::Deserialize>::deserialize(deserializer)?;
+    <[f64; N]>::try_from(values.as_slice())
+        .map_err(|_| serde::de::Error::invalid_length(values.len(), &expected))
+}

@@ -439,3 +439,14 @@ fn re_stand_is_on_unless_turned_off_and_must_be_a_boolean() {
     let bad = edit(reducing(), LINE, "re_stand = 1");
     assert_has(&experiment_error(&bad), &[EXP_FILE, "re_stand"]);
 }
+
+#[test]
+fn a_rope_line_point_needs_exactly_three_numbers() {
+    let text = edit(
+        DEFAULT_ROBOT_TOML,
+        "{ attach_m = [0.12, 0.155, -0.03], anchor_m",
+        "{ attach_m = [0.12, 0.155], anchor_m",
+    );
+    let msg = robot_error(&text);
+    assert_has(&msg, &["attach_m", "a point of three numbers [x, y, z]"]);
+}
