@@ -50,6 +50,154 @@ impl TrialPhase {
     }
 }
 
+/// Why a trial ended, in [`EpisodeSummary::end_reason`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum TrialEnd {
+    /// It ran its full time: score it.
+    Completed = 0,
+    /// The PC stalled (the loop woke more than a period late) and the answers went stale: the
+    /// controller held the standing pose. Run the trial again.
+    HostStall = 1,
+    /// Answers arrived, but late (their round trip beyond the stale limit): the transport (USB
+    /// adapter, driver) is slow. Run it again.
+    SlowTransport = 2,
+    /// The device went silent while the controller was on time: the link is lost.
+    LinkLoss = 3,
+    /// The device reset (its clock went backwards, or its servos went off by themselves).
+    DeviceReset = 4,
+    /// The device's command watchdog tripped (its servos are limp).
+    DeviceWatchdog = 5,
+    /// The device refused the plan's support height: the trial did not run at the planned
+    /// support.
+    SupportRefused = 6,
+    /// The controller was asked to stop (SIGINT/SIGTERM) during the trial.
+    Terminated = 7,
+    /// The serial port failed (unplugged, the simulator gone).
+    LinkFailed = 8,
+}
+
+impl TrialEnd {
+    /// Every reason, in code order.
+    pub const ALL: [TrialEnd; 9] = [
+        TrialEnd::Completed,
+        TrialEnd::HostStall,
+        TrialEnd::SlowTransport,
+        TrialEnd::LinkLoss,
+        TrialEnd::DeviceReset,
+        TrialEnd::DeviceWatchdog,
+        TrialEnd::SupportRefused,
+        TrialEnd::Terminated,
+        TrialEnd::LinkFailed,
+    ];
+
+    /// The reason of a code, if it is one.
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|r| *r as u32 == code)
+    }
+
+    /// A short name for logs, CSV and JSON (`host-stall`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            TrialEnd::Completed => "completed",
+            TrialEnd::HostStall => "host-stall",
+            TrialEnd::SlowTransport => "slow-transport",
+            TrialEnd::LinkLoss => "link-loss",
+            TrialEnd::DeviceReset => "device-reset",
+            TrialEnd::DeviceWatchdog => "device-watchdog",
+            TrialEnd::SupportRefused => "support-refused",
+            TrialEnd::Terminated => "terminated",
+            TrialEnd::LinkFailed => "link-failed",
+        }
+    }
+
+    /// Whether the same plan may simply be run again: a hold that the controller came back
+    /// from (a stall, slow answers, a link that went silent and came back before the device's
+    /// watchdog). A refused support would be refused again; the others stop the controller.
+    pub fn retryable(self) -> bool {
+        matches!(
+            self,
+            TrialEnd::HostStall | TrialEnd::SlowTransport | TrialEnd::LinkLoss
+        )
+    }
+}
+
+/// What the controller is doing, in [`Telemetry::control_state`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum ControlState {
+    /// Running the trial's phases (or standing between trials).
+    Running = 0,
+    /// The answers went stale: the gait is frozen and the standing pose held through the rate
+    /// limiter until enough fresh answers come in a row.
+    Holding = 1,
+    /// A stop: ramping to standing, holding it, then disabling the servos.
+    Stopping = 2,
+    /// Servos disabled.
+    Limp = 3,
+}
+
+impl ControlState {
+    /// The state of a code, if it is one.
+    pub fn from_code(code: u32) -> Option<Self> {
+        [
+            ControlState::Running,
+            ControlState::Holding,
+            ControlState::Stopping,
+            ControlState::Limp,
+        ]
+        .into_iter()
+        .find(|s| *s as u32 == code)
+    }
+}
+
+/// What a run of stale ticks is attributed to, in [`Telemetry::stall_cause`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum StallCause {
+    /// No stale ticks.
+    None = 0,
+    /// The controller itself woke more than a period late just before the answers went missing.
+    HostStall = 1,
+    /// Answers came, late: their round trips exceeded a period.
+    SlowTransport = 2,
+    /// Silence while the controller was on time.
+    LinkLoss = 3,
+}
+
+impl StallCause {
+    /// The cause of a code, if it is one.
+    pub fn from_code(code: u32) -> Option<Self> {
+        [
+            StallCause::None,
+            StallCause::HostStall,
+            StallCause::SlowTransport,
+            StallCause::LinkLoss,
+        ]
+        .into_iter()
+        .find(|s| *s as u32 == code)
+    }
+
+    /// A short name (`host-stall`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            StallCause::None => "none",
+            StallCause::HostStall => "host-stall",
+            StallCause::SlowTransport => "slow-transport",
+            StallCause::LinkLoss => "link-loss",
+        }
+    }
+
+    /// The trial end this cause gives an interrupted trial.
+    pub fn trial_end(self) -> TrialEnd {
+        match self {
+            StallCause::None | StallCause::HostStall => TrialEnd::HostStall,
+            StallCause::SlowTransport => TrialEnd::SlowTransport,
+            StallCause::LinkLoss => TrialEnd::LinkLoss,
+        }
+    }
+}
+
 /// What a plan asks for, in [`TrialPlan::kind`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
@@ -73,7 +221,7 @@ impl PlanKind {
 
 /// One control tick, published by the controller every tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("slimdog.Telemetry.v1")]
+#[type_name("slimdog.Telemetry.v2")]
 #[repr(C)]
 pub struct Telemetry {
     /// Control tick since the controller started.
@@ -127,6 +275,19 @@ pub struct Telemetry {
     pub rejected_samples_total: u32,
     /// Malformed frames received since start.
     pub link_errors_total: u32,
+    /// Round trip of the newest answer (its command's send to its arrival), µs; 0 before the
+    /// first.
+    pub round_trip_us: u32,
+    /// [`ControlState`] code.
+    pub control_state: u32,
+    /// [`StallCause`] code of the current (or last) run of stale ticks; 0 when none.
+    pub stall_cause: u32,
+    /// Holds (gait frozen, standing pose, waiting for the link) since start.
+    pub holds_total: u32,
+    /// The device's own count of malformed frames it received (from its sensor frames).
+    pub device_rx_errors: u32,
+    /// Sensor frames whose PULSE_CLAMPED flag said the device clamped a pulse, since start.
+    pub device_clamps_total: u32,
 }
 
 /// The next trial, published by the optimizer.
@@ -158,7 +319,7 @@ pub struct TrialPlan {
 
 /// The outcome of one trial, published by the controller at the end of the trial.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("slimdog.EpisodeSummary.v1")]
+#[type_name("slimdog.EpisodeSummary.v2")]
 #[repr(C)]
 pub struct EpisodeSummary {
     /// Trial index, as in the plan.
@@ -173,10 +334,13 @@ pub struct EpisodeSummary {
     pub support_height_m: f64,
     /// 1 with a rope, 0 without.
     pub has_support: u8,
-    /// 1 when the trot ran its full time; 0 when a safe stop cut it short.
+    /// 1 when the trot ran its full time; 0 when it was cut short (`end_reason` says why) and
+    /// its fitness must not be scored.
     pub completed: u8,
     /// Reserved, 0.
-    pub reserved: [u8; 6],
+    pub reserved: [u8; 2],
+    /// [`TrialEnd`] code: why the trial ended.
+    pub end_reason: u32,
     /// The paper's fitness: percentage of the robot's weight it carried itself over the trot,
     /// 100 * (1 - mean force / (m g)), clipped to 0..=100.
     pub fitness_pct: f64,

@@ -113,7 +113,7 @@ fn two_instances_do_not_share_a_service() {
 fn payload_layouts_are_fixed() {
     // The sizes are part of the interface between processes: a change here must come with a new
     // version in the payload's type name.
-    assert_eq!(std::mem::size_of::<Telemetry>(), 184);
+    assert_eq!(std::mem::size_of::<Telemetry>(), 208);
     assert_eq!(std::mem::size_of::<TrialPlan>(), 96);
     assert_eq!(std::mem::size_of::<EpisodeSummary>(), 176);
     assert_eq!(std::mem::size_of::<GroundTruth>(), 232);

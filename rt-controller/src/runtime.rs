@@ -675,7 +675,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             support_height_m: t.plan.support_height_m,
             has_support: t.plan.has_support,
             completed: u8::from(completed),
-            reserved: [0; 6],
+            reserved: [0; 2],
+            end_reason: 0,
             fitness_pct: f.fitness_pct,
             inverse_force_sum: f.inverse_force_sum,
             mean_force_n: f.mean_force_n,
@@ -944,6 +945,12 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             overruns_total: self.stats.overruns as u32,
             rejected_samples_total: self.stats.rejected_samples as u32,
             link_errors_total: decoder.errors() as u32,
+            round_trip_us: 0,
+            control_state: 0,
+            stall_cause: 0,
+            holds_total: 0,
+            device_rx_errors: 0,
+            device_clamps_total: 0,
         };
         self.bus.publish_telemetry(&sample);
     }
