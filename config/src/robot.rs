@@ -367,8 +367,36 @@ pub struct ControllerConfig {
     pub attitude_filter_tau_s: f64,
     /// SCHED_FIFO priority of the loop thread, 1..99.
     pub rt_priority: u8,
-    /// Consecutive stale ticks after which the controller makes a safe stop (4 = 20 ms at 200 Hz).
+    /// Consecutive stale ticks after which the controller holds: the gait freezes, the trial is
+    /// cut short (unscored) and the standing pose is held through the rate limiter (4 = 20 ms).
     pub stale_limit_ticks: u32,
+    /// Fresh answers in a row after which a hold ends and the controller takes plans again.
+    pub resume_after_fresh: u32,
+    /// Silence after which the link counts as lost and the servos are disabled, s: the device's
+    /// own command watchdog (`sim.watchdog_ms`; PROTOCOL.md), past which it is limp anyway.
+    pub link_loss_s: f64,
+    /// Round trips of the start-up ping probe (0: no probe).
+    pub probe_round_trips: u32,
+    /// The probe refuses to start when its p99 round trip exceeds this share of the period.
+    pub probe_max_share: f64,
+    /// Hellos sent before the device counts as absent.
+    pub hello_tries: u32,
+    /// Wait for each hello's answer, s.
+    pub hello_wait_s: f64,
+    /// The longest settle, trot or rest a plan may ask for, s.
+    pub plan_max_s: f64,
+    /// Largest share of the period the command and its answer may take on the wire at the baud
+    /// rate (the rest is the device's and the PC's time).
+    pub link_share: f64,
+    /// The serial write timeout as a share of the period (a write that blocks longer fails).
+    pub write_timeout_share: f64,
+    /// After an overrun, the next deadline leaves at least this share of a period after the send,
+    /// so that its answer can arrive (else the tick after an overrun is stale by construction).
+    pub overrun_margin_share: f64,
+    /// Longest time step the attitude filter integrates, s (after a gap in the samples).
+    pub max_filter_dt_s: f64,
+    /// Bound on the stance law's attitude corrections theta_pitch and theta_roll, rad.
+    pub max_attitude_correction_rad: f64,
     /// In lockstep, how long to wait for a sensor frame before the link counts as lost, s.
     pub lockstep_timeout_s: f64,
     /// A stop (Ctrl-C, the end of a run) first brings the robot to its standing pose through the
@@ -613,6 +641,53 @@ impl RobotConfig {
         check.positive("controller.lockstep_timeout_s", c.lockstep_timeout_s)?;
         check.within("controller.stop_ramp_s", c.stop_ramp_s, 0.0, 10.0)?;
         check.within("controller.stop_hold_s", c.stop_hold_s, 0.0, 10.0)?;
+        check.within_int(
+            "controller.resume_after_fresh",
+            u64::from(c.resume_after_fresh),
+            1,
+            100_000,
+        )?;
+        check.within(
+            "controller.link_loss_s",
+            c.link_loss_s,
+            f64::from(c.stale_limit_ticks) * c.period_s(),
+            self.sim.watchdog_ms / 1000.0,
+        )?;
+        check.within_int(
+            "controller.probe_round_trips",
+            u64::from(c.probe_round_trips),
+            0,
+            100_000,
+        )?;
+        check.within("controller.probe_max_share", c.probe_max_share, 0.01, 10.0)?;
+        check.within_int("controller.hello_tries", u64::from(c.hello_tries), 1, 1000)?;
+        check.within("controller.hello_wait_s", c.hello_wait_s, 0.001, 60.0)?;
+        check.within("controller.plan_max_s", c.plan_max_s, 0.01, 86_400.0)?;
+        check.within("controller.link_share", c.link_share, 0.01, 1.0)?;
+        check.within(
+            "controller.write_timeout_share",
+            c.write_timeout_share,
+            0.01,
+            1.0,
+        )?;
+        check.within(
+            "controller.overrun_margin_share",
+            c.overrun_margin_share,
+            0.0,
+            1.0,
+        )?;
+        check.within(
+            "controller.max_filter_dt_s",
+            c.max_filter_dt_s,
+            c.period_s(),
+            10.0,
+        )?;
+        check.within(
+            "controller.max_attitude_correction_rad",
+            c.max_attitude_correction_rad,
+            0.0,
+            std::f64::consts::FRAC_PI_2,
+        )?;
 
         let sim = &self.sim;
         check.within("sim.physics_dt_s", sim.physics_dt_s, 1e-5, 0.01)?;

@@ -152,10 +152,11 @@ impl ControlState {
 }
 
 /// What a run of stale ticks is attributed to, in [`Telemetry::stall_cause`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 #[repr(u32)]
 pub enum StallCause {
     /// No stale ticks.
+    #[default]
     None = 0,
     /// The controller itself woke more than a period late just before the answers went missing.
     HostStall = 1,

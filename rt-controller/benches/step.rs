@@ -1,5 +1,7 @@
 //! One full control step (estimator, gait, stance law, IK for four legs, rate limit, servo
-//! mapping, frame encode), and the cost of one telemetry publish over iceoryx2.
+//! mapping, frame encode), the same step with its telemetry pushed onto the worker bus's queue
+//! (what the loop's thread pays in the product), and the cost of one telemetry publish over
+//! iceoryx2 (what the worker thread pays).
 //!
 //! `cargo bench -p rt-controller --bench step` prints criterion's estimates and then the
 //! p50/p99/p99.9 of 200,000 timed steps.
@@ -10,7 +12,7 @@ use std::time::Instant;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use rt_controller::estimator::{Estimator, ImuScale};
-use rt_controller::ipc::IpcBus;
+use rt_controller::ipc::{IpcPorts, WorkerBus};
 use rt_controller::law::{Params, RateLimiter, TrotLaw};
 use rt_controller::runtime::Bus;
 use slimdog_config::RobotConfig;
@@ -89,11 +91,40 @@ fn step(c: &mut Criterion) {
         times[times.len() - 1]
     );
 
+    // The step and its telemetry onto the worker bus's queue, with the worker publishing.
     let instance = format!("bench-{}-step", std::process::id());
-    let mut bus = IpcBus::open(&instance).unwrap();
+    let mut bus = WorkerBus::open(&instance).unwrap();
     let sample = Telemetry::default();
+    let push_step = |s: &mut Step, bus: &mut WorkerBus| {
+        let n = s.run();
+        bus.publish_telemetry(std::hint::black_box(&sample));
+        n
+    };
+    c.bench_function("control_step_with_queue_push", |b| {
+        b.iter(|| std::hint::black_box(push_step(&mut s, &mut bus)))
+    });
+    times.clear();
+    for _ in 0..200_000 {
+        let t0 = Instant::now();
+        std::hint::black_box(push_step(&mut s, &mut bus));
+        times.push(t0.elapsed().as_nanos() as u64);
+    }
+    times.sort_unstable();
+    let q = |x: f64| times[((x * times.len() as f64) as usize).min(times.len() - 1)];
+    println!(
+        "control_step_with_queue_push timed singly (200k): p50 {} ns, p99 {} ns, p99.9 {} ns, max {} ns; bus {:?}",
+        q(0.5),
+        q(0.99),
+        q(0.999),
+        times[times.len() - 1],
+        bus.counts()
+    );
+    drop(bus);
+
+    let instance = format!("bench-{}-ports", std::process::id());
+    let mut ports = IpcPorts::open(&instance).unwrap();
     c.bench_function("telemetry_publish", |b| {
-        b.iter(|| bus.publish_telemetry(std::hint::black_box(&sample)))
+        b.iter(|| ports.publish_telemetry(std::hint::black_box(&sample)))
     });
 }
 

@@ -5,10 +5,7 @@
 //!   `clock_nanosleep(TIMER_ABSTIME)`, so the loop never drifts.
 //! - [`LockstepClock`]: time is the device time stamped on the newest sensor frame; waiting for
 //!   that frame is how time advances, so sleeping is a no-op.
-//! - [`MockClock`]: scripted time for tests, moved by its [`MockClockHandle`].
-
-use std::cell::Cell;
-use std::rc::Rc;
+//! - `mock::MockClock` (feature `mock`): scripted time for tests.
 
 /// Time in microseconds since the clock's origin.
 pub type Micros = u64;
@@ -135,73 +132,6 @@ impl Clock for LockstepClock {
     }
 }
 
-/// A scripted clock for tests: time moves only when the handle (or a sleep) moves it. Each
-/// sleep wakes late by the next value of a scripted lateness sequence (0 when none).
-#[derive(Debug, Clone)]
-pub struct MockClock {
-    now: Rc<Cell<Micros>>,
-    lateness: Rc<std::cell::RefCell<std::collections::VecDeque<Micros>>>,
-}
-
-/// The controller of a [`MockClock`].
-#[derive(Debug, Clone)]
-pub struct MockClockHandle {
-    now: Rc<Cell<Micros>>,
-    lateness: Rc<std::cell::RefCell<std::collections::VecDeque<Micros>>>,
-}
-
-impl MockClock {
-    /// A mock clock at 0 and the handle that moves it.
-    pub fn new() -> (Self, MockClockHandle) {
-        let now = Rc::new(Cell::new(0));
-        let lateness = Rc::new(std::cell::RefCell::new(std::collections::VecDeque::new()));
-        (
-            Self {
-                now: now.clone(),
-                lateness: lateness.clone(),
-            },
-            MockClockHandle { now, lateness },
-        )
-    }
-}
-
-impl MockClockHandle {
-    /// Now, µs.
-    pub fn now_us(&self) -> Micros {
-        self.now.get()
-    }
-
-    /// Move time forward by `us`.
-    pub fn advance_us(&self, us: Micros) {
-        self.now.set(self.now.get() + us);
-    }
-
-    /// Set time (never backwards).
-    pub fn set_us(&self, t: Micros) {
-        if t > self.now.get() {
-            self.now.set(t);
-        }
-    }
-
-    /// The next sleeps wake this late, µs, one value each.
-    pub fn script_lateness(&self, values: &[Micros]) {
-        self.lateness.borrow_mut().extend(values.iter().copied());
-    }
-}
-
-impl Clock for MockClock {
-    fn now_us(&mut self) -> Micros {
-        self.now.get()
-    }
-
-    fn sleep_until_us(&mut self, deadline_us: Micros) {
-        let late = self.lateness.borrow_mut().pop_front().unwrap_or(0);
-        if deadline_us > self.now.get() {
-            self.now.set(deadline_us + late);
-        }
-    }
-}
-
 /// Unwraps the device's 32-bit µs stamps into a 64-bit time line.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct DeviceTimeUnwrapper {
@@ -226,20 +156,6 @@ impl DeviceTimeUnwrapper {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn mock_sleep_moves_time_to_the_deadline() {
-        let (mut clock, handle) = MockClock::new();
-        clock.sleep_until_us(5000);
-        assert_eq!(handle.now_us(), 5000);
-        handle.advance_us(7000);
-        clock.sleep_until_us(10_000);
-        assert_eq!(
-            clock.now_us(),
-            12_000,
-            "a past deadline does not move time back"
-        );
-    }
 
     #[test]
     fn device_time_unwraps_across_the_32_bit_wrap() {

@@ -124,6 +124,8 @@ impl<L: ByteLink> Device for FramedDevice<L> {
 pub struct SerialLink {
     port: Box<dyn serialport::SerialPort>,
     name: String,
+    write_timeout: Duration,
+    timeout: Duration,
 }
 
 impl std::fmt::Debug for SerialLink {
@@ -135,14 +137,15 @@ impl std::fmt::Debug for SerialLink {
 }
 
 impl SerialLink {
-    /// Open `path` at `baud`, 8N1, no flow control.
-    pub fn open(path: &str, baud: u32) -> Result<Self, LinkError> {
+    /// Open `path` at `baud`, 8N1, no flow control; a write blocked longer than `write_timeout`
+    /// fails.
+    pub fn open(path: &str, baud: u32, write_timeout: Duration) -> Result<Self, LinkError> {
         let port = serialport::new(path, baud)
             .data_bits(serialport::DataBits::Eight)
             .parity(serialport::Parity::None)
             .stop_bits(serialport::StopBits::One)
             .flow_control(serialport::FlowControl::None)
-            .timeout(Duration::from_millis(1))
+            .timeout(write_timeout)
             .open()
             .map_err(|source| LinkError::Open {
                 port: path.to_string(),
@@ -152,6 +155,8 @@ impl SerialLink {
         Ok(Self {
             port,
             name: path.to_string(),
+            write_timeout,
+            timeout: write_timeout,
         })
     }
 
@@ -178,6 +183,10 @@ impl SerialLink {
 
 impl ByteLink for SerialLink {
     fn write_bytes(&mut self, bytes: &[u8]) -> Result<(), LinkError> {
+        // One timeout serves reads and writes in the serialport crate: writes get theirs.
+        if self.timeout != self.write_timeout && self.port.set_timeout(self.write_timeout).is_ok() {
+            self.timeout = self.write_timeout;
+        }
         self.port.write_all(bytes).map_err(|e| self.error(e))
     }
 
@@ -190,8 +199,8 @@ impl ByteLink for SerialLink {
             if available == 0 {
                 return Ok(0);
             }
-        } else if self.port.set_timeout(wait).is_err() {
-            // Keep the previous timeout; the read below still returns.
+        } else if self.timeout != wait && self.port.set_timeout(wait).is_ok() {
+            self.timeout = wait;
         }
         match self.port.read(buf) {
             Ok(0) => Err(self.error(std::io::Error::from(ErrorKind::UnexpectedEof))),

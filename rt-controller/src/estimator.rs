@@ -88,12 +88,6 @@ impl Estimator {
         self.rejected
     }
 
-    /// Forget the estimate (the next good sample starts it afresh from the accelerometer).
-    pub fn reset(&mut self) {
-        self.initialised = false;
-        self.attitude = Attitude::default();
-    }
-
     /// Update with a sample `dt_s` after the previous one. Returns false (and counts) when the
     /// sample is rejected: any non-finite value, or `saturated`.
     pub fn update(&mut self, sample: &ImuSample, saturated: bool, dt_s: f64) -> bool {

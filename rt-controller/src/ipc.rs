@@ -1,16 +1,28 @@
-//! The controller's side of iceoryx2: telemetry out every tick (zero-copy loan, never blocking:
-//! a slow or absent subscriber loses the oldest samples), plans in (polled, never waited for),
-//! episode summaries out. SIGINT/SIGTERM arrive through iceoryx2's own signal handling.
+//! The controller's side of iceoryx2, kept off the loop's thread.
+//!
+//! [`WorkerBus`] is what the loop sees: bounded lock-free queues (crossbeam's `ArrayQueue`)
+//! that never block the producer; what does not fit is dropped and counted. A worker thread
+//! owns the iceoryx2 ports ([`IpcPorts`]) and the logging: it publishes telemetry (zero-copy
+//! loans; a slow or absent subscriber loses the oldest samples) and summaries, receives plans
+//! into the plan queue, formats the loop's [`Event`]s into log lines, and turns iceoryx2's
+//! SIGINT/SIGTERM flag into an atomic the loop polls. iceoryx2 may set up connections when a
+//! subscriber joins, and logging allocates; none of that happens on the loop's thread.
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use crossbeam::queue::ArrayQueue;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_posix::signal::SignalHandler;
 use slimdog_protocol::shm::{
-    EpisodeSummary, ServiceKind, ShmError, Telemetry, TrialPlan, open_service,
+    EpisodeSummary, ServiceKind, ShmError, Telemetry, TrialEnd, TrialPlan, open_service,
 };
 
-use crate::runtime::Bus;
+use crate::runtime::{Bus, Event};
 
 /// Why the bus could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -29,25 +41,22 @@ pub enum BusError {
         /// iceoryx2's reason.
         reason: String,
     },
+    /// The worker thread could not be started or died before it opened the ports.
+    #[error("rt-controller: the bus worker thread: {0}")]
+    Worker(String),
 }
 
-/// The iceoryx2 bus of one run instance.
-pub struct IpcBus {
+/// The iceoryx2 ports of one run instance.
+pub struct IpcPorts {
     _node: Node<ipc::Service>,
     telemetry: Publisher<ipc::Service, Telemetry, ()>,
     summaries: Publisher<ipc::Service, EpisodeSummary, ()>,
     plans: Subscriber<ipc::Service, TrialPlan, ()>,
-    /// Telemetry samples that could not be published.
-    pub telemetry_failures: u64,
-    /// Summaries that could not be published.
-    pub summary_failures: u64,
 }
 
-impl std::fmt::Debug for IpcBus {
+impl std::fmt::Debug for IpcPorts {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("IpcBus")
-            .field("telemetry_failures", &self.telemetry_failures)
-            .finish_non_exhaustive()
+        f.debug_struct("IpcPorts").finish_non_exhaustive()
     }
 }
 
@@ -58,7 +67,7 @@ fn port_err(what: &'static str) -> impl Fn(&dyn std::fmt::Debug) -> BusError {
     }
 }
 
-impl IpcBus {
+impl IpcPorts {
     /// Open the services of `instance`.
     pub fn open(instance: &str) -> Result<Self, BusError> {
         let node = NodeBuilder::new()
@@ -82,51 +91,342 @@ impl IpcBus {
             telemetry,
             summaries,
             plans,
-            telemetry_failures: 0,
-            summary_failures: 0,
         })
+    }
+
+    /// Publish one telemetry sample. Whether it went out.
+    pub fn publish_telemetry(&mut self, sample: &Telemetry) -> bool {
+        self.telemetry
+            .loan_uninit()
+            .ok()
+            .map(|s| s.write_payload(*sample).send().is_ok())
+            == Some(true)
+    }
+
+    /// Publish one summary. Whether it went out.
+    pub fn publish_summary(&mut self, summary: &EpisodeSummary) -> bool {
+        self.summaries
+            .loan_uninit()
+            .ok()
+            .map(|s| s.write_payload(*summary).send().is_ok())
+            == Some(true)
+    }
+
+    /// The next plan, if one has arrived.
+    pub fn receive_plan(&mut self) -> Result<Option<TrialPlan>, String> {
+        match self.plans.receive() {
+            Ok(Some(sample)) => Ok(Some(*sample.payload())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(format!("{e:?}")),
+        }
     }
 }
 
-impl Bus for IpcBus {
-    fn poll_plan(&mut self) -> Option<TrialPlan> {
-        match self.plans.receive() {
-            Ok(Some(sample)) => Some(*sample.payload()),
-            Ok(None) => None,
-            Err(e) => {
-                tracing::warn!("rt-controller: receiving a plan failed: {e:?}");
-                None
+/// Capacities of the queues: telemetry 1.28 s at 200 Hz, the rest far beyond what a trial
+/// produces between two passes of the worker (1 ms).
+const TELEMETRY_QUEUE: usize = 256;
+const SUMMARY_QUEUE: usize = 64;
+const PLAN_QUEUE: usize = 16;
+const EVENT_QUEUE: usize = 256;
+
+/// How often the worker passes over its queues and ports.
+const WORKER_PERIOD: Duration = Duration::from_millis(1);
+
+/// What the bus counted: every loss has its counter, reported in the controller's report.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct BusCounts {
+    /// Telemetry samples dropped because the queue was full (the worker fell behind).
+    pub telemetry_dropped: u64,
+    /// Telemetry samples iceoryx2 did not take (no loan: every sample is held).
+    pub telemetry_failures: u64,
+    /// Summaries dropped because the queue was full.
+    pub summaries_dropped: u64,
+    /// Summaries iceoryx2 did not take.
+    pub summary_failures: u64,
+    /// Events (log lines) dropped because the queue was full.
+    pub events_dropped: u64,
+    /// Plans dropped because the queue was full.
+    pub plans_dropped: u64,
+    /// Failed plan receives.
+    pub plan_receive_failures: u64,
+}
+
+#[derive(Default)]
+struct Counters {
+    telemetry_dropped: AtomicU64,
+    telemetry_failures: AtomicU64,
+    summaries_dropped: AtomicU64,
+    summary_failures: AtomicU64,
+    events_dropped: AtomicU64,
+    plans_dropped: AtomicU64,
+    plan_receive_failures: AtomicU64,
+}
+
+struct Shared {
+    telemetry: ArrayQueue<Telemetry>,
+    summaries: ArrayQueue<EpisodeSummary>,
+    plans: ArrayQueue<TrialPlan>,
+    events: ArrayQueue<Event>,
+    stop: AtomicBool,
+    terminate: AtomicBool,
+    counts: Counters,
+}
+
+/// The loop's bus: queues to a worker thread that owns the iceoryx2 ports and the logging.
+pub struct WorkerBus {
+    shared: Arc<Shared>,
+    worker: Option<JoinHandle<()>>,
+}
+
+impl std::fmt::Debug for WorkerBus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WorkerBus")
+            .field("counts", &self.counts())
+            .finish_non_exhaustive()
+    }
+}
+
+fn bump(c: &AtomicU64) {
+    c.fetch_add(1, Ordering::Relaxed);
+}
+
+impl WorkerBus {
+    /// Start the worker on the services of `instance`; returns once its ports are open. Start
+    /// it before the loop's thread turns real-time: the worker keeps the normal policy.
+    pub fn open(instance: &str) -> Result<Self, BusError> {
+        let shared = Arc::new(Shared {
+            telemetry: ArrayQueue::new(TELEMETRY_QUEUE),
+            summaries: ArrayQueue::new(SUMMARY_QUEUE),
+            plans: ArrayQueue::new(PLAN_QUEUE),
+            events: ArrayQueue::new(EVENT_QUEUE),
+            stop: AtomicBool::new(false),
+            terminate: AtomicBool::new(false),
+            counts: Counters::default(),
+        });
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+        let instance = instance.to_string();
+        let worker_shared = shared.clone();
+        let worker = std::thread::Builder::new()
+            .name("rt-bus".to_string())
+            .spawn(move || match IpcPorts::open(&instance) {
+                Ok(ports) => {
+                    let _ = ready_tx.send(Ok(()));
+                    work(&worker_shared, ports);
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                }
+            })
+            .map_err(|e| BusError::Worker(e.to_string()))?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => Ok(Self {
+                shared,
+                worker: Some(worker),
+            }),
+            Ok(Err(e)) => {
+                let _ = worker.join();
+                Err(e)
             }
+            Err(_) => Err(BusError::Worker(
+                "it ended before opening the ports".to_string(),
+            )),
         }
     }
 
+    /// What was counted so far.
+    pub fn counts(&self) -> BusCounts {
+        let c = &self.shared.counts;
+        let get = |a: &AtomicU64| a.load(Ordering::Relaxed);
+        BusCounts {
+            telemetry_dropped: get(&c.telemetry_dropped),
+            telemetry_failures: get(&c.telemetry_failures),
+            summaries_dropped: get(&c.summaries_dropped),
+            summary_failures: get(&c.summary_failures),
+            events_dropped: get(&c.events_dropped),
+            plans_dropped: get(&c.plans_dropped),
+            plan_receive_failures: get(&c.plan_receive_failures),
+        }
+    }
+
+    /// Stop the worker after it has published and logged everything queued.
+    pub fn close(&mut self) -> BusCounts {
+        self.shared.stop.store(true, Ordering::Release);
+        if let Some(w) = self.worker.take() {
+            let _ = w.join();
+        }
+        self.counts()
+    }
+}
+
+impl Drop for WorkerBus {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+impl Bus for WorkerBus {
+    fn poll_plan(&mut self) -> Option<TrialPlan> {
+        self.shared.plans.pop()
+    }
+
     fn publish_telemetry(&mut self, sample: &Telemetry) {
-        let sent = self
-            .telemetry
-            .loan_uninit()
-            .ok()
-            .map(|s| s.write_payload(*sample).send().is_ok());
-        if sent != Some(true) {
-            self.telemetry_failures += 1;
+        if self.shared.telemetry.push(*sample).is_err() {
+            bump(&self.shared.counts.telemetry_dropped);
         }
     }
 
     fn publish_summary(&mut self, summary: &EpisodeSummary) {
-        let sent = self
-            .summaries
-            .loan_uninit()
-            .ok()
-            .map(|s| s.write_payload(*summary).send().is_ok());
-        if sent != Some(true) {
-            self.summary_failures += 1;
-            tracing::error!(
-                "rt-controller: the summary of trial {} could not be published",
-                summary.trial
-            );
+        if self.shared.summaries.push(*summary).is_err() {
+            bump(&self.shared.counts.summaries_dropped);
+        }
+    }
+
+    fn event(&mut self, event: Event) {
+        if self.shared.events.push(event).is_err() {
+            bump(&self.shared.counts.events_dropped);
         }
     }
 
     fn termination_requested(&mut self) -> bool {
-        SignalHandler::termination_requested()
+        self.shared.terminate.load(Ordering::Acquire)
+    }
+}
+
+/// The worker: pass over the queues and the ports every [`WORKER_PERIOD`] until told to stop,
+/// then once more so that nothing queued is lost.
+fn work(shared: &Shared, mut ports: IpcPorts) {
+    let mut plan_errors_logged = 0u64;
+    loop {
+        let stopping = shared.stop.load(Ordering::Acquire);
+        if SignalHandler::termination_requested() {
+            shared.terminate.store(true, Ordering::Release);
+        }
+        while let Some(s) = shared.telemetry.pop() {
+            if !ports.publish_telemetry(&s) {
+                bump(&shared.counts.telemetry_failures);
+            }
+        }
+        while let Some(s) = shared.summaries.pop() {
+            if !ports.publish_summary(&s) {
+                bump(&shared.counts.summary_failures);
+                tracing::error!(
+                    "rt-controller: the summary of trial {} could not be published",
+                    s.trial
+                );
+            }
+        }
+        while let Some(e) = shared.events.pop() {
+            log_event(&e);
+        }
+        loop {
+            match ports.receive_plan() {
+                Ok(Some(plan)) => {
+                    if shared.plans.push(plan).is_err() {
+                        bump(&shared.counts.plans_dropped);
+                        tracing::error!(
+                            "rt-controller: the plan of trial {} was dropped (the plan queue is full)",
+                            plan.trial
+                        );
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    bump(&shared.counts.plan_receive_failures);
+                    // Once, then every thousandth: a failing receive is not worth a line a
+                    // millisecond.
+                    if plan_errors_logged.is_multiple_of(1000) {
+                        tracing::warn!("rt-controller: receiving a plan failed: {e}");
+                    }
+                    plan_errors_logged += 1;
+                    break;
+                }
+            }
+        }
+        if stopping {
+            return;
+        }
+        std::thread::sleep(WORKER_PERIOD);
+    }
+}
+
+/// One event as a log line.
+pub fn log_event(e: &Event) {
+    match *e {
+        Event::Started {
+            firmware_version,
+            servo_count,
+            probe_round_trip_us: p,
+        } => tracing::info!(
+            "rt-controller: device firmware {firmware_version:#06x}, {servo_count} servos; round trip p50 {} µs, p99 {} µs, max {} µs; servos enabled",
+            p[0],
+            p[1],
+            p[3]
+        ),
+        Event::TrialStarted {
+            trial,
+            params,
+            support_m,
+        } => tracing::info!(
+            "rt-controller: trial {trial} starts: h {:.1} mm, kp1 {:.3}, kv1 {:.3}, kp2 {:.3}, kv2 {:.3}, support {}",
+            params[0],
+            params[1],
+            params[2],
+            params[3],
+            params[4],
+            support_m.map_or("none".to_string(), |m| format!("{m:.3} m"))
+        ),
+        Event::TrialEnded {
+            trial,
+            end,
+            fitness_pct,
+            mean_force_n,
+            samples,
+        } => {
+            if end == TrialEnd::Completed {
+                tracing::info!(
+                    "rt-controller: trial {trial} done: fitness {fitness_pct:.2}% (mean rope force {mean_force_n:.2} N over {samples} gauge samples)"
+                );
+            } else {
+                tracing::warn!(
+                    "rt-controller: trial {trial} cut short ({}): not scored{}",
+                    end.name(),
+                    if end.retryable() {
+                        "; it may be run again"
+                    } else {
+                        ""
+                    }
+                );
+            }
+        }
+        Event::SummaryRepeated { trial } => tracing::warn!(
+            "rt-controller: trial {trial} was planned again (the optimizer restarted?): its summary is sent again"
+        ),
+        Event::PlanRefused { trial, why } => {
+            tracing::error!("rt-controller: the plan of trial {trial} is refused: {why}")
+        }
+        Event::SupportNotSent { trial } => {
+            tracing::warn!("rt-controller: the support height of trial {trial} could not be sent")
+        }
+        Event::HoldStarted {
+            tick,
+            cause,
+            gap_us,
+        } => tracing::warn!(
+            "rt-controller: hold at tick {tick}: no on-time answer for {} ms ({}); the gait is frozen and the robot brought to standing",
+            gap_us / 1000,
+            cause.name()
+        ),
+        Event::HoldEnded { tick, held_ticks } => tracing::info!(
+            "rt-controller: hold ended at tick {tick} after {held_ticks} ticks: fresh answers again"
+        ),
+        Event::DeviceRxErrors { count, new } => tracing::warn!(
+            "rt-controller: the device counted {new} more bad frames from the PC ({count} in all, mod 256)"
+        ),
+        Event::PulseClamped { tick } => tracing::warn!(
+            "rt-controller: the device clamped a pulse to its calibrated range at tick {tick} (servo calibration differs between PC and device?)"
+        ),
+        Event::Stopping { tick } => tracing::info!(
+            "rt-controller: stopping at tick {tick}: ramp to standing, hold, then servos off"
+        ),
     }
 }

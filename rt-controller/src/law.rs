@@ -67,6 +67,7 @@ pub struct TrotLaw {
     stance_height_m: f64,
     gait_period_s: f64,
     duty_factor: f64,
+    max_correction_rad: f64,
     standing: [f64; SERVO_COUNT],
 }
 
@@ -81,6 +82,7 @@ impl TrotLaw {
             stance_height_m,
             gait_period_s: robot.controller.gait_period_s,
             duty_factor: robot.controller.duty_factor,
+            max_correction_rad: robot.controller.max_attitude_correction_rad,
             standing,
         }
     }
@@ -100,10 +102,14 @@ impl TrotLaw {
             0.0
         };
         let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
-        let theta_pitch =
-            -finite(p.kp1) * finite(a.pitch_rad) - finite(p.kv1) * finite(a.pitch_rate_rad_s);
-        let theta_roll =
-            -finite(p.kp2) * finite(a.roll_rad) - finite(p.kv2) * finite(a.roll_rate_rad_s);
+        // Bounded: a tipped estimate (or a rate spike) times a gain must not throw the feet.
+        let bound = self.max_correction_rad;
+        let theta_pitch = (-finite(p.kp1) * finite(a.pitch_rad)
+            - finite(p.kv1) * finite(a.pitch_rate_rad_s))
+        .clamp(-bound, bound);
+        let theta_roll = (-finite(p.kp2) * finite(a.roll_rad)
+            - finite(p.kv2) * finite(a.roll_rate_rad_s))
+        .clamp(-bound, bound);
         let mut joints = self.standing;
         let mut stance_mask = 0u8;
         for (leg, pair) in PAIR_OF_LEG.iter().enumerate() {
@@ -225,6 +231,32 @@ mod tests {
         assert!((d_roll - (0.3 * 0.1 - 0.2 * 1.0)).abs() < 1e-12);
         // FR (leg 1) swings: no attitude term.
         assert!((tilted.joints_rad[4] - level.joints_rad[4]).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_attitude_corrections_are_bounded() {
+        let (law, r) = law();
+        let bound = r.controller.max_attitude_correction_rad;
+        let p = Params {
+            h_m: 0.06,
+            kp1: 1.0,
+            kv1: 1.0,
+            kp2: 1.0,
+            kv2: 1.0,
+        };
+        // A tipped estimate with a rate spike: unbounded, -1 * 0.5 - 1 * 3 = -3.5 rad.
+        let a = Attitude {
+            roll_rad: 0.5,
+            pitch_rad: 0.5,
+            roll_rate_rad_s: 3.0,
+            pitch_rate_rad_s: 3.0,
+        };
+        let level = law.step(0.0, &p, &Attitude::default());
+        let tipped = law.step(0.0, &p, &a);
+        let d_roll = tipped.joints_rad[0] - level.joints_rad[0];
+        let d_pitch = tipped.joints_rad[1] - level.joints_rad[1];
+        assert!((d_roll + bound).abs() < 1e-12, "{d_roll}");
+        assert!((d_pitch + bound).abs() < 1e-12, "{d_pitch}");
     }
 
     #[test]

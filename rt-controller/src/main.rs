@@ -6,8 +6,9 @@
 //!               [--robot config/slimdog.toml] [--cpu N] [--report PATH]
 //! ```
 //!
-//! Exit status: 0 when the experiment is done or on SIGINT/SIGTERM (after a safe shutdown),
-//! 2 after a safe stop (link lost, device watchdog), 1 on any other error.
+//! Exit status: 0 when the experiment is done or on SIGINT/SIGTERM (after the robot was brought
+//! to standing and its servos disabled), 2 after a safe stop (link lost, device watchdog, device
+//! reset), 1 on any other error (a refused plan, a probe that found the link too slow, ...).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -16,9 +17,13 @@ use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
 use rt_controller::clock::{LockstepClock, MonotonicClock};
 use rt_controller::device::{FramedDevice, SerialLink};
-use rt_controller::ipc::IpcBus;
-use rt_controller::runtime::{Pacing, RunStats, Runtime, RuntimeConfig, RuntimeError, Stop};
+use rt_controller::ipc::{BusCounts, WorkerBus};
+use rt_controller::runtime::{
+    Pacing, RunStats, Runtime, RuntimeConfig, RuntimeError, Stop, latency_timer_fix,
+    latency_timer_ms,
+};
 use slimdog_config::{ExperimentConfig, RobotConfig};
+use slimdog_protocol::shm::StallCause;
 
 /// The 200 Hz controller: Raibert in-place trot through the serial link.
 #[derive(Debug, Parser)]
@@ -73,27 +78,64 @@ fn read_link_file(path: &Path) -> anyhow::Result<String> {
     )
 }
 
-fn report_json(
-    stats: &RunStats,
-    stop: &str,
+struct ReportContext {
+    stop: &'static str,
     reason: Option<String>,
+    cause: Option<&'static str>,
     fifo: bool,
-) -> serde_json::Value {
+    memory: String,
+    bus: BusCounts,
+}
+
+fn report_json(stats: &RunStats, ctx: &ReportContext) -> serde_json::Value {
+    let by_cause = |c: StallCause| stats.stalls_by_cause[c as usize];
     serde_json::json!({
-        "stop": stop,
-        "safe_stop_reason": reason,
+        "stop": ctx.stop,
+        "safe_stop_reason": ctx.reason,
+        "safe_stop_cause": ctx.cause,
+        "servos_disabled": stats.servos_disabled,
         "ticks": stats.ticks,
         "trials": stats.trials,
+        "cut_trials": stats.cut_trials,
         "stale_ticks": stats.stale,
+        "late_answers": stats.late_answers,
         "overruns": stats.overruns,
+        "holds": stats.holds,
+        "hold_ticks": stats.hold_ticks,
+        "stalls": {
+            "host_stall": by_cause(StallCause::HostStall),
+            "slow_transport": by_cause(StallCause::SlowTransport),
+            "link_loss": by_cause(StallCause::LinkLoss),
+        },
         "safe_stops": stats.safe_stops,
         "rejected_samples": stats.rejected_samples,
         "rejected_plans": stats.rejected_plans,
         "repeated_summaries": stats.repeated_summaries,
+        "device_rx_errors": stats.device_rx_errors,
+        "device_clamps": stats.device_clamps,
+        "dropped_frames": stats.dropped_frames,
         "lateness_us": stats.lateness.percentiles(),
         "compute_us": stats.compute.percentiles(),
-        "sched_fifo": fifo,
+        "round_trip_us": stats.round_trip.percentiles(),
+        "probe_round_trip_us": stats.probe.percentiles(),
+        "sched_fifo": ctx.fifo,
+        "memory": ctx.memory,
+        "bus": ctx.bus,
     })
+}
+
+/// Start the session and run it; the stats and the bus's counts whatever the outcome.
+fn drive<C, D>(
+    mut rt: Runtime<C, D, WorkerBus>,
+) -> (Result<Stop, RuntimeError>, RunStats, BusCounts)
+where
+    C: rt_controller::clock::Clock,
+    D: rt_controller::device::Device,
+{
+    let result = rt.start().and_then(|()| rt.run(None));
+    let stats = rt.stats().clone();
+    let counts = rt.bus_mut().close();
+    (result, stats, counts)
 }
 
 fn main() {
@@ -126,6 +168,11 @@ fn run() -> anyhow::Result<()> {
             robot.serial.port.clone()
         }
     };
+    // The bus's worker thread first: it keeps the normal scheduling policy (threads started
+    // after the set-up below would inherit SCHED_FIFO).
+    let bus = WorkerBus::open(&cli.instance)?;
+    let write_timeout =
+        Duration::from_secs_f64(robot.controller.write_timeout_share * robot.controller.period_s());
     let mut fifo = false;
     if cli.mode == Mode::Realtime {
         let status = rt_controller::rt::setup(robot.controller.rt_priority, cli.cpu);
@@ -146,21 +193,37 @@ fn run() -> anyhow::Result<()> {
             status.pinned_cpu
         );
     }
-    let link = SerialLink::open(&port, robot.serial.baud)?;
+    let link = SerialLink::open(&port, robot.serial.baud, write_timeout)?;
     if robot.serial.open_settle_ms > 0 {
         std::thread::sleep(Duration::from_millis(robot.serial.open_settle_ms));
     }
     let device = FramedDevice::new(link);
-    let bus = IpcBus::open(&cli.instance)?;
-    let cfg = RuntimeConfig::new(&robot, &experiment);
+    let mut cfg = RuntimeConfig::new(&robot, &experiment);
+    cfg.adapter_latency_timer_ms = latency_timer_ms(&port);
+    if let Some(ms) = cfg.adapter_latency_timer_ms {
+        let fix = latency_timer_fix(&port);
+        if ms > 1 {
+            tracing::warn!(
+                "rt-controller: {port} is a USB-serial adapter with a {ms} ms latency timer: every answer may wait that long; set it to 1 ms with `{fix}`"
+            );
+        }
+        cfg.port_fix = Some(fix);
+    }
     tracing::info!(
         "rt-controller: {:?} on {port}, instance {}",
         cli.mode,
         cli.instance
     );
-    let (result, stats) = match cli.mode {
+    let memory = match rt_controller::rt::lock_memory() {
+        Ok(m) => m,
+        Err(w) => {
+            tracing::warn!("rt-controller: {w}");
+            w
+        }
+    };
+    let (result, stats, bus) = match cli.mode {
         Mode::Realtime => {
-            let mut rt = Runtime::new(
+            let rt = Runtime::new(
                 &robot,
                 cfg,
                 MonotonicClock::new(),
@@ -168,13 +231,11 @@ fn run() -> anyhow::Result<()> {
                 bus,
                 Pacing::Realtime,
             )?;
-            rt.start()?;
-            let r = rt.run(None);
-            (r, rt.stats().clone())
+            drive(rt)
         }
         Mode::Lockstep => {
             let timeout = Duration::from_secs_f64(robot.controller.lockstep_timeout_s);
-            let mut rt = Runtime::new(
+            let rt = Runtime::new(
                 &robot,
                 cfg,
                 LockstepClock::new(),
@@ -182,9 +243,7 @@ fn run() -> anyhow::Result<()> {
                 bus,
                 Pacing::Lockstep { timeout },
             )?;
-            rt.start()?;
-            let r = rt.run(None);
-            (r, rt.stats().clone())
+            drive(rt)
         }
     };
     let stop = match &result {
@@ -192,13 +251,26 @@ fn run() -> anyhow::Result<()> {
         Ok(Stop::Terminated) => "terminated",
         Ok(Stop::TickLimit) => "tick-limit",
         Err(RuntimeError::SafeStop { .. }) => "safe-stop",
+        Err(RuntimeError::PlanRefused { .. }) => "plan-refused",
         Err(_) => "error",
     };
-    let reason = match &result {
-        Err(RuntimeError::SafeStop { reason, .. }) => Some(reason.clone()),
-        _ => None,
+    let (reason, cause) = match &result {
+        Err(RuntimeError::SafeStop { reason, cause, .. }) => {
+            (Some(reason.clone()), Some(cause.name()))
+        }
+        _ => (None, None),
     };
-    let report = report_json(&stats, stop, reason, fifo);
+    let report = report_json(
+        &stats,
+        &ReportContext {
+            stop,
+            reason,
+            cause,
+            fifo,
+            memory,
+            bus,
+        },
+    );
     println!("{report}");
     if let Some(path) = &cli.report {
         std::fs::write(path, format!("{report}\n"))

@@ -1,11 +1,11 @@
-//! A scripted device for timing and fault tests (never used by the product): it answers the
-//! controller's frames like a firmware would, at scripted latencies on a [`MockClock`]'s time,
-//! with optional stalls, lost answers and corrupted bytes, through the same framing and decoder
-//! as the serial link.
-//!
-//! [`MockClock`]: crate::clock::MockClock
+//! Test support (feature `mock`, never in the product): a scripted clock and a scripted device
+//! that answers the controller's frames like a firmware would, at scripted latencies on the
+//! clock's time, with optional stalls, lost answers, corrupted bytes and device faults, through
+//! the same framing and decoder as the serial link; and a bus that records what the loop says.
 
+use std::cell::Cell;
 use std::collections::VecDeque;
+use std::rc::Rc;
 use std::time::Duration;
 
 use slimdog_protocol::wire::{
@@ -13,12 +13,83 @@ use slimdog_protocol::wire::{
     SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_SERVOS_ENABLED, Sensor, encode,
 };
 
-use crate::clock::{Micros, MockClockHandle};
+use crate::clock::{Clock, Micros};
 use crate::device::{ByteLink, FramedDevice, LinkError};
+
+/// A scripted clock for tests: time moves only when the handle (or a sleep) moves it. Each
+/// sleep wakes late by the next value of a scripted lateness sequence (0 when none).
+#[derive(Debug, Clone)]
+pub struct MockClock {
+    now: Rc<Cell<Micros>>,
+    lateness: Rc<std::cell::RefCell<std::collections::VecDeque<Micros>>>,
+}
+
+/// The controller of a [`MockClock`].
+#[derive(Debug, Clone)]
+pub struct MockClockHandle {
+    now: Rc<Cell<Micros>>,
+    lateness: Rc<std::cell::RefCell<std::collections::VecDeque<Micros>>>,
+}
+
+impl MockClock {
+    /// A mock clock at 0 and the handle that moves it.
+    pub fn new() -> (Self, MockClockHandle) {
+        let now = Rc::new(Cell::new(0));
+        let lateness = Rc::new(std::cell::RefCell::new(std::collections::VecDeque::new()));
+        (
+            Self {
+                now: now.clone(),
+                lateness: lateness.clone(),
+            },
+            MockClockHandle { now, lateness },
+        )
+    }
+}
+
+impl MockClockHandle {
+    /// Now, µs.
+    pub fn now_us(&self) -> Micros {
+        self.now.get()
+    }
+
+    /// Move time forward by `us`.
+    pub fn advance_us(&self, us: Micros) {
+        self.now.set(self.now.get() + us);
+    }
+
+    /// Set time (never backwards).
+    pub fn set_us(&self, t: Micros) {
+        if t > self.now.get() {
+            self.now.set(t);
+        }
+    }
+
+    /// The next sleeps wake this late, µs, one value each.
+    pub fn script_lateness(&self, values: &[Micros]) {
+        self.lateness.borrow_mut().extend(values.iter().copied());
+    }
+}
+
+impl Clock for MockClock {
+    fn now_us(&mut self) -> Micros {
+        self.now.get()
+    }
+
+    fn sleep_until_us(&mut self, deadline_us: Micros) {
+        let late = self.lateness.borrow_mut().pop_front().unwrap_or(0);
+        if deadline_us > self.now.get() {
+            self.now.set(deadline_us + late);
+        }
+    }
+}
 
 /// Decides, per command (0-based index), when its answer arrives: `Some(latency_us)` or `None`
 /// (never).
 pub type LatencyScript = Box<dyn FnMut(u64) -> Option<Micros>>;
+
+/// Changes the answer to command `index` (0-based) before it is sent: a device reset (clock
+/// back, servos off), a clamped pulse, receive errors, the watchdog flag.
+pub type AnswerHook = Box<dyn FnMut(u64, &mut Sensor)>;
 
 /// A deterministic generator for the scripts (SplitMix64).
 #[derive(Debug, Clone)]
@@ -72,9 +143,20 @@ pub struct MockLink {
     corrupt_per_byte: f64,
     rng: SplitMix,
     stall: Option<(u64, Micros)>,
+    write_time: Option<Box<dyn FnMut(u64) -> Micros>>,
+    /// Record every command's pulses in `pulses` (off by default: it allocates).
+    pub record_pulses: bool,
+    /// The pulses of every command, when `record_pulses` is on.
+    pub pulses: Vec<[u16; 12]>,
     pending: VecDeque<(Micros, [u8; MAX_WIRE_LEN], usize)>,
     rx: Decoder,
     commands: u64,
+    hook: Option<AnswerHook>,
+    /// Latency of the answers to Hello, EnableServos and SetSupport, µs (a slow adapter delays
+    /// them as it delays the sensor frames).
+    pub reply_latency_us: Micros,
+    /// The status the device answers SetSupport with.
+    pub support_status: u8,
     /// Raw gauge reading the device reports, counts.
     pub gauge_raw: i32,
     /// Raw accelerometer the device reports.
@@ -109,9 +191,15 @@ impl MockLink {
             corrupt_per_byte: 0.0,
             rng: SplitMix(1),
             stall: None,
+            write_time: None,
+            record_pulses: false,
+            pulses: Vec::new(),
             pending: VecDeque::with_capacity(64),
             rx: Decoder::new(),
             commands: 0,
+            hook: None,
+            reply_latency_us: 0,
+            support_status: ACK_OK,
             gauge_raw: 0,
             // 1 g on z at ±4 g: 8192 counts.
             accel_raw: [0, 0, 8192],
@@ -130,9 +218,22 @@ impl MockLink {
         self
     }
 
+    /// Writing command `index` (0-based) takes `script(index)` µs of clock time (the tick's
+    /// compute time and the write, as the clock sees them).
+    pub fn with_write_time(mut self, script: Box<dyn FnMut(u64) -> Micros>) -> Self {
+        self.write_time = Some(script);
+        self
+    }
+
     /// Writing command `index` (0-based) takes `us` of clock time (a stalled tick).
     pub fn with_stall(mut self, index: u64, us: Micros) -> Self {
         self.stall = Some((index, us));
+        self
+    }
+
+    /// Change each answer with `hook` (by command index).
+    pub fn with_hook(mut self, hook: AnswerHook) -> Self {
+        self.hook = Some(hook);
         self
     }
 
@@ -167,7 +268,7 @@ impl MockLink {
     }
 
     fn answer(&mut self, frame: Frame) {
-        let now = self.clock.now_us();
+        let now = self.clock.now_us() + self.reply_latency_us;
         match frame {
             Frame::Hello(h) => self.queue(
                 now,
@@ -192,7 +293,7 @@ impl MockLink {
                 &Frame::Ack(Ack {
                     seq: s.seq,
                     of_type: FrameType::SetSupport as u8,
-                    status: ACK_OK,
+                    status: self.support_status,
                 }),
             ),
             Frame::Command(c) => {
@@ -203,14 +304,24 @@ impl MockLink {
                 {
                     self.clock.advance_us(us);
                 }
+                if let Some(script) = &mut self.write_time {
+                    let us = script(index);
+                    self.clock.advance_us(us);
+                }
+                if self.record_pulses {
+                    self.pulses.push(c.pulses_us);
+                }
                 match (self.latency)(index) {
                     Some(latency) => {
-                        let at = self.clock.now_us() + latency;
+                        // The wire is FIFO: an answer cannot overtake an earlier one, and the
+                        // device stamps it when it goes out.
+                        let last = self.pending.back().map_or(0, |(t, _, _)| *t);
+                        let at = (self.clock.now_us() + latency).max(last);
                         let mut flags = SENSOR_FLAG_IMU_NEW | SENSOR_FLAG_SERVOS_ENABLED;
                         if self.gauge_every > 0 && index.is_multiple_of(self.gauge_every) {
                             flags |= SENSOR_FLAG_GAUGE_NEW;
                         }
-                        let sensor = Sensor {
+                        let mut sensor = Sensor {
                             seq: c.seq,
                             device_time_us: at as u32,
                             accel_raw: self.accel_raw,
@@ -219,6 +330,9 @@ impl MockLink {
                             flags,
                             rx_errors: 0,
                         };
+                        if let Some(hook) = &mut self.hook {
+                            hook(index, &mut sensor);
+                        }
                         self.queue(at, &Frame::Sensor(sensor));
                     }
                     None => self.unanswered += 1,
@@ -276,6 +390,8 @@ pub struct TestBus {
     pub last_telemetry: slimdog_protocol::shm::Telemetry,
     /// Summaries published.
     pub summaries: Vec<slimdog_protocol::shm::EpisodeSummary>,
+    /// Events reported.
+    pub events: Vec<crate::runtime::Event>,
     /// Answer termination requests after this many polls (None: never).
     pub terminate_after: Option<u64>,
     /// Termination polls so far.
@@ -296,8 +412,31 @@ impl crate::runtime::Bus for TestBus {
         self.summaries.push(*summary);
     }
 
+    fn event(&mut self, event: crate::runtime::Event) {
+        self.events.push(event);
+    }
+
     fn termination_requested(&mut self) -> bool {
         self.polls += 1;
         self.terminate_after.is_some_and(|n| self.polls > n)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mock_sleep_moves_time_to_the_deadline() {
+        let (mut clock, handle) = MockClock::new();
+        clock.sleep_until_us(5000);
+        assert_eq!(handle.now_us(), 5000);
+        handle.advance_us(7000);
+        clock.sleep_until_us(10_000);
+        assert_eq!(
+            clock.now_us(),
+            12_000,
+            "a past deadline does not move time back"
+        );
     }
 }

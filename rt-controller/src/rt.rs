@@ -1,13 +1,12 @@
-//! Real-time set-up: SCHED_FIFO at the configured priority, locked memory, optional CPU
-//! pinning, and where those are not allowed a clear warning and a 1 ns timer slack.
+//! Real-time set-up: SCHED_FIFO at the configured priority, optional CPU pinning, and where
+//! those are not allowed a clear warning and a 1 ns timer slack; and, once every shared-memory
+//! segment and the port are open, locked memory ([`lock_memory`]).
 
 /// What the set-up achieved.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct RtStatus {
     /// SCHED_FIFO is in force.
     pub fifo: bool,
-    /// mlockall succeeded.
-    pub memory_locked: bool,
     /// The thread is pinned to this CPU.
     pub pinned_cpu: Option<usize>,
     /// The timer slack was set to 1 ns.
@@ -37,16 +36,6 @@ pub fn setup(priority: u8, cpu: Option<usize>) -> RtStatus {
             "SCHED_FIFO at priority {priority} was refused ({e}): grant CAP_SYS_NICE (setcap cap_sys_nice+ep rt-controller) or raise RLIMIT_RTPRIO (an '@realtime - rtprio 99' line in /etc/security/limits.conf)"
         )),
     }
-    // SAFETY: mlockall takes flags only; it changes no memory.
-    let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-    if rc == 0 {
-        status.memory_locked = true;
-    } else {
-        status.warnings.push(format!(
-            "mlockall failed ({}): grant CAP_IPC_LOCK or raise RLIMIT_MEMLOCK ('memlock unlimited' in /etc/security/limits.conf); page faults may add latency",
-            std::io::Error::last_os_error()
-        ));
-    }
     if let Some(cpu) = cpu {
         // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET and sched_setaffinity take
         // it by reference for the calling thread (pid 0).
@@ -70,4 +59,40 @@ pub fn setup(priority: u8, cpu: Option<usize>) -> RtStatus {
         status.timer_slack_1ns = rc == 0;
     }
     status
+}
+
+/// Lock the process's memory: what is mapped now (call it after the iceoryx2 segments and the
+/// port are open, so that they are locked too) and what is mapped later. Where the lock limit
+/// is below what is mapped, `MCL_CURRENT | MCL_FUTURE` fails; then `MCL_ONFAULT` locks pages
+/// as they are touched. Returns what was done, for the log.
+pub fn lock_memory() -> Result<String, String> {
+    let mut limit = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes into the rlimit we pass.
+    let have_limit = unsafe { libc::getrlimit(libc::RLIMIT_MEMLOCK, &mut limit) } == 0;
+    let limit_text = if !have_limit {
+        "unknown".to_string()
+    } else if limit.rlim_cur == libc::RLIM_INFINITY {
+        "unlimited".to_string()
+    } else {
+        format!("{} KiB", limit.rlim_cur / 1024)
+    };
+    // SAFETY: mlockall takes flags only; it changes no memory.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } == 0 {
+        return Ok(format!(
+            "memory locked (current and future; lock limit {limit_text})"
+        ));
+    }
+    let full = std::io::Error::last_os_error();
+    // SAFETY: as above.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT) } == 0 {
+        return Ok(format!(
+            "memory locked on fault (the lock limit, {limit_text}, is below what is mapped: {full})"
+        ));
+    }
+    Err(format!(
+        "mlockall failed ({full}; lock limit {limit_text}): grant CAP_IPC_LOCK or raise RLIMIT_MEMLOCK ('memlock unlimited' in /etc/security/limits.conf); page faults may add latency"
+    ))
 }

@@ -223,7 +223,7 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
         std::thread::sleep(Duration::from_millis(10));
     }
     assert!(path.starts_with("/dev/pts/"), "{path:?}");
-    let serial = SerialLink::open(&path, robot.serial.baud).unwrap();
+    let serial = SerialLink::open(&path, robot.serial.baud, Duration::from_millis(1)).unwrap();
     let bus = TestBus {
         plans: vec![
             table2_plan(0, 0.39, 1.0),

@@ -123,15 +123,27 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
         "ticks": r["ticks"],
         "lateness_us": pct("lateness_us"),
         "compute_us": pct("compute_us"),
+        "round_trip_us": pct("round_trip_us"),
+        "probe_round_trip_us": pct("probe_round_trip_us"),
         "overruns": r["overruns"],
         "stale_ticks": r["stale_ticks"],
+        "late_answers": r["late_answers"],
+        // Stalls past controller.stale_limit_ticks hold (gait frozen, standing) instead of
+        // stopping; each is attributed to the host, the transport or a silent link.
+        "holds": r["holds"],
+        "hold_ticks": r["hold_ticks"],
+        "stalls": r["stalls"],
         "sched_fifo": r["sched_fifo"],
+        "memory": r["memory"],
         "controller_cpu": cpu,
-        // A safe stop (e.g. the simulated device's 100 ms watchdog after a stall of the host)
-        // ends the run early; the figures cover the time up to it.
+        // A safe stop (the simulated device's watchdog after a stall of more than 100 ms, a
+        // silent link) ends the run early; the figures cover the time up to it.
         "completed": early.is_none(),
         "stop": r["stop"],
         "safe_stop_reason": r["safe_stop_reason"],
+        "safe_stop_cause": r["safe_stop_cause"],
+        "servos_disabled_by_a_safe_stop": r["safe_stops"].as_u64().unwrap_or(0) > 0,
+        "bus": r["bus"],
     });
     println!("{out}");
     let _ = std::fs::remove_dir_all(&dir);

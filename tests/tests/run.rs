@@ -139,7 +139,10 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
 fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
     // The real-time simulator on its own stands in for the robot at the end of the serial port.
     // This machine is shared and its wake-ups can be late by tens of ms: the test's robot
-    // tolerates a second of silence (the shipped one stops safely after 20 ms).
+    // tolerates a second of silence before it holds and two before it goes limp (the shipped
+    // one holds after 20 ms and goes limp after 100 ms), and its start-up probe accepts round
+    // trips up to 10 periods (the shipped one half a period): this test is about the operator's
+    // prompts, not the machine's timing.
     let dir = tempfile::tempdir().unwrap();
     let robot = dir.path().join("robot.toml");
     let text = std::fs::read_to_string(
@@ -147,8 +150,21 @@ fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
     )
     .unwrap();
     let patched = text
-        .replace("stale_limit_ticks = 4 ", "stale_limit_ticks = 200 ")
+        .replace("stale_limit_ticks = 4\n", "stale_limit_ticks = 200\n")
+        .replace("link_loss_s = 0.1\n", "link_loss_s = 2.0\n")
+        .replace("probe_max_share = 0.5\n", "probe_max_share = 10.0\n")
         .replace("watchdog_ms = 100.0", "watchdog_ms = 2000.0");
+    for key in [
+        "stale_limit_ticks = 200\n",
+        "link_loss_s = 2.0\n",
+        "probe_max_share = 10.0\n",
+        "watchdog_ms = 2000.0",
+    ] {
+        assert!(
+            patched.contains(key),
+            "the shipped config changed: {key} not patched"
+        );
+    }
     assert_ne!(text, patched);
     std::fs::write(&robot, patched).unwrap();
     let link = dir.path().join("link");

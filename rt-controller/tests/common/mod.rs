@@ -2,9 +2,8 @@
 
 #![allow(dead_code, clippy::unwrap_used)]
 
-use rt_controller::clock::{MockClock, MockClockHandle};
 use rt_controller::device::FramedDevice;
-use rt_controller::mock::{LatencyScript, MockLink, TestBus};
+use rt_controller::mock::{LatencyScript, MockClock, MockClockHandle, MockLink, TestBus};
 use rt_controller::runtime::{Pacing, Runtime, RuntimeConfig};
 use slimdog_config::{ExperimentConfig, RobotConfig};
 use slimdog_protocol::shm::{PlanKind, TrialPlan};
@@ -37,13 +36,13 @@ pub fn plan(trial: u32, trot_s: f64) -> TrialPlan {
     }
 }
 
-/// A started runtime on a mock clock whose device answers per `latency`; `adjust` may change
-/// the link and the runtime configuration first.
-pub fn runtime_with(
+/// A runtime on a mock clock whose device answers per `latency`, not started.
+pub fn runtime_unstarted(
     latency: LatencyScript,
     adjust_link: impl FnOnce(MockLink) -> MockLink,
     adjust_cfg: impl FnOnce(&mut RuntimeConfig),
     plans: Vec<TrialPlan>,
+    pacing: Pacing,
 ) -> (MockRuntime, MockClockHandle) {
     let (robot, exp) = configs();
     let (clock, handle) = MockClock::new();
@@ -57,15 +56,29 @@ pub fn runtime_with(
         plans: plans.into(),
         ..Default::default()
     };
-    let mut rt = Runtime::new(
-        &robot,
-        cfg,
-        clock,
-        link.into_device(),
-        bus,
-        Pacing::Realtime,
+    let rt = Runtime::new(&robot, cfg, clock, link.into_device(), bus, pacing).unwrap();
+    (rt, handle)
+}
+
+/// The standing pose's pulses.
+pub fn standing_pulses() -> [u16; 12] {
+    let (robot, _) = configs();
+    let map = slimdog_robot::ServoMap::new(&robot).unwrap();
+    map.pulses_for(
+        &slimdog_robot::Geometry::new(&robot).standing_pose(robot.controller.stance_height_m),
     )
-    .unwrap();
+}
+
+/// A started runtime on a mock clock whose device answers per `latency`; `adjust` may change
+/// the link and the runtime configuration first.
+pub fn runtime_with(
+    latency: LatencyScript,
+    adjust_link: impl FnOnce(MockLink) -> MockLink,
+    adjust_cfg: impl FnOnce(&mut RuntimeConfig),
+    plans: Vec<TrialPlan>,
+) -> (MockRuntime, MockClockHandle) {
+    let (mut rt, handle) =
+        runtime_unstarted(latency, adjust_link, adjust_cfg, plans, Pacing::Realtime);
     rt.start().unwrap();
     (rt, handle)
 }

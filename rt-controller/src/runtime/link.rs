@@ -1,0 +1,259 @@
+//! Frames in and out: every command's send time kept by sequence number, every answer stamped on
+//! arrival (the round trip), every sensor frame through the estimator and the episode, and the
+//! device's health read from its frames (a clock going backwards, servos off by themselves, the
+//! watchdog flag, its receive errors, clamped pulses).
+
+use std::time::Duration;
+
+use slimdog_config::SERVO_COUNT;
+use slimdog_protocol::shm::{TrialEnd, TrialPhase};
+use slimdog_protocol::wire::{
+    Command, Frame, FrameType, SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW,
+    SENSOR_FLAG_PULSE_CLAMPED, SENSOR_FLAG_SERVOS_ENABLED, SENSOR_FLAG_WATCHDOG, Sensor,
+};
+
+use super::{Bus, Event, Fault, Runtime};
+use crate::clock::{Clock, Micros};
+use crate::device::{Device, LinkError};
+
+/// Slots of the send log: more commands than this in flight are not expected (a second at
+/// 200 Hz would be 200; 64 cover 320 ms, past the link-loss limit).
+const SEND_SLOTS: usize = 64;
+
+/// Frames one poll may hand over before the rest are dropped and counted (a 256-byte read
+/// holds at most 8 sensor frames; 32 covers a burst after a stall).
+const BATCH: usize = 32;
+
+/// The send time of each recent command, by sequence number (a fixed ring, no allocation).
+#[derive(Debug, Clone)]
+pub(super) struct SendLog {
+    slots: [Option<(u16, Micros)>; SEND_SLOTS],
+}
+
+impl Default for SendLog {
+    fn default() -> Self {
+        Self {
+            slots: [None; SEND_SLOTS],
+        }
+    }
+}
+
+impl SendLog {
+    pub(super) fn record(&mut self, seq: u16, at_us: Micros) {
+        self.slots[usize::from(seq) % SEND_SLOTS] = Some((seq, at_us));
+    }
+
+    /// The send time of `seq`, once (a second answer to it has no round trip).
+    pub(super) fn take(&mut self, seq: u16) -> Option<Micros> {
+        let slot = &mut self.slots[usize::from(seq) % SEND_SLOTS];
+        match *slot {
+            Some((s, t)) if s == seq => {
+                *slot = None;
+                Some(t)
+            }
+            _ => None,
+        }
+    }
+}
+
+/// Frames of one poll, in arrival order.
+struct Batch {
+    frames: [Option<Frame>; BATCH],
+    len: usize,
+    dropped: u64,
+}
+
+impl Batch {
+    fn new() -> Self {
+        Self {
+            frames: [None; BATCH],
+            len: 0,
+            dropped: 0,
+        }
+    }
+
+    fn push(&mut self, f: Frame) {
+        if self.len < BATCH {
+            self.frames[self.len] = Some(f);
+            self.len += 1;
+        } else {
+            self.dropped += 1;
+        }
+    }
+}
+
+impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
+    /// Send one command frame with the next sequence number, its send time kept; its answer is
+    /// the one the next tick waits for.
+    pub(super) fn send_command(&mut self, pulses_us: [u16; SERVO_COUNT]) -> Result<(), LinkError> {
+        let seq = self.next_seq();
+        self.last_command_seq = seq;
+        self.fresh = false;
+        let at = self.clock.stopwatch_us();
+        self.sent.record(seq, at);
+        self.device.send(&Frame::Command(Command {
+            seq,
+            flags: 0,
+            pulses_us,
+        }))?;
+        self.sent_command = true;
+        Ok(())
+    }
+
+    /// Real time: wait on the port until the last command's answer has arrived or `limit_us`
+    /// (the next deadline) has come.
+    pub(super) fn await_answer_until(&mut self, limit_us: Micros) -> Result<(), LinkError> {
+        while self.sent_command && !self.fresh {
+            let now = self.clock.now_us();
+            if now >= limit_us {
+                break;
+            }
+            self.drain(Duration::from_micros(limit_us - now))?;
+        }
+        Ok(())
+    }
+
+    /// Lockstep: wait for the answer to the last command, up to `timeout` of the stopwatch (wall
+    /// time in lockstep). Whether it came.
+    pub(super) fn await_answer(&mut self, timeout: Duration) -> Result<bool, LinkError> {
+        let limit = timeout.as_micros().min(u128::from(u64::MAX)) as Micros;
+        let start = self.clock.stopwatch_us();
+        while !self.fresh {
+            let waited = self.clock.stopwatch_us().saturating_sub(start);
+            if waited >= limit {
+                break;
+            }
+            // Short polls, so that a lockstep clock's wall time is read again soon.
+            let step = (limit - waited).min(10_000);
+            self.drain(Duration::from_micros(step))?;
+        }
+        Ok(self.fresh)
+    }
+
+    /// Take every frame that has arrived, waiting up to `wait` when none has; each is stamped
+    /// with the time the poll returned.
+    pub(super) fn drain(&mut self, wait: Duration) -> Result<(), LinkError> {
+        let mut batch = Batch::new();
+        self.device.poll(wait, &mut |frame| batch.push(frame))?;
+        if batch.len == 0 {
+            return Ok(());
+        }
+        let arrival = self.clock.stopwatch_us();
+        self.stats.dropped_frames += batch.dropped;
+        for frame in batch.frames.iter().take(batch.len).flatten() {
+            match *frame {
+                Frame::Sensor(s) => self.on_answer(&s, arrival),
+                Frame::Ack(a) if a.of_type == FrameType::SetSupport as u8 => {
+                    self.support_ack = Some((a.seq, a.status));
+                }
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// One sensor frame: its round trip, the device's health, then the estimate and the gauge.
+    fn on_answer(&mut self, s: &Sensor, arrival_us: Micros) {
+        let now = self.clock.now_us();
+        self.last_answer_us = now;
+        if let Some(sent) = self.sent.take(s.seq) {
+            let rtt = arrival_us.saturating_sub(sent);
+            self.stats.round_trip.record(rtt);
+            self.last_round_trip_us = rtt;
+        }
+        if s.seq == self.last_command_seq {
+            self.fresh = true;
+        } else {
+            // The answer to an older command: its tick is past.
+            self.stats.late_answers += 1;
+            self.watch.late_answer = true;
+        }
+        let prev_t = self.device_time_us;
+        let had = self.last_sensor.is_some();
+        self.check_health(s, now);
+        let t = self.device_time_us;
+        let dt_s = if had && t > prev_t {
+            (t - prev_t) as f64 / 1e6
+        } else {
+            self.cfg.period_us as f64 / 1e6
+        };
+        self.on_sensor(s, dt_s);
+    }
+
+    fn check_health(&mut self, s: &Sensor, now: Micros) {
+        let first = self.last_sensor.is_none();
+        // The device's clock: forward, and not faster than ours by more than a second (a reset
+        // to a small stamp after 2^31 µs would otherwise read as a wrap).
+        let t = self.unwrap.unwrap(s.device_time_us);
+        if !first {
+            let host_dt = now.saturating_sub(self.last_sensor_host_us);
+            let backwards = t < self.device_time_us;
+            let leap = t.saturating_sub(self.device_time_us) > host_dt + 1_000_000;
+            if (backwards || leap) && self.fault.is_none() {
+                self.fault = Some(Fault {
+                    cause: TrialEnd::DeviceReset,
+                    what: "the device's clock jumped (it went backwards or leapt ahead of the PC's): the device reset (a brown-out?)",
+                });
+            }
+        }
+        self.last_sensor_host_us = now;
+        if s.flags & SENSOR_FLAG_WATCHDOG != 0 && self.fault.is_none() {
+            self.fault = Some(Fault {
+                cause: TrialEnd::DeviceWatchdog,
+                what: "the device's watchdog went off (it saw no command for too long) and its servos are limp",
+            });
+        }
+        if self.servos_expected && s.flags & SENSOR_FLAG_SERVOS_ENABLED == 0 && self.fault.is_none()
+        {
+            self.fault = Some(Fault {
+                cause: TrialEnd::DeviceReset,
+                what: "the device's servos went off by themselves (SERVOS_ENABLED dropped): the device reset (a brown-out?)",
+            });
+        }
+        if let Some(last) = self.last_sensor
+            && s.rx_errors != last.rx_errors
+        {
+            let new = s.rx_errors.wrapping_sub(last.rx_errors);
+            self.stats.device_rx_errors += u64::from(new);
+            self.bus.event(Event::DeviceRxErrors {
+                count: s.rx_errors,
+                new,
+            });
+        }
+        if s.flags & SENSOR_FLAG_PULSE_CLAMPED != 0 {
+            self.stats.device_clamps += 1;
+            if !self.clamped_run {
+                self.bus.event(Event::PulseClamped { tick: self.tick });
+            }
+            self.clamped_run = true;
+        } else {
+            self.clamped_run = false;
+        }
+        self.device_time_us = t;
+    }
+
+    /// The estimate and the gauge from one sensor frame (any frame, late ones included).
+    fn on_sensor(&mut self, s: &Sensor, dt_s: f64) {
+        self.clock.observe_device_time_us(self.device_time_us);
+        if s.flags & SENSOR_FLAG_IMU_NEW != 0 {
+            let (sample, saturated) = self.imu_scale.convert(s.accel_raw, s.gyro_raw);
+            if !self
+                .estimator
+                .update(&sample, saturated, dt_s.min(self.cfg.max_filter_dt_s))
+            {
+                self.stats.rejected_samples += 1;
+            }
+        }
+        if s.flags & SENSOR_FLAG_GAUGE_NEW != 0 {
+            let force = (f64::from(s.gauge_raw) - self.cfg.gauge_offset_counts)
+                / self.cfg.gauge_counts_per_newton;
+            self.gauge_force_n = force;
+            if let Some(trial) = &self.trial
+                && trial.phase() == TrialPhase::Trot
+            {
+                self.meter.add(force);
+            }
+        }
+        self.last_sensor = Some(*s);
+    }
+}

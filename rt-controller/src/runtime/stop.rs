@@ -1,0 +1,105 @@
+//! Holds and stops. A hold freezes the gait and stands the robot through the rate limiter while
+//! the loop waits for the link; a stop ramps to standing, holds it, then disables the servos; a
+//! safe stop (the link dead, the device's watchdog, a device reset) disables them at once.
+
+use slimdog_protocol::shm::{StallCause, TrialEnd};
+use slimdog_protocol::wire::{EnableServos, Frame};
+
+use super::{Bus, Event, Hold, Pacing, Runtime, RuntimeError};
+use crate::clock::Clock;
+use crate::device::{Device, LinkError};
+
+impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
+    /// The loop has had no on-time fresh answer for `gap_us`: hold. The stall is attributed to
+    /// the host when the loop itself woke (or ran) more than a period late since its last good
+    /// tick, to a slow transport when answers did come but after their tick, and otherwise to
+    /// a silent link. The trial is cut short with that cause.
+    pub(super) fn start_hold(&mut self, gap_us: u64) {
+        let cause = if self.watch.late_wake {
+            StallCause::HostStall
+        } else if self.watch.late_answer {
+            StallCause::SlowTransport
+        } else {
+            StallCause::LinkLoss
+        };
+        self.watch.cause = cause;
+        self.stats.holds += 1;
+        self.stats.stalls_by_cause[cause as usize] += 1;
+        self.hold = Some(Hold {
+            cause,
+            since_tick: self.tick,
+            fresh_in_row: 0,
+        });
+        self.bus.event(Event::HoldStarted {
+            tick: self.tick,
+            cause,
+            gap_us,
+        });
+        if self.trial.is_some() {
+            self.finish_trial(cause.trial_end());
+        }
+    }
+
+    /// The cause of the current hold, if holding.
+    pub fn hold_cause(&self) -> Option<StallCause> {
+        self.hold.map(|h| h.cause)
+    }
+
+    /// A stop that leaves the robot standing: `stop_ramp_ticks` commands that take the joints to
+    /// the standing pose through the rate limiter, `stop_hold_ticks` more that hold it, paced as
+    /// the loop is (real time: on the period grid; lockstep: each command waits for its answer),
+    /// then the servos disabled. A link that stops answering ends the ramp early (lockstep).
+    pub(super) fn stand_then_disable(&mut self) -> Result<(), LinkError> {
+        self.stopping = true;
+        self.bus.event(Event::Stopping { tick: self.tick });
+        let stand = self.law.standing();
+        let p = self.cfg.period_us;
+        for _ in 0..self.cfg.stop_ramp_ticks + self.cfg.stop_hold_ticks {
+            match self.pacing {
+                Pacing::Realtime => {
+                    self.await_answer_until(self.next_deadline)?;
+                    self.clock.sleep_until_us(self.next_deadline);
+                    let now = self.clock.now_us();
+                    self.next_deadline = (self.next_deadline + p).max(now.div_ceil(p) * p);
+                    self.drain(std::time::Duration::ZERO)?;
+                }
+                Pacing::Lockstep { timeout } => {
+                    if self.sent_command && !self.await_answer(timeout)? {
+                        break;
+                    }
+                }
+            }
+            let joints = self.limiter.apply(&stand);
+            let pulses = self.servo_map.pulses_for(&joints);
+            self.send_command(pulses)?;
+        }
+        self.shutdown_servos()
+    }
+
+    /// The standing pose once more, then the servos disabled.
+    fn shutdown_servos(&mut self) -> Result<(), LinkError> {
+        let stand = self.law.standing();
+        let pulses = self.servo_map.pulses_for(&stand);
+        self.servos_expected = false;
+        self.stats.servos_disabled = true;
+        self.send_command(pulses)?;
+        let seq = self.next_seq();
+        self.device
+            .send(&Frame::EnableServos(EnableServos { seq, enable: 0 }))
+    }
+
+    /// A safe stop: standing pose, servos disabled at once, the trial cut short and reported.
+    pub(super) fn safe_stop(&mut self, cause: TrialEnd, reason: String) -> RuntimeError {
+        self.stats.safe_stops += 1;
+        let _ = self.shutdown_servos();
+        if self.trial.is_some() {
+            self.finish_trial(cause);
+        }
+        self.safe_stop_reason = Some(reason.clone());
+        RuntimeError::SafeStop {
+            tick: self.tick,
+            cause,
+            reason,
+        }
+    }
+}

@@ -1,0 +1,202 @@
+//! Plans in, summaries out: a trial's phases (settle, trot, rest), its checks, its summary.
+
+use slimdog_protocol::shm::{EpisodeSummary, PlanKind, TrialEnd, TrialPhase, TrialPlan};
+use slimdog_protocol::wire::{Frame, NO_SUPPORT_MM, SetSupport};
+
+use super::{Bus, Event, PlanRefusal, Runtime, RuntimeError, Stop};
+use crate::clock::{Clock, Micros};
+use crate::device::Device;
+use crate::episode::Percentiles;
+use crate::law::Params;
+
+#[derive(Debug, Clone)]
+pub(super) struct Trial {
+    pub(super) plan: TrialPlan,
+    pub(super) params: Params,
+    pub(super) ticks: u64,
+    pub(super) settle_ticks: u64,
+    pub(super) trot_ticks: u64,
+    pub(super) rest_ticks: u64,
+    start_stale: u64,
+    start_overruns: u64,
+    start_rejected: u64,
+    start_safe_stops: u64,
+    pub(super) trot_start_us: Micros,
+    pub(super) trot_end_us: Micros,
+}
+
+impl Trial {
+    pub(super) fn phase(&self) -> TrialPhase {
+        if self.ticks < self.settle_ticks {
+            TrialPhase::Settle
+        } else if self.ticks < self.settle_ticks + self.trot_ticks {
+            TrialPhase::Trot
+        } else {
+            TrialPhase::Rest
+        }
+    }
+
+    pub(super) fn done(&self) -> bool {
+        self.ticks >= self.settle_ticks + self.trot_ticks + self.rest_ticks
+    }
+}
+
+impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
+    /// A plan has arrived: `Done` ends the run (ramp, hold, servos off), a refused plan too
+    /// (with its reason), a repeated one is answered with its summary, any other starts a trial.
+    pub(super) fn take_plan(&mut self, plan: TrialPlan) -> Result<Option<Stop>, RuntimeError> {
+        match self.check_plan(&plan) {
+            Ok(Some(PlanKind::Done)) => {
+                self.stand_then_disable()?;
+                Ok(Some(Stop::Done))
+            }
+            Ok(Some(_)) => {
+                self.start_trial(plan);
+                Ok(None)
+            }
+            Ok(None) => Ok(None),
+            Err(why) => {
+                self.stats.rejected_plans += 1;
+                self.bus.event(Event::PlanRefused {
+                    trial: plan.trial,
+                    why,
+                });
+                self.stand_then_disable()?;
+                Err(RuntimeError::PlanRefused {
+                    trial: plan.trial,
+                    why,
+                })
+            }
+        }
+    }
+
+    /// The plan's kind if it is to be run (or `Done`); `None` for a repeated plan (answered).
+    fn check_plan(&mut self, plan: &TrialPlan) -> Result<Option<PlanKind>, PlanRefusal> {
+        let kind = PlanKind::from_code(plan.kind).ok_or(PlanRefusal::UnknownKind(plan.kind))?;
+        if kind == PlanKind::Done {
+            return Ok(Some(kind));
+        }
+        if let Some(last) = self.last_summary
+            && last.run_id == plan.run_id
+            && last.trial == plan.trial
+            && last.kind == plan.kind
+            && last.params == plan.params
+        {
+            // Already run: the optimizer lost the answer (it restarted). Answer again, do not
+            // run the trial twice.
+            self.stats.repeated_summaries += 1;
+            self.bus.publish_summary(&last);
+            self.bus.event(Event::SummaryRepeated { trial: plan.trial });
+            return Ok(None);
+        }
+        if !self.cfg.bounds.contains(&plan.params) {
+            return Err(PlanRefusal::OutOfBounds);
+        }
+        let max = self.cfg.plan_max_s;
+        let times_ok = [plan.settle_s, plan.trot_s, plan.rest_s]
+            .iter()
+            .all(|t| t.is_finite() && *t >= 0.0 && *t <= max);
+        if !times_ok || plan.trot_s <= 0.0 {
+            return Err(PlanRefusal::BadTiming);
+        }
+        let support_ok = plan.has_support == 0
+            || (plan.support_height_m.is_finite()
+                && (0.0..=self.cfg.max_support_m).contains(&plan.support_height_m));
+        if !support_ok {
+            return Err(PlanRefusal::BadSupport);
+        }
+        Ok(Some(kind))
+    }
+
+    fn start_trial(&mut self, plan: TrialPlan) {
+        let p = self.cfg.period_us as f64 / 1e6;
+        let ticks = |s: f64| (s / p).round() as u64;
+        let height_mm = if plan.has_support == 1 {
+            (plan.support_height_m * 1000.0)
+                .round()
+                .clamp(0.0, f64::from(NO_SUPPORT_MM - 1)) as u16
+        } else {
+            NO_SUPPORT_MM
+        };
+        let seq = self.next_seq();
+        self.support_seq = seq;
+        self.support_ack = None;
+        if self
+            .device
+            .send(&Frame::SetSupport(SetSupport { seq, height_mm }))
+            .is_err()
+        {
+            self.bus.event(Event::SupportNotSent { trial: plan.trial });
+        }
+        self.meter.reset();
+        self.trial_lateness.reset();
+        self.trial_compute.reset();
+        self.trial = Some(Trial {
+            params: Params::from_plan(&plan.params),
+            plan,
+            ticks: 0,
+            settle_ticks: ticks(plan.settle_s),
+            trot_ticks: ticks(plan.trot_s).max(1),
+            rest_ticks: ticks(plan.rest_s),
+            start_stale: self.stats.stale,
+            start_overruns: self.stats.overruns,
+            start_rejected: self.stats.rejected_samples,
+            start_safe_stops: self.stats.safe_stops,
+            trot_start_us: 0,
+            trot_end_us: 0,
+        });
+        self.bus.event(Event::TrialStarted {
+            trial: plan.trial,
+            params: plan.params,
+            support_m: (plan.has_support == 1).then_some(plan.support_height_m),
+        });
+    }
+
+    /// End the trial: its summary (scored only when `end` is [`TrialEnd::Completed`]).
+    pub(super) fn finish_trial(&mut self, end: TrialEnd) {
+        let Some(t) = self.trial.take() else { return };
+        let completed = end == TrialEnd::Completed;
+        let f = self.meter.result();
+        let lateness: Percentiles = self.trial_lateness.percentiles();
+        let compute: Percentiles = self.trial_compute.percentiles();
+        let safe_stops = (self.stats.safe_stops - t.start_safe_stops) as u32;
+        let summary = EpisodeSummary {
+            trial: t.plan.trial,
+            kind: t.plan.kind,
+            run_id: t.plan.run_id,
+            params: t.plan.params,
+            support_height_m: t.plan.support_height_m,
+            has_support: t.plan.has_support,
+            completed: u8::from(completed),
+            reserved: [0; 2],
+            end_reason: end as u32,
+            fitness_pct: f.fitness_pct,
+            inverse_force_sum: f.inverse_force_sum,
+            mean_force_n: f.mean_force_n,
+            peak_force_n: f.peak_force_n,
+            gauge_samples: f.samples,
+            ticks: t.ticks as u32,
+            stale_ticks: (self.stats.stale - t.start_stale) as u32,
+            overruns: (self.stats.overruns - t.start_overruns) as u32,
+            safe_stops,
+            rejected_samples: (self.stats.rejected_samples - t.start_rejected) as u32,
+            lateness_us: lateness,
+            compute_us: compute,
+            trot_device_time_us: [t.trot_start_us, t.trot_end_us],
+        };
+        self.bus.publish_summary(&summary);
+        if completed {
+            self.stats.trials += 1;
+            self.last_summary = Some(summary);
+        } else {
+            self.stats.cut_trials += 1;
+        }
+        self.bus.event(Event::TrialEnded {
+            trial: t.plan.trial,
+            end,
+            fitness_pct: f.fitness_pct,
+            mean_force_n: f.mean_force_n,
+            samples: f.samples,
+        });
+    }
+}
