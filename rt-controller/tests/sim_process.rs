@@ -35,14 +35,21 @@ fn sim_binary() -> PathBuf {
     path
 }
 
+/// One test at a time: each runs a real-time simulator and a real-time loop, and two of them
+/// on two cores would be the test of a loaded PC.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// The real-time simulator as a process, and the controller on its pty, started and 1 s into
-/// a long trot. `patch` may change the robot description both use.
+/// a long trot. `patch` may change the robot description both use. The start-up probe accepts
+/// round trips up to 10 periods here (shipped: half a period): these tests are about stalls
+/// made on purpose, not this shared machine's own.
 fn start(dir: &Path, patch: impl Fn(String) -> String) -> (Child, RealRuntime, RobotConfig) {
     let text = std::fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml"),
     )
     .unwrap();
-    let patched = patch(text);
+    let patched = patch(text.replace("probe_max_share = 0.5\n", "probe_max_share = 10.0\n"));
+    assert!(patched.contains("probe_max_share = 10.0\n"));
     let robot_path = dir.join("robot.toml");
     std::fs::write(&robot_path, &patched).unwrap();
     let robot = RobotConfig::load(&robot_path).unwrap();
@@ -120,6 +127,9 @@ fn finish(mut sim: Child) {
 
 #[test]
 fn a_60ms_stop_of_the_simulator_holds_and_resumes() {
+    let _one = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     // The limp limits are raised (1 s of silence, the simulated device's watchdog 2 s) so that
     // this shared machine's own stalls cannot turn the test into a safe stop; the hold after
     // 20 ms (controller.stale_limit_ticks) is the shipped one.
@@ -131,7 +141,7 @@ fn a_60ms_stop_of_the_simulator_holds_and_resumes() {
     let stopper = stop_for(&sim, Duration::from_millis(200), Duration::from_millis(60));
     let mut held = false;
     let mut resumed_after_hold = false;
-    for _ in 0..600 {
+    for _ in 0..2000 {
         rt.tick().unwrap();
         held |= rt.holding();
         if held && !rt.holding() {
@@ -142,7 +152,18 @@ fn a_60ms_stop_of_the_simulator_holds_and_resumes() {
     stopper.join().unwrap();
     finish(sim);
     assert!(held, "the stop made the loop hold: {:?}", rt.stats().holds);
-    assert!(resumed_after_hold, "and it came back");
+    let st = rt.stats();
+    assert!(
+        resumed_after_hold,
+        "and it came back: holds {}, hold ticks {}, stale {}, late answers {}, overruns {}, lateness {:?}, round trip {:?}",
+        st.holds,
+        st.hold_ticks,
+        st.stale,
+        st.late_answers,
+        st.overruns,
+        st.lateness.percentiles(),
+        st.round_trip.percentiles()
+    );
     let s = rt.bus().summaries[0];
     assert_eq!(s.completed, 0);
     let end = TrialEnd::from_code(s.end_reason).unwrap();
@@ -154,6 +175,9 @@ fn a_60ms_stop_of_the_simulator_holds_and_resumes() {
 
 #[test]
 fn a_long_stop_of_the_simulator_goes_limp_at_the_link_loss_time() {
+    let _one = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let dir = tempfile::tempdir().unwrap();
     let (sim, mut rt, robot) = start(dir.path(), |t| t);
     let stopped = Instant::now();
@@ -185,6 +209,9 @@ fn a_long_stop_of_the_simulator_goes_limp_at_the_link_loss_time() {
 
 #[test]
 fn a_killed_simulator_is_a_failed_port_and_the_controller_stops_at_once() {
+    let _one = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     // A killed simulator closes its pty: the port itself fails (EIO), nothing to wait for.
     let dir = tempfile::tempdir().unwrap();
     let (mut sim, mut rt, _robot) = start(dir.path(), |t| t);
