@@ -70,26 +70,29 @@ impl Step {
     }
 }
 
-fn step(c: &mut Criterion) {
-    let mut s = Step::new();
-    c.bench_function("control_step", |b| b.iter(|| std::hint::black_box(s.run())));
-
-    // Percentiles of individually timed steps.
+/// Time `f` 200,000 times one by one and print the p50, p99, p99.9 and max, ns.
+fn timed_singly(name: &str, mut f: impl FnMut() -> usize) {
     let mut times = Vec::with_capacity(200_000);
     for _ in 0..200_000 {
         let t0 = Instant::now();
-        std::hint::black_box(s.run());
+        std::hint::black_box(f());
         times.push(t0.elapsed().as_nanos() as u64);
     }
     times.sort_unstable();
     let q = |x: f64| times[((x * times.len() as f64) as usize).min(times.len() - 1)];
     println!(
-        "control_step timed singly (200k): p50 {} ns, p99 {} ns, p99.9 {} ns, max {} ns",
+        "{name} timed singly (200k): p50 {} ns, p99 {} ns, p99.9 {} ns, max {} ns",
         q(0.5),
         q(0.99),
         q(0.999),
         times[times.len() - 1]
     );
+}
+
+fn step(c: &mut Criterion) {
+    let mut s = Step::new();
+    c.bench_function("control_step", |b| b.iter(|| std::hint::black_box(s.run())));
+    timed_singly("control_step", || s.run());
 
     // The step and its telemetry onto the worker bus's queue, with the worker publishing.
     let instance = format!("bench-{}-step", std::process::id());
@@ -103,22 +106,10 @@ fn step(c: &mut Criterion) {
     c.bench_function("control_step_with_queue_push", |b| {
         b.iter(|| std::hint::black_box(push_step(&mut s, &mut bus)))
     });
-    times.clear();
-    for _ in 0..200_000 {
-        let t0 = Instant::now();
-        std::hint::black_box(push_step(&mut s, &mut bus));
-        times.push(t0.elapsed().as_nanos() as u64);
-    }
-    times.sort_unstable();
-    let q = |x: f64| times[((x * times.len() as f64) as usize).min(times.len() - 1)];
-    println!(
-        "control_step_with_queue_push timed singly (200k): p50 {} ns, p99 {} ns, p99.9 {} ns, max {} ns; bus {:?}",
-        q(0.5),
-        q(0.99),
-        q(0.999),
-        times[times.len() - 1],
-        bus.counts()
-    );
+    timed_singly("control_step_with_queue_push", || {
+        push_step(&mut s, &mut bus)
+    });
+    println!("bus counts after the queue benchmark: {:?}", bus.counts());
     drop(bus);
 
     let instance = format!("bench-{}-ports", std::process::id());

@@ -539,7 +539,11 @@ fn the_probe_refuses_a_16ms_adapter_and_names_the_fix() {
     };
     // 16 ms in a 3-significant-digit histogram: the bucket 16000..16007.
     assert!((16_000..16_008).contains(p99_us), "{p99_us}");
-    assert_eq!((*limit_us, *count), (2500, 50));
+    let (robot, _) = configs();
+    assert_eq!(
+        (*limit_us, *count),
+        (2500, robot.controller.probe_round_trips)
+    );
     let text = err.to_string();
     assert!(
         text.contains("latency timer is 16 ms") && text.contains(fix),
