@@ -71,7 +71,8 @@ pub enum TrialEnd {
     /// The device refused the plan's support height: the trial did not run at the planned
     /// support.
     SupportRefused = 6,
-    /// The controller was asked to stop (SIGINT/SIGTERM) during the trial.
+    /// The controller was asked to stop during the trial (SIGINT/SIGTERM, or the operator's
+    /// stand in `slimdog drive`).
     Terminated = 7,
     /// The serial port failed (unplugged, the simulator gone).
     LinkFailed = 8,
@@ -209,14 +210,26 @@ pub enum PlanKind {
     Replay = 1,
     /// The experiment is over: hold the standing pose, then stop.
     Done = 2,
+    /// The operator's console (`slimdog drive`): trot these parameters. Sent again with the
+    /// same trial and run id while that trial trots, it changes the parameters in place (the
+    /// gait's phase goes on); with another trial index it waits for the running trial to end.
+    Drive = 3,
+    /// The operator's console: end the running drive trial (not scored) and stand.
+    Stand = 4,
 }
 
 impl PlanKind {
     /// The kind of a code, if it is one.
     pub fn from_code(code: u32) -> Option<Self> {
-        [PlanKind::Search, PlanKind::Replay, PlanKind::Done]
-            .into_iter()
-            .find(|p| *p as u32 == code)
+        [
+            PlanKind::Search,
+            PlanKind::Replay,
+            PlanKind::Done,
+            PlanKind::Drive,
+            PlanKind::Stand,
+        ]
+        .into_iter()
+        .find(|p| *p as u32 == code)
     }
 }
 
@@ -629,7 +642,13 @@ mod tests {
             assert_eq!(TrialPhase::from_code(p as u32), Some(p));
         }
         assert_eq!(TrialPhase::from_code(99), None);
-        for k in [PlanKind::Search, PlanKind::Replay, PlanKind::Done] {
+        for k in [
+            PlanKind::Search,
+            PlanKind::Replay,
+            PlanKind::Done,
+            PlanKind::Drive,
+            PlanKind::Stand,
+        ] {
             assert_eq!(PlanKind::from_code(k as u32), Some(k));
         }
         assert_eq!(PlanKind::from_code(7), None);

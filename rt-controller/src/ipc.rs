@@ -398,6 +398,14 @@ pub fn log_event(e: &Event) {
                 );
             }
         }
+        Event::ParamsChanged { trial, params } => tracing::info!(
+            "rt-controller: trial {trial} now trots h {:.1} mm, kp1 {:.3}, kv1 {:.3}, kp2 {:.3}, kv2 {:.3}",
+            params[0],
+            params[1],
+            params[2],
+            params[3],
+            params[4]
+        ),
         Event::SummaryRepeated { trial } => tracing::warn!(
             "rt-controller: trial {trial} was planned again (the optimizer restarted?): its summary is sent again"
         ),

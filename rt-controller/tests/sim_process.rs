@@ -24,6 +24,16 @@ use slimdog_protocol::shm::TrialEnd;
 
 type RealRuntime = Runtime<MonotonicClock, FramedDevice<SerialLink>, TestBus>;
 
+/// The simulator process, killed when the test ends, however it ends (a failed assertion too).
+struct Sim(Child);
+
+impl Drop for Sim {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
 fn sim_binary() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let path = exe.parent().unwrap().parent().unwrap().join("slimdog-sim");
@@ -43,7 +53,7 @@ static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 /// a long trot. `patch` may change the robot description both use. The start-up probe accepts
 /// round trips up to 10 periods here (shipped: half a period): these tests are about stalls
 /// made on purpose, not this shared machine's own.
-fn start(dir: &Path, patch: impl Fn(String) -> String) -> (Child, RealRuntime, RobotConfig) {
+fn start(dir: &Path, patch: impl Fn(String) -> String) -> (Sim, RealRuntime, RobotConfig) {
     let text = std::fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml"),
     )
@@ -54,7 +64,7 @@ fn start(dir: &Path, patch: impl Fn(String) -> String) -> (Child, RealRuntime, R
     std::fs::write(&robot_path, &patched).unwrap();
     let robot = RobotConfig::load(&robot_path).unwrap();
     let link_file = dir.join("link");
-    let sim = Command::new(sim_binary())
+    let sim = Sim(Command::new(sim_binary())
         .args(["--mode", "realtime", "--link-file"])
         .arg(&link_file)
         .arg("--robot")
@@ -62,7 +72,7 @@ fn start(dir: &Path, patch: impl Fn(String) -> String) -> (Child, RealRuntime, R
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
-        .unwrap();
+        .unwrap());
     let t0 = Instant::now();
     let port = loop {
         if let Ok(p) = std::fs::read_to_string(&link_file)
@@ -120,9 +130,8 @@ fn stop_for(child: &Child, after: Duration, for_: Duration) -> std::thread::Join
     })
 }
 
-fn finish(mut sim: Child) {
-    let _ = sim.kill();
-    let _ = sim.wait();
+fn finish(sim: Sim) {
+    drop(sim);
 }
 
 #[test]
@@ -138,7 +147,11 @@ fn a_60ms_stop_of_the_simulator_holds_and_resumes() {
         t.replace("link_loss_s = 0.1\n", "link_loss_s = 1.0\n")
             .replace("watchdog_ms = 100.0", "watchdog_ms = 2000.0")
     });
-    let stopper = stop_for(&sim, Duration::from_millis(200), Duration::from_millis(60));
+    let stopper = stop_for(
+        &sim.0,
+        Duration::from_millis(200),
+        Duration::from_millis(60),
+    );
     let mut held = false;
     let mut resumed_after_hold = false;
     for _ in 0..2000 {
@@ -181,7 +194,7 @@ fn a_long_stop_of_the_simulator_goes_limp_at_the_link_loss_time() {
     let dir = tempfile::tempdir().unwrap();
     let (sim, mut rt, robot) = start(dir.path(), |t| t);
     let stopped = Instant::now();
-    signal(&sim, libc::SIGSTOP);
+    signal(&sim.0, libc::SIGSTOP);
     let mut err = None;
     for _ in 0..400 {
         if let Err(e) = rt.tick() {
@@ -190,7 +203,7 @@ fn a_long_stop_of_the_simulator_goes_limp_at_the_link_loss_time() {
         }
     }
     let waited = stopped.elapsed();
-    signal(&sim, libc::SIGCONT);
+    signal(&sim.0, libc::SIGCONT);
     finish(sim);
     let err = err.unwrap();
     let RuntimeError::SafeStop { cause, .. } = &err else {
@@ -215,8 +228,8 @@ fn a_killed_simulator_is_a_failed_port_and_the_controller_stops_at_once() {
     // A killed simulator closes its pty: the port itself fails (EIO), nothing to wait for.
     let dir = tempfile::tempdir().unwrap();
     let (mut sim, mut rt, _robot) = start(dir.path(), |t| t);
-    sim.kill().unwrap();
-    sim.wait().unwrap();
+    sim.0.kill().unwrap();
+    sim.0.wait().unwrap();
     let mut err = None;
     for _ in 0..400 {
         if let Err(e) = rt.tick() {

@@ -777,3 +777,67 @@ fn a_refused_plan_stands_the_robot_disables_the_servos_and_says_why() {
     }
     assert_eq!(rt.stats().rejected_plans, 0);
 }
+
+#[test]
+fn a_drive_trial_takes_new_parameters_in_place_and_stands_on_request() {
+    // The operator's console: trot, change a gain mid-trot (the gait phase goes on), stand,
+    // trot again.
+    let drive = |trial: u32, kp1: f64| TrialPlan {
+        kind: PlanKind::Drive as u32,
+        params: [78.0, kp1, 0.17, 0.49, -0.05],
+        ..plan(trial, 3600.0)
+    };
+    let (mut rt, _clock) = runtime_with(
+        Box::new(|_| Some(1000)),
+        |l| l,
+        |_| {},
+        vec![drive(0, -0.08)],
+    );
+    for _ in 0..50 {
+        rt.tick().unwrap();
+    }
+    let before = rt.bus().last_telemetry;
+    assert_eq!((before.trial, before.trial_phase), (0, 2), "trotting");
+    rt.bus_mut().plans.push_back(drive(0, 0.1));
+    rt.tick().unwrap();
+    let after = rt.bus().last_telemetry;
+    assert_eq!(
+        (after.trial, after.trial_phase),
+        (0, 2),
+        "still the same trial, trotting"
+    );
+    assert!(
+        (after.gait_phase - before.gait_phase - 0.01).abs() < 1e-6,
+        "the gait phase goes on: {} then {}",
+        before.gait_phase,
+        after.gait_phase
+    );
+    assert!(rt.bus().events.iter().any(|e| matches!(
+        e,
+        Event::ParamsChanged { trial: 0, params } if params[1] == 0.1
+    )));
+    assert!(rt.bus().summaries.is_empty());
+    // Stand: the trial ends unscored, the robot stands.
+    rt.bus_mut().plans.push_back(TrialPlan {
+        kind: PlanKind::Stand as u32,
+        ..plan(0, 1.0)
+    });
+    rt.tick().unwrap();
+    rt.tick().unwrap();
+    let s = rt.bus().summaries[0];
+    assert_eq!((s.trial, s.completed), (0, 0));
+    assert_eq!(
+        TrialEnd::from_code(s.end_reason),
+        Some(TrialEnd::Terminated)
+    );
+    assert_eq!(
+        s.params[1], 0.1,
+        "the summary has the parameters it ended with"
+    );
+    assert_eq!(rt.bus().last_telemetry.trial, -1);
+    // With no trial running, a new drive trial starts at once.
+    rt.bus_mut().plans.push_back(drive(1, -0.08));
+    rt.tick().unwrap();
+    assert_eq!(rt.bus().last_telemetry.trial, 1);
+    assert_eq!(rt.stats().safe_stops, 0);
+}

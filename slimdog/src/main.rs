@@ -1,6 +1,7 @@
 //! `slimdog`: the command line users run.
 
 mod bench;
+mod drive;
 mod report;
 mod run;
 
@@ -100,6 +101,31 @@ enum Command {
         /// Where report.md and the figures go (default: report/ in the current directory).
         #[arg(long, default_value = "report")]
         out: PathBuf,
+    },
+    /// Drive the robot live from this terminal: one parameter set trots in real time on the
+    /// simulator (or a robot on --serial); keys stand, trot, stop and change the parameters
+    /// within Table 1's bounds; the view shows attitude, rope force, round trip, lateness,
+    /// stale ticks and the controller's state.
+    Drive {
+        /// A robot's serial port (e.g. /dev/ttyUSB0); default: the real-time simulator.
+        #[arg(long)]
+        serial: Option<String>,
+        /// Take the parameters from a run's best.toml ...
+        #[arg(long, conflicts_with = "params")]
+        best: Option<PathBuf>,
+        /// ... which of its sets (p1, p2, p3).
+        #[arg(long, default_value = "p1")]
+        which: String,
+        /// Or give them: h (mm), kp1, kv1, kp2, kv2, comma-separated (default: the centre of
+        /// the bounds).
+        #[arg(long, allow_hyphen_values = true)]
+        params: Option<String>,
+        /// The support height, cm, or "none" (default: 39 cm).
+        #[arg(long, default_value = "39")]
+        support: String,
+        /// The robot description (default: the shipped config/slimdog.toml).
+        #[arg(long)]
+        robot: Option<PathBuf>,
     },
     /// Benchmarks of the whole chain.
     Bench {
@@ -213,6 +239,24 @@ fn main() -> anyhow::Result<()> {
                 }
             };
             std::process::exit(run::run(&args)?);
+        }
+        Command::Drive {
+            serial,
+            best,
+            which,
+            params,
+            support,
+            robot,
+        } => {
+            let args = drive::DriveArgs {
+                serial,
+                best,
+                which,
+                params: params.as_deref().map(drive::parse_params).transpose()?,
+                support_m: drive::parse_support(&support)?,
+                robot: robot.map(absolute),
+            };
+            std::process::exit(drive::drive(&args)?);
         }
         Command::Replay {
             best,

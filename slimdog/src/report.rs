@@ -48,7 +48,7 @@ pub struct Merit {
     pub x: [f64; 5],
 }
 
-fn merit(table: &toml::Table, key: &str, file: &Path) -> anyhow::Result<Option<Merit>> {
+pub(crate) fn merit(table: &toml::Table, key: &str, file: &Path) -> anyhow::Result<Option<Merit>> {
     let Some(m) = table.get(key) else {
         return Ok(None);
     };
@@ -70,7 +70,7 @@ fn merit(table: &toml::Table, key: &str, file: &Path) -> anyhow::Result<Option<M
     }))
 }
 
-fn read_best(file: &Path) -> anyhow::Result<toml::Table> {
+pub(crate) fn read_best(file: &Path) -> anyhow::Result<toml::Table> {
     let text =
         std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
     toml::from_str(&text).with_context(|| format!("{} is not a best.toml", file.display()))

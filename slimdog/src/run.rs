@@ -121,20 +121,24 @@ impl RunArgs {
     }
 }
 
-struct Proc {
+pub(crate) struct Proc {
     name: &'static str,
-    child: Child,
+    pub(crate) child: Child,
     log: PathBuf,
 }
 
 impl Proc {
-    fn tail(&self) -> String {
+    pub(crate) fn name(&self) -> &'static str {
+        self.name
+    }
+
+    pub(crate) fn tail(&self) -> String {
         let text = std::fs::read_to_string(&self.log).unwrap_or_default();
         let lines: Vec<&str> = text.lines().collect();
         lines[lines.len().saturating_sub(15)..].join("\n")
     }
 
-    fn terminate(&mut self) {
+    pub(crate) fn terminate(&mut self) {
         if self.child.try_wait().ok().flatten().is_some() {
             return;
         }
@@ -162,7 +166,7 @@ impl Drop for Proc {
     }
 }
 
-fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+pub(crate) fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
     let dir = exe
         .parent()
@@ -187,7 +191,7 @@ fn pinned_cpu(name: &str) -> usize {
     }
 }
 
-fn spawn(
+pub(crate) fn spawn(
     name: &'static str,
     binary: &str,
     args: &[String],

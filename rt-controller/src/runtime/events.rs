@@ -71,6 +71,13 @@ pub enum Event {
         /// Gauge samples in the trot window.
         samples: u32,
     },
+    /// The operator changed the running drive trial's parameters.
+    ParamsChanged {
+        /// Its index.
+        trial: u32,
+        /// x0..x4 now.
+        params: [f64; PARAM_COUNT],
+    },
     /// A completed trial was planned again: its summary was sent again.
     SummaryRepeated {
         /// Its index.

@@ -373,6 +373,7 @@ pub struct Runtime<C, D, B> {
     stopping: bool,
     gauge_force_n: f64,
     trial: Option<Trial>,
+    pending_plan: Option<TrialPlan>,
     meter: FitnessMeter,
     trial_lateness: LatencyHistogram,
     trial_compute: LatencyHistogram,
@@ -451,6 +452,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             stopping: false,
             gauge_force_n: 0.0,
             trial: None,
+            pending_plan: None,
             trial_lateness: LatencyHistogram::new(),
             trial_compute: LatencyHistogram::new(),
             last_compute_us: 0,
@@ -668,13 +670,22 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         }
 
         // Plans (real time polls every tick; lockstep took its plan above). None while holding.
-        if self.trial.is_none()
-            && self.hold.is_none()
-            && self.pacing == Pacing::Realtime
-            && let Some(plan) = self.bus.poll_plan()
-            && let Some(stop) = self.take_plan(plan)?
-        {
-            return Ok(Some(stop));
+        // A plan that comes during a trial waits for its end, unless it is the operator's
+        // change to the running drive trial.
+        if self.hold.is_none() && self.pacing == Pacing::Realtime {
+            if self.pending_plan.is_none() {
+                self.pending_plan = self.bus.poll_plan();
+            }
+            if let Some(plan) = self.pending_plan {
+                if self.trial.is_none() {
+                    self.pending_plan = None;
+                    if let Some(stop) = self.take_plan(plan)? {
+                        return Ok(Some(stop));
+                    }
+                } else if self.live_change(plan)? {
+                    self.pending_plan = None;
+                }
+            }
         }
 
         // The command.

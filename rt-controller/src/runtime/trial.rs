@@ -50,6 +50,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 self.stand_then_disable()?;
                 Ok(Some(Stop::Done))
             }
+            // Nothing runs: already standing.
+            Ok(Some(PlanKind::Stand)) => Ok(None),
             Ok(Some(_)) => {
                 self.start_trial(plan);
                 Ok(None)
@@ -70,10 +72,50 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         }
     }
 
+    /// A plan that came during a trial: the operator's change to the running drive trial (new
+    /// parameters in place, or a stand) is applied now. Whether it was (else it waits for the
+    /// trial's end). A change outside the bounds is refused like any plan.
+    pub(super) fn live_change(&mut self, plan: TrialPlan) -> Result<bool, RuntimeError> {
+        let Some(t) = &self.trial else {
+            return Ok(false);
+        };
+        let driving = t.plan.kind == PlanKind::Drive as u32 && plan.run_id == t.plan.run_id;
+        match PlanKind::from_code(plan.kind) {
+            Some(PlanKind::Stand) if driving => {
+                self.finish_trial(TrialEnd::Terminated);
+                Ok(true)
+            }
+            Some(PlanKind::Drive) if driving && plan.trial == t.plan.trial => {
+                if let Err(why) = self.check_plan(&plan) {
+                    self.stats.rejected_plans += 1;
+                    self.bus.event(Event::PlanRefused {
+                        trial: plan.trial,
+                        why,
+                    });
+                    self.stand_then_disable()?;
+                    return Err(RuntimeError::PlanRefused {
+                        trial: plan.trial,
+                        why,
+                    });
+                }
+                if let Some(t) = &mut self.trial {
+                    t.params = Params::from_plan(&plan.params);
+                    t.plan.params = plan.params;
+                }
+                self.bus.event(Event::ParamsChanged {
+                    trial: plan.trial,
+                    params: plan.params,
+                });
+                Ok(true)
+            }
+            _ => Ok(false),
+        }
+    }
+
     /// The plan's kind if it is to be run (or `Done`); `None` for a repeated plan (answered).
     fn check_plan(&mut self, plan: &TrialPlan) -> Result<Option<PlanKind>, PlanRefusal> {
         let kind = PlanKind::from_code(plan.kind).ok_or(PlanRefusal::UnknownKind(plan.kind))?;
-        if kind == PlanKind::Done {
+        if matches!(kind, PlanKind::Done | PlanKind::Stand) {
             return Ok(Some(kind));
         }
         if let Some(last) = self.last_summary

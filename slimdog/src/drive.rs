@@ -1,0 +1,511 @@
+//! `slimdog drive`: the operator's console. One parameter set trots in real time on the
+//! simulator (or a robot on `--serial`), with a live terminal view of what the controller
+//! publishes and keys to stand, trot again, stop, and move the five parameters within the
+//! experiment's bounds (Table 1). The console is the controller's plan source: it sends
+//! `PlanKind::Drive` plans (a change of parameters goes to the running trial in place) and
+//! `PlanKind::Stand`, and `Done` for the stop (ramp to standing, hold, servos off).
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use slimdog_config::{ExperimentConfig, RobotConfig};
+use slimdog_protocol::shm::{
+    ControlState, EpisodeSummary, PARAM_COUNT, PlanKind, ServiceKind, StallCause, Telemetry,
+    TrialEnd, TrialPhase, TrialPlan, open_service,
+};
+
+use crate::run::{Proc, spawn};
+
+/// What `slimdog drive` was asked.
+#[derive(Debug, Clone)]
+pub struct DriveArgs {
+    /// A robot's serial port (no simulator).
+    pub serial: Option<String>,
+    /// A best.toml to take the parameters from.
+    pub best: Option<PathBuf>,
+    /// Which of its sets (p1, p2, p3).
+    pub which: String,
+    /// Or the parameters themselves.
+    pub params: Option<Vec<f64>>,
+    /// Support height, m (`None`: no rope).
+    pub support_m: Option<f64>,
+    /// The robot description.
+    pub robot: Option<PathBuf>,
+}
+
+/// The names and units of the five parameters, as the view shows them.
+const NAMES: [(&str, &str); PARAM_COUNT] = [
+    ("h", "mm"),
+    ("kp1", "rad/rad"),
+    ("kv1", "rad s/rad"),
+    ("kp2", "rad/rad"),
+    ("kv2", "rad s/rad"),
+];
+
+/// One key press moves the selected parameter by this share of its range.
+const STEP_SHARE: f64 = 0.05;
+
+/// The view is redrawn this often.
+const FRAME: Duration = Duration::from_millis(100);
+
+/// The terminal in raw mode (no echo, no line buffering) while the console runs; restored on
+/// drop, whatever ends the console.
+struct RawTerminal {
+    saved: Option<libc::termios>,
+}
+
+impl RawTerminal {
+    fn enter() -> Self {
+        // SAFETY: tcgetattr/tcsetattr on stdin with a termios we own; isatty first.
+        unsafe {
+            if libc::isatty(0) != 1 {
+                return Self { saved: None };
+            }
+            let mut t: libc::termios = std::mem::zeroed();
+            if libc::tcgetattr(0, &mut t) != 0 {
+                return Self { saved: None };
+            }
+            let saved = t;
+            t.c_lflag &= !(libc::ICANON | libc::ECHO);
+            t.c_cc[libc::VMIN] = 0;
+            t.c_cc[libc::VTIME] = 0;
+            libc::tcsetattr(0, libc::TCSANOW, &t);
+            Self { saved: Some(saved) }
+        }
+    }
+}
+
+impl Drop for RawTerminal {
+    fn drop(&mut self) {
+        if let Some(t) = &self.saved {
+            // SAFETY: restores the settings read in `enter`.
+            unsafe {
+                libc::tcsetattr(0, libc::TCSANOW, t);
+            }
+        }
+        print!("\x1b[?25h");
+        let _ = std::io::stdout().flush();
+    }
+}
+
+/// The keys that arrived on stdin (none when nothing did).
+fn read_keys(buf: &mut [u8; 64]) -> &[u8] {
+    let mut pfd = libc::pollfd {
+        fd: 0,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: poll on one pollfd we own, then read into our buffer.
+    let n = unsafe {
+        if libc::poll(&mut pfd, 1, 0) <= 0 || pfd.revents & libc::POLLIN == 0 {
+            return &buf[..0];
+        }
+        libc::read(0, buf.as_mut_ptr().cast(), buf.len())
+    };
+    &buf[..n.max(0) as usize]
+}
+
+fn initial_params(args: &DriveArgs, exp: &ExperimentConfig) -> anyhow::Result<([f64; 5], String)> {
+    if let Some(p) = &args.params {
+        let x: [f64; PARAM_COUNT] = p.as_slice().try_into().map_err(|_| {
+            anyhow::anyhow!(
+                "slimdog drive: --params takes five numbers (h mm, kp1, kv1, kp2, kv2), got {}",
+                p.len()
+            )
+        })?;
+        return Ok((x, "--params".to_string()));
+    }
+    if let Some(best) = &args.best {
+        let table = crate::report::read_best(best)?;
+        let m = crate::report::merit(&table, &args.which, best)?.with_context(|| {
+            format!("slimdog drive: {} has no [{}]", best.display(), args.which)
+        })?;
+        return Ok((
+            m.x,
+            format!("{} [{}] (trial {})", best.display(), args.which, m.trial),
+        ));
+    }
+    let b = exp.bounds.as_array();
+    let mut x = [0.0; PARAM_COUNT];
+    for (xi, [lo, hi]) in x.iter_mut().zip(b) {
+        *xi = 0.5 * (lo + hi);
+    }
+    Ok((x, "the centre of the bounds".to_string()))
+}
+
+struct Console {
+    x: [f64; PARAM_COUNT],
+    bounds: [[f64; 2]; PARAM_COUNT],
+    selected: usize,
+    trial: u32,
+    run_id: u64,
+    support_m: Option<f64>,
+    plan_max_s: f64,
+    settle_s: f64,
+    message: String,
+}
+
+impl Console {
+    fn plan(&self, kind: PlanKind) -> TrialPlan {
+        TrialPlan {
+            trial: self.trial,
+            kind: kind as u32,
+            run_id: self.run_id,
+            params: self.x,
+            support_height_m: self.support_m.unwrap_or(0.0),
+            has_support: u8::from(self.support_m.is_some()),
+            reserved: [0; 7],
+            settle_s: self.settle_s,
+            trot_s: self.plan_max_s,
+            rest_s: 0.0,
+        }
+    }
+
+    fn nudge(&mut self, up: bool) {
+        let [lo, hi] = self.bounds[self.selected];
+        let step = STEP_SHARE * (hi - lo);
+        let v = self.x[self.selected] + if up { step } else { -step };
+        self.x[self.selected] = v.clamp(lo, hi);
+    }
+}
+
+fn view(c: &Console, t: Option<&Telemetry>, last: Option<&EpisodeSummary>, source: &str) -> String {
+    let mut s = String::with_capacity(2048);
+    s.push_str("\x1b[H\x1b[2J\x1b[?25l");
+    s.push_str("slimdog drive: live console\r\n\r\n");
+    match t {
+        Some(t) => {
+            let state = match ControlState::from_code(t.control_state) {
+                Some(ControlState::Running) => "running",
+                Some(ControlState::Holding) => "holding",
+                Some(ControlState::Stopping) => "stopping",
+                Some(ControlState::Limp) => "limp",
+                None => "?",
+            };
+            let phase = match TrialPhase::from_code(t.trial_phase) {
+                Some(TrialPhase::Idle) => "standing",
+                Some(TrialPhase::Settle) => "settle",
+                Some(TrialPhase::Trot) => "trot",
+                Some(TrialPhase::Rest) => "rest",
+                Some(TrialPhase::SafeStop) => "safe stop",
+                None => "?",
+            };
+            let cause = StallCause::from_code(t.stall_cause).map_or("?", StallCause::name);
+            s.push_str(&format!(
+                "state  {state}   phase {phase}   trial {}   tick {}\r\n",
+                t.trial, t.tick
+            ));
+            s.push_str(&format!(
+                "attitude  roll {:+6.2} deg   pitch {:+6.2} deg\r\n",
+                f64::from(t.roll_rad).to_degrees(),
+                f64::from(t.pitch_rad).to_degrees()
+            ));
+            s.push_str(&format!(
+                "rope force  {:6.2} N   servos {}\r\n",
+                t.gauge_force_n,
+                if t.servos_enabled == 1 { "on" } else { "off" }
+            ));
+            s.push_str(&format!(
+                "round trip  {:5} us   lateness {:5} us   stale ticks {}   holds {} (last cause: {cause})\r\n",
+                t.round_trip_us, t.lateness_us, t.stale_total, t.holds_total
+            ));
+        }
+        None => s.push_str("state  waiting for the controller's telemetry ...\r\n\r\n\r\n\r\n"),
+    }
+    s.push_str(&format!(
+        "\r\nparameters (from {source}), support {}\r\n",
+        c.support_m
+            .map_or("none".to_string(), |m| format!("{:.1} cm", m * 100.0))
+    ));
+    for (i, ((name, unit), [lo, hi])) in NAMES.iter().zip(c.bounds).enumerate() {
+        s.push_str(&format!(
+            "{} {}  {name:<4} {:9.4} {unit:<10} [{lo}, {hi}]\r\n",
+            if i == c.selected { ">" } else { " " },
+            i + 1,
+            c.x[i]
+        ));
+    }
+    if let Some(l) = last {
+        let end = TrialEnd::from_code(l.end_reason).map_or("?", TrialEnd::name);
+        s.push_str(&format!(
+            "\r\nlast trial {}: {end}, fitness {:.2}% over {} gauge samples\r\n",
+            l.trial, l.fitness_pct, l.gauge_samples
+        ));
+    }
+    s.push_str(&format!(
+        "\r\nkeys: 1-5 select, +/- change, s stand, t trot, x stop (stand, servos off), q quit\r\n{}\r\n",
+        c.message
+    ));
+    s
+}
+
+/// Run the console; the exit status.
+pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
+    let robot = match &args.robot {
+        Some(p) => RobotConfig::load(p)?,
+        None => RobotConfig::embedded_default()?,
+    };
+    let text = slimdog_config::embedded_experiment_text("reducing-support")
+        .context("slimdog drive: the shipped reducing-support experiment is missing")?;
+    let exp = ExperimentConfig::embedded("reducing-support", &robot)
+        .context("slimdog drive: the shipped reducing-support experiment is missing")??;
+    let (x, source) = initial_params(args, &exp)?;
+    if !exp.bounds.contains(&x) {
+        bail!(
+            "slimdog drive: the parameters {x:?} are outside the bounds {:?} (Table 1)",
+            exp.bounds.as_array()
+        );
+    }
+    if let Some(m) = args.support_m
+        && !(m.is_finite() && (0.0..=robot.robot.extended_height_m).contains(&m))
+    {
+        bail!(
+            "slimdog drive: --support {} cm is not between 0 and the robot's extended height ({} cm)",
+            m * 100.0,
+            robot.robot.extended_height_m * 100.0
+        );
+    }
+    let dir = std::env::temp_dir().join(format!("slimdog-drive-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("logs"))
+        .with_context(|| format!("creating {}", dir.display()))?;
+    let instance = format!("drive-{}", std::process::id());
+    let experiment = dir.join("experiment.toml");
+    std::fs::write(&experiment, text)?;
+    let robot_args: Vec<String> = args
+        .robot
+        .as_ref()
+        .map(|p| vec!["--robot".to_string(), p.display().to_string()])
+        .unwrap_or_default();
+    let link = dir.join("serial.link");
+    let mut procs: Vec<Proc> = Vec::new();
+    let mut ctl_args = vec![
+        "--experiment".to_string(),
+        experiment.display().to_string(),
+        "--mode".to_string(),
+        "realtime".to_string(),
+        "--instance".to_string(),
+        instance.clone(),
+        "--report".to_string(),
+        dir.join("controller-report.json").display().to_string(),
+    ];
+    match &args.serial {
+        Some(port) => ctl_args.extend(["--port".to_string(), port.clone()]),
+        None => {
+            let mut sim_args = vec![
+                "--mode".to_string(),
+                "realtime".to_string(),
+                "--link-file".to_string(),
+                link.display().to_string(),
+            ];
+            sim_args.extend(robot_args.iter().cloned());
+            procs.push(spawn("sim", "slimdog-sim", &sim_args, &dir, false, false)?);
+            ctl_args.extend(["--link-file".to_string(), link.display().to_string()]);
+        }
+    }
+    ctl_args.extend(robot_args.iter().cloned());
+    procs.push(spawn(
+        "controller",
+        "rt-controller",
+        &ctl_args,
+        &dir,
+        false,
+        false,
+    )?);
+    let status = console(
+        &instance,
+        Console {
+            x,
+            bounds: exp.bounds.as_array(),
+            selected: 0,
+            trial: 0,
+            run_id: std::process::id().into(),
+            support_m: args.support_m,
+            plan_max_s: robot.controller.plan_max_s,
+            settle_s: exp.timing.settle_s,
+            message: String::new(),
+        },
+        &source,
+        &mut procs,
+    );
+    let report = std::fs::read_to_string(dir.join("controller-report.json")).unwrap_or_default();
+    let tail = procs
+        .iter()
+        .find(|p| p.name() == "controller")
+        .map(Proc::tail)
+        .unwrap_or_default();
+    for p in procs.iter_mut().rev() {
+        p.terminate();
+    }
+    let code = status?;
+    let r: serde_json::Value = serde_json::from_str(&report).unwrap_or_default();
+    println!(
+        "slimdog drive: the controller stopped ({}){}; servos {}",
+        r["stop"].as_str().unwrap_or("without a report"),
+        r["safe_stop_reason"]
+            .as_str()
+            .map_or(String::new(), |s| format!(": {s}")),
+        if r["servos_disabled"] == true {
+            "off"
+        } else {
+            "unknown"
+        }
+    );
+    if r.is_null() {
+        eprintln!("{tail}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(code)
+}
+
+fn ipc_err<E: std::fmt::Debug>(what: &'static str) -> impl Fn(E) -> anyhow::Error {
+    move |e| anyhow::anyhow!("slimdog drive: {what}: {e:?}")
+}
+
+fn console(
+    instance: &str,
+    mut c: Console,
+    source: &str,
+    procs: &mut [Proc],
+) -> anyhow::Result<i32> {
+    let node = NodeBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(ipc_err("iceoryx2 node"))?;
+    let plans = open_service::<TrialPlan>(&node, instance, ServiceKind::TrialPlan)?
+        .publisher_builder()
+        .create()
+        .map_err(ipc_err("plan publisher"))?;
+    let telemetry = open_service::<Telemetry>(&node, instance, ServiceKind::Telemetry)?
+        .subscriber_builder()
+        .create()
+        .map_err(ipc_err("telemetry subscriber"))?;
+    let summaries = open_service::<EpisodeSummary>(&node, instance, ServiceKind::EpisodeSummary)?
+        .subscriber_builder()
+        .create()
+        .map_err(ipc_err("summary subscriber"))?;
+    let send = |p: TrialPlan| -> anyhow::Result<()> {
+        plans
+            .loan_uninit()
+            .map_err(ipc_err("plan loan"))?
+            .write_payload(p)
+            .send()
+            .map_err(ipc_err("plan send"))?;
+        Ok(())
+    };
+    let _raw = RawTerminal::enter();
+    let mut last_t: Option<Telemetry> = None;
+    let mut last_s: Option<EpisodeSummary> = None;
+    let mut started = false;
+    let mut stopping = false;
+    let mut keys = [0u8; 64];
+    let mut last_send = Instant::now() - Duration::from_secs(1);
+    let mut frame = Instant::now() - FRAME;
+    loop {
+        // The controller gone: the console's work is done.
+        for p in procs.iter_mut() {
+            if let Ok(Some(status)) = p.child.try_wait() {
+                if p.name() == "controller" {
+                    print!("{}", view(&c, last_t.as_ref(), last_s.as_ref(), source));
+                    return Ok(if stopping {
+                        0
+                    } else {
+                        status.code().unwrap_or(1)
+                    });
+                }
+                bail!(
+                    "slimdog drive: the {} stopped ({status}):\n{}",
+                    p.name(),
+                    p.tail()
+                );
+            }
+        }
+        while let Ok(Some(s)) = telemetry.receive() {
+            last_t = Some(*s.payload());
+        }
+        while let Ok(Some(s)) = summaries.receive() {
+            let s = *s.payload();
+            if s.run_id == c.run_id {
+                last_s = Some(s);
+            }
+        }
+        let _ = plans.update_connections();
+        // Until the controller has taken the first plan, send it again now and then (it may
+        // subscribe after the first one went out).
+        if !started && !stopping {
+            if last_t.is_some_and(|t| t.trial == c.trial as i32) {
+                started = true;
+                c.message = format!("trial {} trotting", c.trial);
+            } else if last_t.is_some() && last_send.elapsed() > Duration::from_millis(200) {
+                send(c.plan(PlanKind::Drive))?;
+                last_send = Instant::now();
+            }
+        }
+        for &k in read_keys(&mut keys) {
+            match k {
+                b'1'..=b'5' => c.selected = usize::from(k - b'1'),
+                b'+' | b'=' | b'-' | b'_' => {
+                    c.nudge(matches!(k, b'+' | b'='));
+                    if started && !stopping {
+                        send(c.plan(PlanKind::Drive))?;
+                        c.message = format!(
+                            "{} = {:.4} sent to trial {}",
+                            NAMES[c.selected].0, c.x[c.selected], c.trial
+                        );
+                    }
+                }
+                b's' if !stopping => {
+                    send(c.plan(PlanKind::Stand))?;
+                    c.message = "standing (press t to trot again)".to_string();
+                }
+                b't' if !stopping => {
+                    c.trial += 1;
+                    started = false;
+                    send(c.plan(PlanKind::Drive))?;
+                    last_send = Instant::now();
+                    c.message = format!("trial {} asked", c.trial);
+                }
+                b'x' | b'q' if !stopping => {
+                    stopping = true;
+                    send(c.plan(PlanKind::Stand))?;
+                    send(TrialPlan {
+                        trial: c.trial + 1,
+                        ..c.plan(PlanKind::Done)
+                    })?;
+                    c.message = "stopping: ramp to standing, hold, then servos off".to_string();
+                }
+                _ => {}
+            }
+        }
+        if frame.elapsed() >= FRAME {
+            print!("{}", view(&c, last_t.as_ref(), last_s.as_ref(), source));
+            let _ = std::io::stdout().flush();
+            frame = Instant::now();
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// The support argument: centimetres, or "none".
+pub fn parse_support(text: &str) -> anyhow::Result<Option<f64>> {
+    if text.eq_ignore_ascii_case("none") {
+        return Ok(None);
+    }
+    let cm: f64 = text
+        .parse()
+        .with_context(|| format!("slimdog drive: --support {text:?} is neither cm nor none"))?;
+    Ok(Some(cm / 100.0))
+}
+
+/// The parameters argument: five comma-separated numbers.
+pub fn parse_params(text: &str) -> anyhow::Result<Vec<f64>> {
+    text.split(',')
+        .map(|v| {
+            v.trim()
+                .parse::<f64>()
+                .with_context(|| format!("slimdog drive: --params: {v:?} is not a number"))
+        })
+        .collect()
+}

@@ -1,0 +1,86 @@
+//! `slimdog drive` in a terminal, as a person uses it: started in a tmux pane, read with
+//! capture-pane, driven with send-keys. Needs tmux (CI installs it); without it the test says
+//! so and skips.
+
+#![allow(clippy::unwrap_used)] // test helpers panic on failure by design
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn tmux(args: &[&str]) -> String {
+    let out = Command::new("tmux").args(args).output().unwrap();
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Ends the tmux session however the test ends.
+struct Session(String);
+
+impl Drop for Session {
+    fn drop(&mut self) {
+        let _ = Command::new("tmux")
+            .args(["kill-session", "-t", &self.0])
+            .output();
+    }
+}
+
+/// Wait until the pane shows `what` (the console redraws at 10 Hz); the pane's text.
+fn wait_for(session: &str, what: &[&str], limit: Duration) -> String {
+    let start = Instant::now();
+    loop {
+        let pane = tmux(&["capture-pane", "-t", session, "-p"]);
+        if what.iter().all(|w| pane.contains(w)) {
+            return pane;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "the pane never showed {what:?}:\n{pane}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+#[test]
+fn an_operator_trots_changes_a_gain_stands_and_stops_the_robot_from_a_terminal() {
+    if Command::new("tmux").arg("-V").output().is_err() {
+        eprintln!("skipping: tmux is not installed (apt-get install tmux; CI installs it)");
+        return;
+    }
+    let session = Session(format!("slimdog-drive-{}", std::process::id()));
+    let s = session.0.as_str();
+    let slimdog = slimdog_tests::bin("slimdog");
+    // A shell in a 120x40 pane, so that the pane outlives the console and shows its last words.
+    assert!(
+        Command::new("tmux")
+            .args(["new-session", "-d", "-s", s, "-x", "120", "-y", "40"])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let cmd = format!(
+        "{} drive --params 78,-0.08,0.17,0.49,-0.05 --support 39; echo drive-exit-$?",
+        slimdog.display()
+    );
+    tmux(&["send-keys", "-t", s, &cmd, "Enter"]);
+    // Up and trotting (generous: the machine is shared and the simulator starts first).
+    let limit = Duration::from_secs(120);
+    let pane = wait_for(s, &["state  running", "phase trot", "trial 0"], limit);
+    assert!(pane.contains("h      78.0000"), "{pane}");
+    // Select kp1 and raise it by one step (5% of its range in Table 1).
+    tmux(&["send-keys", "-t", s, "2", "+"]);
+    let pane = wait_for(s, &["kp1 = ", "sent to trial 0"], limit);
+    assert!(pane.contains("> 2  kp1"), "kp1 selected: {pane}");
+    // Stand: the trial ends unscored (terminated), the robot stands.
+    tmux(&["send-keys", "-t", s, "s"]);
+    wait_for(s, &["phase standing", "last trial 0: terminated"], limit);
+    // Trot again: trial 1.
+    tmux(&["send-keys", "-t", s, "t"]);
+    wait_for(s, &["phase trot", "trial 1 "], limit);
+    // Stop: ramp to standing, hold, servos off, and the console ends.
+    tmux(&["send-keys", "-t", s, "x"]);
+    let pane = wait_for(s, &["drive-exit-"], limit);
+    assert!(
+        pane.contains("the controller stopped (done); servos off"),
+        "{pane}"
+    );
+    assert!(pane.contains("drive-exit-0"), "{pane}");
+}
