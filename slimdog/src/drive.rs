@@ -428,6 +428,14 @@ fn console(
         while let Ok(Some(s)) = summaries.receive() {
             let s = *s.payload();
             if s.run_id == c.run_id {
+                let end = TrialEnd::from_code(s.end_reason);
+                if s.trial == c.trial && end.is_some_and(TrialEnd::retryable) && !stopping {
+                    c.message = format!(
+                        "trial {} was cut short by a hold ({}): the robot stands; press t to trot again",
+                        s.trial,
+                        end.map_or("?", TrialEnd::name)
+                    );
+                }
                 last_s = Some(s);
             }
         }

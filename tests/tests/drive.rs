@@ -45,6 +45,33 @@ fn an_operator_trots_changes_a_gain_stands_and_stops_the_robot_from_a_terminal()
         eprintln!("skipping: tmux is not installed (apt-get install tmux; CI installs it)");
         return;
     }
+    // This machine is shared and its wake-ups can be late by tens of ms: the test's robot holds
+    // only after a second without answers and goes limp after two (the shipped one: 20 ms and
+    // 100 ms), and its probe accepts round trips up to 10 periods. The test is about the
+    // console, not the machine's timing (that is rt-controller's tests/timing.rs).
+    let dir = tempfile::tempdir().unwrap();
+    let robot = dir.path().join("robot.toml");
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml"),
+    )
+    .unwrap();
+    let patched = text
+        .replace("stale_limit_ticks = 4\n", "stale_limit_ticks = 200\n")
+        .replace("link_loss_s = 0.1\n", "link_loss_s = 2.0\n")
+        .replace("probe_max_share = 0.5\n", "probe_max_share = 10.0\n")
+        .replace("watchdog_ms = 100.0", "watchdog_ms = 2000.0");
+    for key in [
+        "stale_limit_ticks = 200\n",
+        "link_loss_s = 2.0\n",
+        "probe_max_share = 10.0\n",
+        "watchdog_ms = 2000.0",
+    ] {
+        assert!(
+            patched.contains(key),
+            "the shipped config changed: {key} not patched"
+        );
+    }
+    std::fs::write(&robot, patched).unwrap();
     let session = Session(format!("slimdog-drive-{}", std::process::id()));
     let s = session.0.as_str();
     let slimdog = slimdog_tests::bin("slimdog");
@@ -57,8 +84,9 @@ fn an_operator_trots_changes_a_gain_stands_and_stops_the_robot_from_a_terminal()
             .success()
     );
     let cmd = format!(
-        "{} drive --params 78,-0.08,0.17,0.49,-0.05 --support 39; echo drive-exit-$?",
-        slimdog.display()
+        "{} drive --params 78,-0.08,0.17,0.49,-0.05 --support 39 --robot {}; echo drive-exit-$?",
+        slimdog.display(),
+        robot.display()
     );
     tmux(&["send-keys", "-t", s, &cmd, "Enter"]);
     // Up and trotting (generous: the machine is shared and the simulator starts first).
