@@ -302,7 +302,14 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
                 link.display().to_string(),
             ];
             sim_args.extend(robot_args.iter().cloned());
-            procs.push(spawn("sim", "slimdog-sim", &sim_args, &dir, false, false)?);
+            procs.push(spawn(
+                "sim",
+                "slimdog-sim",
+                &sim_args,
+                &dir.join("logs"),
+                false,
+                false,
+            )?);
             ctl_args.extend(["--link-file".to_string(), link.display().to_string()]);
         }
     }
@@ -311,7 +318,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         "controller",
         "rt-controller",
         &ctl_args,
-        &dir,
+        &dir.join("logs"),
         false,
         false,
     )?);

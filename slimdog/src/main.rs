@@ -178,6 +178,34 @@ fn experiment_text(given: &str, robot: &RobotConfig) -> anyhow::Result<(String, 
     Ok((text, e.name))
 }
 
+/// `--out` must be a new or empty directory: a second run there would overwrite the first's
+/// files (resume it with `--resume` instead).
+fn refuse_used_directory(out: &std::path::Path) -> anyhow::Result<()> {
+    let Ok(entries) = std::fs::read_dir(out) else {
+        return Ok(());
+    };
+    let mut names: Vec<String> = entries
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    if names.is_empty() {
+        return Ok(());
+    }
+    names.sort();
+    let shown = names.len().min(6);
+    anyhow::bail!(
+        "slimdog run: --out {} is not empty (it holds {}{}): a new run there would overwrite it; continue it with `slimdog run --resume {}` or choose another directory",
+        out.display(),
+        names[..shown].join(", "),
+        if names.len() > shown {
+            format!(" and {} more", names.len() - shown)
+        } else {
+            String::new()
+        },
+        out.display()
+    )
+}
+
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
@@ -196,6 +224,13 @@ fn main() -> anyhow::Result<()> {
         } => {
             let args = match resume {
                 Some(dir) => {
+                    if run::finished(&dir) {
+                        eprintln!(
+                            "slimdog: {} is a finished run (its summary.json says complete): nothing to resume, nothing changed",
+                            dir.display()
+                        );
+                        std::process::exit(0);
+                    }
                     let mut args = run::RunArgs::load(&dir)?;
                     // The directory's own copy of the experiment, wherever it is run from.
                     args.experiment = dir.join("experiment.toml");
@@ -212,11 +247,11 @@ fn main() -> anyhow::Result<()> {
                             .map_or(0, |d| d.as_secs());
                         PathBuf::from(format!("runs/{name}-{secs}"))
                     });
+                    refuse_used_directory(&out)?;
                     std::fs::create_dir_all(&out)
                         .with_context(|| format!("creating {}", out.display()))?;
                     let path = out.join("experiment.toml");
-                    std::fs::write(&path, text)
-                        .with_context(|| format!("writing {}", path.display()))?;
+                    run::write_atomic(&path, text.as_bytes())?;
                     let mode = mode.unwrap_or(if serial.is_some() {
                         run::Mode::Realtime
                     } else {

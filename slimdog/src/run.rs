@@ -21,7 +21,7 @@ use slimdog_optimizer::journal::TrialRecord;
 /// How often a crashed optimizer is restarted before the run gives up.
 const MAX_OPTIMIZER_RESTARTS: u32 = 3;
 
-/// Set by SIGINT/SIGTERM.
+/// Set by SIGINT, SIGTERM and SIGHUP (a closed terminal is a stop, not a crash).
 static STOP: AtomicBool = AtomicBool::new(false);
 
 extern "C" fn on_signal(_: libc::c_int) {
@@ -29,10 +29,65 @@ extern "C" fn on_signal(_: libc::c_int) {
 }
 
 fn install_signal_handlers() {
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe; sigaction with
+    // a zeroed struct, an empty mask and no SA_RESTART (a blocked read returns EINTR, so a
+    // prompt stops at once).
     unsafe {
-        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+        let mut action: libc::sigaction = std::mem::zeroed();
+        action.sa_sigaction = on_signal as *const () as libc::sighandler_t;
+        libc::sigemptyset(&mut action.sa_mask);
+        for sig in [libc::SIGINT, libc::SIGTERM, libc::SIGHUP] {
+            libc::sigaction(sig, &action, std::ptr::null_mut());
+        }
+    }
+}
+
+/// Write `bytes` to `path` so that a reader (or a resume after a crash) sees the old file or
+/// the new one, never a part: a temporary file beside it, fsync, rename, fsync of the directory.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .with_context(|| format!("{} has no file name", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let write = || -> std::io::Result<()> {
+        let mut f = File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)?;
+        File::open(dir)?.sync_all()
+    };
+    write().with_context(|| format!("writing {}", path.display()))
+}
+
+/// A line from stdin, or `None` when a stop was asked (Ctrl-C) or stdin closed: the prompt
+/// waits in 100 ms polls so that a signal ends it at once.
+fn read_answer() -> Option<String> {
+    loop {
+        if STOP.load(Ordering::SeqCst) {
+            return None;
+        }
+        let mut pfd = libc::pollfd {
+            fd: 0,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: poll on one pollfd we own.
+        let ready = unsafe { libc::poll(&mut pfd, 1, 100) };
+        if ready > 0 {
+            let mut line = String::new();
+            return match std::io::stdin().read_line(&mut line) {
+                Ok(n) if n > 0 => Some(line),
+                _ => None,
+            };
+        }
     }
 }
 
@@ -116,8 +171,10 @@ impl RunArgs {
 
     fn save(&self) -> anyhow::Result<()> {
         let path = Self::file(&self.out);
-        std::fs::write(&path, serde_json::to_string_pretty(self)? + "\n")
-            .with_context(|| format!("writing {}", path.display()))
+        write_atomic(
+            &path,
+            (serde_json::to_string_pretty(self)? + "\n").as_bytes(),
+        )
     }
 }
 
@@ -191,37 +248,57 @@ fn pinned_cpu(name: &str) -> usize {
     }
 }
 
+/// Start the workspace binary `binary` as the child `name`, its stderr (and stdout, unless
+/// `piped`) in `logs`. The child gets SIGTERM when `slimdog` dies, however it dies
+/// (`PR_SET_PDEATHSIG`), so no simulator or controller outlives the run.
 pub(crate) fn spawn(
     name: &'static str,
     binary: &str,
     args: &[String],
-    dir: &Path,
+    logs: &Path,
     piped: bool,
     pin: bool,
 ) -> anyhow::Result<Proc> {
-    let log = dir.join("logs").join(format!("{name}.log"));
+    let log = logs.join(format!("{name}.log"));
     let err = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
     let mut cmd = Command::new(sibling(binary)?);
     cmd.args(args).stderr(err);
-    if pin {
-        let cpu = pinned_cpu(name);
-        // SAFETY: between fork and exec the closure only calls sched_setaffinity on the child
-        // itself, an async-signal-safe system call, with a set built on its own stack.
-        unsafe {
-            std::os::unix::process::CommandExt::pre_exec(&mut cmd, move || {
+    let cpu = pin.then(|| pinned_cpu(name));
+    // SAFETY: getpid before the fork; between fork and exec the closure only makes
+    // async-signal-safe system calls (prctl, getppid, sched_setaffinity) with data on its own
+    // stack.
+    let parent = unsafe { libc::getpid() };
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut cmd, move || {
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent died before the prctl: do not start an orphan.
+            if libc::getppid() != parent {
+                // (No allocation after the fork: a plain errno.)
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            if let Some(cpu) = cpu {
                 let mut set: libc::cpu_set_t = std::mem::zeroed();
                 libc::CPU_SET(cpu, &mut set);
                 if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
                     return Err(std::io::Error::last_os_error());
                 }
-                Ok(())
-            });
-        }
+            }
+            Ok(())
+        });
     }
     if piped {
         cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
     } else {
-        let out = File::create(dir.join("logs").join(format!("{name}.out")))?;
+        let out = File::create(logs.join(format!("{name}.out")))?;
         cmd.stdin(Stdio::null()).stdout(out);
     }
     let child = cmd
@@ -229,7 +306,7 @@ pub(crate) fn spawn(
         .with_context(|| format!("slimdog: cannot start {binary}"))?;
     // For operators (and the fault tests): which process is which.
     let _ = std::fs::write(
-        dir.join("logs").join(format!("{name}.pid")),
+        logs.join(format!("{name}.pid")),
         format!("{}\n", child.id()),
     );
     Ok(Proc { name, child, log })
@@ -247,7 +324,7 @@ pub fn read_journal(dir: &Path) -> Vec<TrialRecord> {
 }
 
 fn write_trials_csv(dir: &Path, records: &[TrialRecord]) -> anyhow::Result<()> {
-    let mut f = File::create(dir.join("trials.csv"))?;
+    let mut f: Vec<u8> = Vec::new();
     writeln!(
         f,
         "trial,kind,support_cm,h_mm,kp1,kv1,kp2,kv2,fitness_pct,mean_force_n,peak_force_n,inverse_force_sum,gauge_samples,stale_ticks,overruns,safe_stops"
@@ -278,7 +355,7 @@ fn write_trials_csv(dir: &Path, records: &[TrialRecord]) -> anyhow::Result<()> {
             g.safe_stops
         )?;
     }
-    Ok(())
+    write_atomic(&dir.join("trials.csv"), &f)
 }
 
 fn support_text(m: Option<f64>) -> String {
@@ -393,14 +470,48 @@ fn forward_optimizer_output(
     }
 }
 
+/// Which invocation on `dir` this is: 1 for a fresh directory, then 2, 3, ... for each
+/// resumption (the first N whose logs/N/ and recording-N.rrd are both free).
+fn invocation_number(dir: &Path) -> u32 {
+    if !dir.join("logs").exists() {
+        return 1;
+    }
+    (2..)
+        .find(|n| {
+            !dir.join("logs").join(n.to_string()).exists()
+                && !dir.join(format!("recording-{n}.rrd")).exists()
+        })
+        .unwrap_or(2)
+}
+
+/// Whether `dir` holds a finished run (its summary says complete).
+pub fn finished(dir: &Path) -> bool {
+    std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .is_some_and(|v| v["complete"] == true)
+}
+
 /// Run the experiment; returns the process exit code.
 pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     install_signal_handlers();
     let robot = RobotConfig::load_or_default(args.robot.as_deref())?;
     let experiment = ExperimentConfig::load(&args.experiment, &robot)?;
     let dir = &args.out;
-    std::fs::create_dir_all(dir.join("logs"))
-        .with_context(|| format!("creating {}", dir.display()))?;
+    // The first invocation writes logs/ and recording.rrd; each resumption its own logs/N/ and
+    // recording-N.rrd (N = 2, 3, ...), so that nothing of an earlier one is overwritten.
+    let invocation = invocation_number(dir);
+    let logs = if invocation == 1 {
+        dir.join("logs")
+    } else {
+        dir.join("logs").join(invocation.to_string())
+    };
+    let recording = if invocation == 1 {
+        dir.join("recording.rrd")
+    } else {
+        dir.join(format!("recording-{invocation}.rrd"))
+    };
+    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
     if args.serial.is_some() && args.mode == Mode::Lockstep {
         bail!("slimdog: a real robot runs in real time: --serial needs --mode realtime");
     }
@@ -416,7 +527,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos() % 1_000_000_000);
             let name = format!("run-{}-{nanos}", std::process::id());
-            std::fs::write(&instance_file, &name)?;
+            write_atomic(&instance_file, name.as_bytes())?;
             name
         }
     };
@@ -458,7 +569,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             "sim",
             "slimdog-sim",
             &sim_args,
-            dir,
+            &logs,
             false,
             args.pin,
         )?);
@@ -481,13 +592,20 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             "--instance".into(),
             instance.clone(),
             "--rrd".into(),
-            dir.join("recording.rrd").display().to_string(),
+            recording.display().to_string(),
         ];
-        let ready = dir.join("logs").join("bridge.ready");
+        let ready = logs.join("bridge.ready");
         let _ = std::fs::remove_file(&ready);
         a.extend(["--ready-file".into(), ready.display().to_string()]);
         a.extend(robot_args.clone());
-        procs.push(spawn("bridge", "viewer-bridge", &a, dir, false, args.pin)?);
+        procs.push(spawn(
+            "bridge",
+            "viewer-bridge",
+            &a,
+            &logs,
+            false,
+            args.pin,
+        )?);
         // The recording should hold the run from its first tick: wait for the subscriptions.
         let since = Instant::now();
         while !ready.exists() {
@@ -535,11 +653,18 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     opt_args.extend(robot_args.clone());
     let (prompt_tx, prompt_rx) = std::sync::mpsc::channel();
     let start_optimizer = || -> anyhow::Result<Proc> {
-        let mut optimizer = spawn("optimizer", "optimizer", &opt_args, dir, confirm, args.pin)?;
+        let mut optimizer = spawn(
+            "optimizer",
+            "optimizer",
+            &opt_args,
+            &logs,
+            confirm,
+            args.pin,
+        )?;
         if let (Some(stdout), Some(stdin)) =
             (optimizer.child.stdout.take(), optimizer.child.stdin.take())
         {
-            let out_path = dir.join("logs").join("optimizer.out");
+            let out_path = logs.join("optimizer.out");
             let tx = prompt_tx.clone();
             std::thread::spawn(move || forward_optimizer_output(stdout, stdin, out_path, tx));
         }
@@ -565,7 +690,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         "controller",
         "rt-controller",
         &ctl_args,
-        dir,
+        &logs,
         false,
         args.pin,
     )?);
@@ -601,9 +726,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                     )),
                     support_text(support)
                 );
-                let mut line = String::new();
-                matches!(std::io::stdin().read_line(&mut line), Ok(n) if n > 0)
-                    && !line.trim().eq_ignore_ascii_case("q")
+                read_answer().is_some_and(|line| !line.trim().eq_ignore_ascii_case("q"))
             });
             let _ = answer.send(ok);
             if !ok {
@@ -647,10 +770,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                         "slimdog: the optimizer exited ({status}); restarting it from its journal ({optimizer_restarts} of {MAX_OPTIMIZER_RESTARTS}). Its last lines:\n{tail}"
                     )
                 });
-                let old_log = dir
-                    .join("logs")
-                    .join(format!("optimizer.{optimizer_restarts}.log"));
-                let _ = std::fs::rename(dir.join("logs").join("optimizer.log"), old_log);
+                let old_log = logs.join(format!("optimizer.{optimizer_restarts}.log"));
+                let _ = std::fs::rename(logs.join("optimizer.log"), old_log);
                 procs.retain(|p| p.name != "optimizer");
                 procs.push(start_optimizer()?);
                 continue;
@@ -741,11 +862,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     let period_s = robot.controller.period_s();
     let ticks = report["ticks"].as_u64().unwrap_or(0);
     let simulated_s = ticks as f64 * period_s;
-    let best_file: serde_json::Value =
-        std::fs::read_to_string(dir.join("logs").join("optimizer.out"))
-            .ok()
-            .and_then(|t| t.lines().last().and_then(|l| serde_json::from_str(l).ok()))
-            .unwrap_or(json!(null));
+    let best_file: serde_json::Value = std::fs::read_to_string(logs.join("optimizer.out"))
+        .ok()
+        .and_then(|t| t.lines().last().and_then(|l| serde_json::from_str(l).ok()))
+        .unwrap_or(json!(null));
     let summary = json!({
         "experiment": experiment.name,
         "seed": seed,
@@ -775,9 +895,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         "complete": failure.is_none() && optimizer_done,
         "error": failure,
     });
-    std::fs::write(
-        dir.join("summary.json"),
-        serde_json::to_string_pretty(&summary)? + "\n",
+    write_atomic(
+        &dir.join("summary.json"),
+        (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
     )?;
     match failure {
         Some(f) => {

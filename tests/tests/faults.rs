@@ -155,7 +155,7 @@ fn the_simulator_killed_mid_run_makes_the_controller_stop_safely_and_the_run_say
 fn an_interrupted_run_resumes_with_its_journal_intact() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("interrupted");
-    let child = start(&out, false);
+    let child = start(&out, true);
     let start_wait = Instant::now();
     while journaled(&out) < 3 {
         assert!(start_wait.elapsed() < Duration::from_secs(120));
@@ -170,6 +170,8 @@ fn an_interrupted_run_resumes_with_its_journal_intact() {
     assert!(s["error"].as_str().unwrap().contains("--resume"), "{s}");
     let before: Vec<String> = csv(&out).lines().map(str::to_string).collect();
     assert!(before.len() > 3, "a header and at least 3 trials");
+    let first_recording = std::fs::read(out.join("recording.rrd")).unwrap();
+    assert!(!first_recording.is_empty());
 
     let status = Command::new(slimdog_tests::bin("slimdog"))
         .args(["run", "--resume"])
@@ -186,7 +188,141 @@ fn an_interrupted_run_resumes_with_its_journal_intact() {
         before[..],
         "the journaled trials are kept as they were"
     );
+    // The resumption recorded into its own file and logged into its own folder: the first
+    // invocation's recording and logs are as they were.
+    assert_eq!(
+        std::fs::read(out.join("recording.rrd")).unwrap(),
+        first_recording,
+        "the first recording is kept"
+    );
+    assert!(
+        std::fs::metadata(out.join("recording-2.rrd"))
+            .unwrap()
+            .len()
+            > 0
+    );
+    assert!(out.join("logs").join("2").join("controller.log").exists());
     // Before the interruption the run was the reference run.
     let reference: Vec<String> = reference().lines().map(str::to_string).collect();
     assert_eq!(before[..], reference[..before.len()]);
+}
+
+/// Every file under `dir` with its bytes, for "nothing changed" checks.
+fn snapshot(dir: &Path) -> std::collections::BTreeMap<std::path::PathBuf, Vec<u8>> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(p.clone(), std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn a_run_on_a_used_directory_is_refused_and_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("used");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("notes.txt"), "someone's notes\n").unwrap();
+    let before = snapshot(&out);
+    let output = Command::new(slimdog_tests::bin("slimdog"))
+        .args(ARGS)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("is not empty")
+            && stderr.contains("notes.txt")
+            && stderr.contains("--resume"),
+        "{stderr}"
+    );
+    assert_eq!(snapshot(&out), before, "nothing written");
+}
+
+#[test]
+fn resuming_a_finished_run_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("finished");
+    let first = Command::new(slimdog_tests::bin("slimdog"))
+        .args([
+            "run",
+            "reducing-support",
+            "--trials",
+            "2",
+            "--trot-seconds",
+            "1",
+            "--no-viewer",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let before = snapshot(&out);
+    let output = Command::new(slimdog_tests::bin("slimdog"))
+        .args(["run", "--resume"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("is a finished run"), "{stderr}");
+    assert_eq!(snapshot(&out), before, "every file as it was");
+}
+
+/// Whether `pid` is gone (or a zombie no one has reaped yet: it runs no more).
+fn gone(pid: i32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        Ok(stat) => stat
+            .rsplit(')')
+            .next()
+            .is_some_and(|rest| rest.trim_start().starts_with('Z')),
+    }
+}
+
+#[test]
+fn the_children_die_with_slimdog_even_when_it_is_killed() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("orphans");
+    let mut child = start(&out, true);
+    let wait = Instant::now();
+    while journaled(&out) < 1 {
+        assert!(wait.elapsed() < Duration::from_secs(120), "no progress");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let pids: Vec<(String, i32)> = ["sim", "bridge", "optimizer", "controller"]
+        .iter()
+        .map(|name| {
+            let text =
+                std::fs::read_to_string(out.join("logs").join(format!("{name}.pid"))).unwrap();
+            (name.to_string(), text.trim().parse().unwrap())
+        })
+        .collect();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Each child got SIGTERM from the kernel (PR_SET_PDEATHSIG) and stops as on Ctrl-C; the
+    // controller's stop ramps to standing first (1.5 s).
+    let wait = Instant::now();
+    while !pids.iter().all(|(_, pid)| gone(*pid)) {
+        assert!(
+            wait.elapsed() < Duration::from_secs(60),
+            "still running after slimdog was killed: {:?}",
+            pids.iter().filter(|(_, p)| !gone(*p)).collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
