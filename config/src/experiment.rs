@@ -177,6 +177,39 @@ pub enum InitialDesign {
     LatinHypercube,
 }
 
+/// What the acquisition maximises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Acquisition {
+    /// The paper's upper confidence bound `mu + kappa sigma` (`kappa`, `kappa_schedule`).
+    #[default]
+    Ucb,
+    /// Log expected improvement over the best posterior mean of the tried points.
+    LogEi,
+    /// Budget-aware: log expected improvement, then the last evaluations (a twentieth of the
+    /// budget, at least one) on the best posterior mean.
+    Budget,
+}
+
+/// A transform of the observations before the GP sees them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum OutputWarping {
+    /// None: the GP models the raw (standardised) values.
+    #[default]
+    None,
+    /// The Yeo–Johnson power transform, its exponent fitted by maximum likelihood.
+    YeoJohnson,
+}
+
+fn default_hp_period() -> u32 {
+    5
+}
+
+fn default_max_cut_short() -> u32 {
+    3
+}
+
 /// Settings of the Bayesian optimiser.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -197,6 +230,20 @@ pub struct OptimizerSettings {
     pub hyper_restarts: u32,
     /// Quasi-random candidates for maximising the acquisition.
     pub candidates: u32,
+    /// The acquisition (default "ucb", the paper's).
+    #[serde(default)]
+    pub acquisition: Acquisition,
+    /// Output warping (default "none").
+    #[serde(default)]
+    pub output_warping: OutputWarping,
+    /// A fresh multi-start fit of the hyperparameters every this-many model fits; the ones
+    /// between start from the previous fit (default 5).
+    #[serde(default = "default_hp_period")]
+    pub hp_period: u32,
+    /// A parameter set whose trial is cut short this many times in a row is told as a failure
+    /// (fitness 0, the reason journaled) instead of being run again (default 3).
+    #[serde(default = "default_max_cut_short")]
+    pub max_cut_short: u32,
 }
 
 /// The paper's figures of merit.
@@ -304,6 +351,13 @@ impl ExperimentConfig {
             u64::from(o.candidates),
             10,
             1_000_000,
+        )?;
+        check.within_int("optimizer.hp_period", u64::from(o.hp_period), 1, 1000)?;
+        check.within_int(
+            "optimizer.max_cut_short",
+            u64::from(o.max_cut_short),
+            1,
+            100,
         )?;
 
         let e = &self.evaluation;

@@ -24,8 +24,9 @@ use serde::de::DeserializeOwned;
 
 pub use error::ConfigError;
 pub use experiment::{
-    Evaluation, ExperimentConfig, InitialDesign, KappaSchedule, Kernel, OptimizerSettings,
-    PARAM_COUNT, PARAM_NAMES, ParameterBounds, ScheduleBlock, Support, SupportWord, TrialTiming,
+    Acquisition, Evaluation, ExperimentConfig, InitialDesign, KappaSchedule, Kernel,
+    OptimizerSettings, OutputWarping, PARAM_COUNT, PARAM_NAMES, ParameterBounds, ScheduleBlock,
+    Support, SupportWord, TrialTiming,
 };
 pub use robot::{
     ControllerConfig, GRAVITY_M_S2, GaugeConfig, HX711_MAX_COUNTS, ImuConfig, Joint, Leg,

@@ -191,6 +191,10 @@ impl RunSpec {
         let o = &e.optimizer;
         let mut cfg = BoConfig::new(e.bounds.as_array().to_vec(), e.seed);
         cfg.kernel = o.kernel;
+        cfg.acquisition = o.acquisition;
+        cfg.output_warping = o.output_warping;
+        cfg.hp_period = o.hp_period;
+        cfg.budget = Some(self.search_trials());
         cfg.kappa = o.kappa;
         cfg.kappa_schedule = o.kappa_schedule;
         cfg.initial_design = o.initial_design;

@@ -3,9 +3,11 @@
 //! optimiser, [`journal`] the run's record on disk, [`daemon`] the process that talks to the
 //! controller over iceoryx2, [`asktell`] the JSON-lines mode.
 
+pub mod acq;
 pub mod asktell;
 pub mod bench;
 pub mod bo;
 pub mod daemon;
 pub mod gp;
 pub mod journal;
+pub mod warp;
