@@ -2,17 +2,33 @@
 //! (and any benchmark harness) can drive the optimiser.
 //!
 //! ```text
-//! {"bounds": [[lo, hi], ...], "seed": S, "budget": B, "maximize": true}   -> {"ok": true}
-//! {"ask": true}                                                           -> {"x": [...]}
-//! {"tell": {"x": [...], "y": 1.23}}                                       -> {"ok": true}
-//! {"best": true}                                                          -> {"x": [...], "y": 1.23}
+//! {"bounds": [[lo, hi], ...], "seed": S, "budget": B, "maximize": true}
+//!     -> {"ok": true, "maximize": true, "acquisition": "budget", "budget": B}
+//! {"ask": true}                      -> {"x": [...], "policy": "log-ei", "model": {...}}
+//! {"tell": {"x": [...], "y": 1.23}}  -> {"ok": true}
+//! {"best": true}                     -> {"x": [...], "y": 1.23, "best_mean": {"x": [...], "y": ..., "mean": ...}}
 //! ```
 //!
-//! Anything malformed answers `{"error": "..."}` on that line and changes nothing.
+//! - The direction: `"maximize": false` or `"minimize": true`; with neither the session
+//!   maximises, and the reply to the init line says so (`"maximize": true`).
+//! - Optional settings: `kernel`, `acquisition` ("budget", the default, or "log-ei", "ucb"),
+//!   `kappa`, `kappa_schedule`, `initial_design`, `initial_points` (at least 1),
+//!   `hyper_restarts`, `hp_period`, `candidates`, `output_warping` ("none" or "yeo-johnson").
+//!   The budget-aware default needs `budget` to end on the best posterior mean; without it, it
+//!   is log-EI throughout.
+//! - `ask` replies with the point, the step's policy and, past the initial design, the fitted
+//!   model (lengthscales, signal and noise variances, likelihood evaluations of the fit).
+//!   Asking again without a tell asks the same point: `ask` is a function of the told
+//!   observations, not a queue of pending points.
+//! - `best` is the best observed point (raw y) and, as `best_mean`, the tried point with the
+//!   best posterior mean (the recommendation under noise).
+//!
+//! Anything malformed (a blank line too) answers `{"error": "..."}` on that line and changes
+//! nothing.
 
 use serde::Deserialize;
 use serde_json::{Value, json};
-use slimdog_config::{InitialDesign, KappaSchedule, Kernel};
+use slimdog_config::{Acquisition, InitialDesign, KappaSchedule, Kernel, OutputWarping};
 
 use crate::bo::{BoConfig, Optimizer};
 
@@ -24,11 +40,19 @@ struct Init {
     #[serde(default)]
     seed: u64,
     #[serde(default)]
-    budget: Option<u64>,
-    #[serde(default = "yes")]
-    maximize: bool,
+    budget: Option<u32>,
+    #[serde(default)]
+    maximize: Option<bool>,
+    #[serde(default)]
+    minimize: Option<bool>,
     #[serde(default)]
     kernel: Option<Kernel>,
+    #[serde(default)]
+    acquisition: Option<Acquisition>,
+    #[serde(default)]
+    output_warping: Option<OutputWarping>,
+    #[serde(default)]
+    hp_period: Option<u32>,
     #[serde(default)]
     kappa: Option<f64>,
     #[serde(default)]
@@ -43,10 +67,6 @@ struct Init {
     candidates: Option<u32>,
 }
 
-fn yes() -> bool {
-    true
-}
-
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct Tell {
@@ -59,7 +79,7 @@ struct Tell {
 pub struct Session {
     optimizer: Option<Optimizer>,
     /// The budget the init line announced.
-    pub budget: Option<u64>,
+    pub budget: Option<u32>,
 }
 
 fn error(msg: impl std::fmt::Display) -> Value {
@@ -74,6 +94,9 @@ impl Session {
 
     /// Answer one line.
     pub fn handle(&mut self, line: &str) -> Value {
+        if line.trim().is_empty() {
+            return error("blank line: expected a JSON object");
+        }
         let value: Value = match serde_json::from_str(line) {
             Ok(v) => v,
             Err(e) => return error(format!("not JSON: {e}")),
@@ -89,8 +112,28 @@ impl Session {
                 Ok(i) => i,
                 Err(e) => return error(format!("bad init line: {e}")),
             };
+            let maximize = match (init.maximize, init.minimize) {
+                (Some(a), Some(b)) if a == b => {
+                    return error(format!(
+                        "\"maximize\": {a} and \"minimize\": {b} contradict each other"
+                    ));
+                }
+                (Some(a), _) => a,
+                (None, Some(b)) => !b,
+                (None, None) => true,
+            };
             let mut cfg = BoConfig::new(init.bounds, init.seed);
-            cfg.maximize = init.maximize;
+            cfg.maximize = maximize;
+            cfg.budget = init.budget;
+            if let Some(a) = init.acquisition {
+                cfg.acquisition = a;
+            }
+            if let Some(w) = init.output_warping {
+                cfg.output_warping = w;
+            }
+            if let Some(p) = init.hp_period {
+                cfg.hp_period = p;
+            }
             if let Some(k) = init.kernel {
                 cfg.kernel = k;
             }
@@ -112,11 +155,17 @@ impl Session {
             if let Some(n) = init.candidates {
                 cfg.candidates = n;
             }
+            let acquisition = serde_json::to_value(cfg.acquisition).unwrap_or(Value::Null);
             return match Optimizer::new(cfg) {
                 Ok(o) => {
                     self.optimizer = Some(o);
                     self.budget = init.budget;
-                    json!({ "ok": true })
+                    json!({
+                        "ok": true,
+                        "maximize": maximize,
+                        "acquisition": acquisition,
+                        "budget": init.budget,
+                    })
                 }
                 Err(e) => error(e),
             };
@@ -129,13 +178,35 @@ impl Session {
         }
         if obj.get("ask") == Some(&Value::Bool(true)) {
             return match opt.ask(None) {
-                Ok(s) => json!({ "x": s.x }),
+                Ok(s) => {
+                    let mut reply = json!({ "x": s.x, "policy": s.policy });
+                    if let Some(m) = &s.model {
+                        reply["model"] = serde_json::to_value(m).unwrap_or(Value::Null);
+                    }
+                    if s.policy == "ucb" {
+                        reply["kappa"] = json!(s.kappa);
+                    }
+                    if s.repeat {
+                        reply["repeat"] = json!(true);
+                    }
+                    reply
+                }
                 Err(e) => error(e),
             };
         }
         if obj.get("best") == Some(&Value::Bool(true)) {
             return match opt.best() {
-                Some((x, y)) => json!({ "x": x, "y": y }),
+                Some((x, y)) => {
+                    let mut reply = json!({ "x": x, "y": y });
+                    match opt.best_mean(opt.len()) {
+                        Ok(Some(r)) => {
+                            reply["best_mean"] = json!({ "x": r.x, "y": r.y, "mean": r.mean });
+                        }
+                        Ok(None) => {}
+                        Err(e) => reply["best_mean_error"] = json!(e.to_string()),
+                    }
+                    reply
+                }
                 None => error("nothing told yet"),
             };
         }
@@ -173,9 +244,28 @@ mod tests {
                 .is_some(),
             "tell before init"
         );
+        assert!(
+            s.handle("   ")["error"]
+                .as_str()
+                .unwrap()
+                .contains("blank line")
+        );
+        assert!(
+            s.handle(r#"{"bounds": [[0, 1]], "initial_points": 0}"#)["error"]
+                .as_str()
+                .unwrap()
+                .contains("initial_points"),
+            "no initial point: refused at init, not at every ask"
+        );
+        assert!(
+            s.handle(r#"{"bounds": [[0, 1]], "maximize": true, "minimize": true}"#)["error"]
+                .as_str()
+                .unwrap()
+                .contains("contradict")
+        );
         assert_eq!(
             s.handle(r#"{"bounds": [[0, 1], [-2, 2]], "seed": 3, "budget": 10, "maximize": true}"#),
-            json!({"ok": true})
+            json!({"ok": true, "maximize": true, "acquisition": "budget", "budget": 10})
         );
         assert!(
             s.handle(r#"{"bounds": [[0, 1]]}"#)["error"]
@@ -185,6 +275,7 @@ mod tests {
         );
         let x = s.handle(r#"{"ask": true}"#)["x"].clone();
         assert_eq!(x.as_array().unwrap().len(), 2);
+        assert_eq!(s.handle(r#"{"ask": true}"#)["x"], x, "two asks, one point");
         assert!(
             s.handle(r#"{"tell": {"x": [0.5], "y": 1}}"#)["error"]
                 .as_str()
@@ -212,7 +303,30 @@ mod tests {
             s.handle(&format!(r#"{{"tell": {{"x": {x}, "y": 2.5}}}}"#)),
             json!({"ok": true})
         );
-        assert_eq!(s.handle(r#"{"best": true}"#), json!({"x": x, "y": 2.5}));
+        let best = s.handle(r#"{"best": true}"#);
+        assert_eq!((&best["x"], &best["y"]), (&x, &json!(2.5)));
+        assert_eq!(best["best_mean"]["x"], x);
         assert!(s.handle(r#"{"frobnicate": 1}"#).get("error").is_some());
+        // Past the initial design the reply carries the model.
+        for i in 0..6 {
+            let x = s.handle(r#"{"ask": true}"#)["x"].clone();
+            let y = f64::from(i);
+            s.handle(&format!(r#"{{"tell": {{"x": {x}, "y": {y}}}}}"#));
+        }
+        let a = s.handle(r#"{"ask": true}"#);
+        assert_eq!(a["policy"], "log-ei");
+        assert_eq!(a["model"]["lengthscales"].as_array().unwrap().len(), 2);
+        assert!(a["model"]["evaluations"].as_u64().unwrap() > 0);
+    }
+
+    #[test]
+    fn a_minimize_harness_is_understood_and_the_default_said() {
+        let mut s = Session::new();
+        assert_eq!(
+            s.handle(r#"{"bounds": [[0, 1]], "minimize": true}"#)["maximize"],
+            false
+        );
+        let mut s = Session::new();
+        assert_eq!(s.handle(r#"{"bounds": [[0, 1]]}"#)["maximize"], true);
     }
 }

@@ -4,7 +4,7 @@
 //! optimizer --experiment config/experiments/reducing-support.toml --instance NAME --run-dir DIR
 //!           [--robot PATH] [--seed N] [--trials N] [--trot-seconds S]
 //! optimizer ask-tell            # JSON lines on stdin/stdout
-//! optimizer bench-quality       # Branin and Hartmann6, 10 seeds, against random search
+//! optimizer bench-quality       # the quality suite: 11 functions, 20 seeds, beside random search
 //! ```
 
 use std::io::{BufRead, Write};
@@ -59,18 +59,26 @@ struct Cli {
 enum Command {
     /// JSON lines: {"bounds": ...} then {"ask": true} / {"tell": {...}} / {"best": true}.
     AskTell,
-    /// Median simple regret after 60 evaluations on Branin and Hartmann6 (10 seeds), beside
-    /// random search.
+    /// Final simple regret on the quality suite (eleven standard functions, 2-10 dimensions,
+    /// some multimodal, heavy-tailed or noisy), per seed, beside random search: a table on
+    /// stdout and, with --out, one JSON line per run (the peers' script reads them).
     BenchQuality {
         /// Evaluations per run.
         #[arg(long, default_value_t = 60)]
         budget: u32,
-        /// Seeds per function.
-        #[arg(long, default_value_t = 10)]
+        /// Seeds per function (0, 1, ...).
+        #[arg(long, default_value_t = 20)]
         seeds: u64,
-        /// Random restarts of the hyperparameter fit.
-        #[arg(long, default_value_t = 1)]
-        restarts: u32,
+        /// Only these functions (comma-separated names; default all).
+        #[arg(long, value_delimiter = ',')]
+        functions: Option<Vec<String>>,
+        /// Settings to run: acquisition[+yj], comma-separated (ucb, log-ei, budget; +yj warps
+        /// the outputs).
+        #[arg(long, value_delimiter = ',', default_value = "budget")]
+        settings: Vec<String>,
+        /// Write one JSON line per run here.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
 }
 
@@ -84,9 +92,6 @@ fn main() -> anyhow::Result<()> {
             let mut out = std::io::stdout().lock();
             for line in stdin.lock().lines() {
                 let line = line.context("reading stdin")?;
-                if line.trim().is_empty() {
-                    continue;
-                }
                 let answer = session.handle(&line);
                 writeln!(out, "{answer}")?;
                 out.flush()?;
@@ -96,27 +101,10 @@ fn main() -> anyhow::Result<()> {
         Some(Command::BenchQuality {
             budget,
             seeds,
-            restarts,
-        }) => {
-            use slimdog_optimizer::bench::*;
-            println!(
-                "| function | budget | seeds | median regret, GP-UCB | median regret, random search |"
-            );
-            println!("|---|---|---|---|---|");
-            for tf in [BRANIN, HARTMANN6] {
-                let mut bo: Vec<f64> = (0..seeds)
-                    .map(|s| bo_regret(&tf, budget, s, restarts))
-                    .collect();
-                let mut rs: Vec<f64> = (0..seeds).map(|s| random_regret(&tf, budget, s)).collect();
-                println!(
-                    "| {} | {budget} | {seeds} | {:.4} | {:.4} |",
-                    tf.name,
-                    median(&mut bo),
-                    median(&mut rs)
-                );
-            }
-            Ok(())
-        }
+            functions,
+            settings,
+            out,
+        }) => bench_quality(budget, seeds, functions, &settings, out),
         None => {
             let (Some(exp), Some(instance), Some(run_dir)) =
                 (cli.experiment, cli.instance, cli.run_dir)
@@ -184,6 +172,93 @@ fn main() -> anyhow::Result<()> {
             }
         }
     }
+}
+
+fn bench_quality(
+    budget: u32,
+    seeds: u64,
+    functions: Option<Vec<String>>,
+    settings: &[String],
+    out: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    use slimdog_config::{Acquisition, OutputWarping};
+    use slimdog_optimizer::bench::{RunResult, SUITE, Setting, bo_run, quantile, random_run};
+    let settings: Vec<Setting> = settings
+        .iter()
+        .map(|s| {
+            let (a, w) = match s.strip_suffix("+yj") {
+                Some(a) => (a, OutputWarping::YeoJohnson),
+                None => (s.as_str(), OutputWarping::None),
+            };
+            let acquisition = match a {
+                "ucb" => Acquisition::Ucb,
+                "log-ei" => Acquisition::LogEi,
+                "budget" => Acquisition::Budget,
+                other => bail!("optimizer: unknown setting {other:?} (ucb, log-ei, budget, each optionally +yj)"),
+            };
+            Ok(Setting {
+                acquisition,
+                warping: w,
+            })
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let suite: Vec<_> = SUITE
+        .iter()
+        .filter(|tf| {
+            functions
+                .as_ref()
+                .is_none_or(|f| f.iter().any(|n| n.eq_ignore_ascii_case(tf.name)))
+        })
+        .collect();
+    if suite.is_empty() {
+        bail!("optimizer: no function of the suite matches {functions:?}");
+    }
+    let mut file = match &out {
+        Some(p) => {
+            Some(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)
+        }
+        None => None,
+    };
+    println!(
+        "budget {budget}, seeds 0..{seeds}; regret on the noiseless function: median [q25, q75]"
+    );
+    println!();
+    println!(
+        "| function | peer | median | q25 | q75 | ms per suggestion | likelihood evaluations per fit |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    for tf in suite {
+        let mut rows: Vec<Vec<RunResult>> = Vec::new();
+        for setting in &settings {
+            rows.push(
+                (0..seeds)
+                    .map(|s| bo_run(tf, budget, s, *setting))
+                    .collect(),
+            );
+        }
+        rows.push((0..seeds).map(|s| random_run(tf, budget, s)).collect());
+        for runs in rows {
+            if let Some(f) = file.as_mut() {
+                for r in &runs {
+                    writeln!(f, "{}", serde_json::to_string(r)?)?;
+                }
+            }
+            let mut regrets: Vec<f64> = runs.iter().map(|r| r.regret).collect();
+            let ms = 1e3 * runs.iter().map(|r| r.seconds_per_suggestion).sum::<f64>()
+                / runs.len().max(1) as f64;
+            let evals =
+                runs.iter().map(|r| r.evaluations_per_fit).sum::<f64>() / runs.len().max(1) as f64;
+            println!(
+                "| {} | {} | {:.4} | {:.4} | {:.4} | {ms:.2} | {evals:.1} |",
+                tf.name,
+                runs.first().map_or("", |r| r.peer.as_str()),
+                quantile(&mut regrets, 0.5),
+                quantile(&mut regrets, 0.25),
+                quantile(&mut regrets, 0.75),
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The support gate over stdin/stdout (see `--confirm-support`).
