@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use slimdog_config::{Acquisition, InitialDesign, KappaSchedule, Kernel, OutputWarping};
 
 use crate::acq;
@@ -115,7 +115,7 @@ pub enum BoError {
 }
 
 /// The model behind a suggestion: the fitted hyperparameters and how they were found.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelSummary {
     /// Lengthscales, unit-cube units (the context's last, when used).
     pub lengthscales: Vec<f64>,
@@ -136,7 +136,7 @@ pub struct ModelSummary {
     /// Parameters the final safety clamp moved (0: none sat at a clamp).
     pub clamped: u32,
     /// The Yeo–Johnson exponent, when warping.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub warp_lambda: Option<f64>,
 }
 

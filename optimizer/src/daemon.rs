@@ -4,6 +4,17 @@
 //! parameters at the final support) when the experiment asks for it, writes `best.toml` and
 //! publishes that the experiment is done. Restarted on the same run directory it resumes exactly:
 //! the journal's trials are told again and the plan in flight is re-issued.
+//!
+//! A trial cut short (`EpisodeSummary.completed = 0`, `end_reason` a `TrialEnd` code) is not
+//! scored. When its end is retryable (a host stall, a slow transport, a link loss the controller
+//! came back from: it is alive and standing, waiting for a plan) the same plan is published again
+//! at once; otherwise the daemon waits (a restarted controller takes the plan from the
+//! service's history). Either way a parameter set cut short `max_cut_short` times in a row is
+//! told as a failure, fitness 0, with the last reason in the journal. An operator's stop
+//! (`terminated`) is not counted against the parameters.
+//!
+//! One daemon per run directory: `optimizer.lock` in it is held (flock) for the daemon's life,
+//! and a second daemon is refused.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -14,11 +25,14 @@ use iceoryx2_bb_posix::signal::SignalHandler;
 use serde::Serialize;
 use slimdog_config::{ExperimentConfig, RobotConfig, Support};
 use slimdog_protocol::shm::{
-    EpisodeSummary, PlanKind, ServiceKind, ShmError, TrialPlan, cleanup_dead_nodes, open_service,
+    EpisodeSummary, PlanKind, ServiceKind, ShmError, TrialEnd, TrialPlan, cleanup_dead_nodes,
+    open_service,
 };
 
 use crate::bo::{BoConfig, BoError, Optimizer};
-use crate::journal::{Figures, Header, JOURNAL_VERSION, Journal, JournalError, TrialRecord};
+use crate::journal::{
+    Figures, Header, JOURNAL_NAME, JOURNAL_VERSION, Journal, JournalError, TrialRecord, sync_dir,
+};
 
 /// Why the daemon stopped with an error.
 #[derive(Debug, thiserror::Error)]
@@ -43,6 +57,16 @@ pub enum DaemonError {
         /// Why.
         #[source]
         source: std::io::Error,
+    },
+    /// Another daemon holds the run directory.
+    #[error(
+        "optimizer: another optimizer is running on {path} (it holds the lock {lock}); stop it first, or use another run directory"
+    )]
+    Locked {
+        /// The run directory.
+        path: PathBuf,
+        /// The lock file.
+        lock: PathBuf,
     },
     /// The journal does not fit the schedule.
     #[error("optimizer: the journal holds trial {found} where trial {expected} was due")]
@@ -233,6 +257,10 @@ pub struct Merit {
     pub kp2: f64,
     /// x4.
     pub kv2: f64,
+    /// The model's posterior mean of the fitness there, % (the noise-aware recommendations
+    /// only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub posterior_mean_pct: Option<f64>,
 }
 
 /// `best.toml`.
@@ -253,6 +281,13 @@ pub struct BestFile {
     /// P3: P2's parameters re-run at the final support.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub p3: Option<Merit>,
+    /// Under noise the best observed fitness is inflated: the search trial with the best
+    /// posterior mean over all search trials (the model fitted to them).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p1_mean: Option<Merit>,
+    /// The same over the first `p2_trials`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub p2_mean: Option<Merit>,
 }
 
 fn merit(r: &TrialRecord) -> Merit {
@@ -265,6 +300,7 @@ fn merit(r: &TrialRecord) -> Merit {
         kv1: r.x[2],
         kp2: r.x[3],
         kv2: r.x[4],
+        posterior_mean_pct: None,
     }
 }
 
@@ -287,6 +323,8 @@ pub fn merits(spec: &RunSpec, records: &[TrialRecord]) -> Option<BestFile> {
             p1: only.clone(),
             p2: only,
             p3: None,
+            p1_mean: None,
+            p2_mean: None,
         });
     }
     let p1 = best_of(&search)?;
@@ -305,7 +343,34 @@ pub fn merits(spec: &RunSpec, records: &[TrialRecord]) -> Option<BestFile> {
         p1,
         p2,
         p3,
+        p1_mean: None,
+        p2_mean: None,
     })
+}
+
+/// The noise-aware recommendations: the search trials with the best posterior mean over all
+/// search trials and over the first `p2_trials` (the model fitted to those trials).
+pub fn mean_merits(
+    spec: &RunSpec,
+    records: &[TrialRecord],
+) -> Result<(Option<Merit>, Option<Merit>), BoError> {
+    let search: Vec<&TrialRecord> = records.iter().filter(|r| r.kind == "search").collect();
+    if search.is_empty() {
+        return Ok((None, None));
+    }
+    let mut model = Optimizer::new(spec.bo_config())?;
+    for r in &search {
+        model.tell(&r.x, spec.context(r.support_m), r.y)?;
+    }
+    let pick = |n: usize| -> Result<Option<Merit>, BoError> {
+        Ok(model.best_mean(n)?.map(|rec| {
+            let mut m = merit(search[rec.index]);
+            m.posterior_mean_pct = Some(rec.mean);
+            m
+        }))
+    };
+    let p2_n = search.iter().filter(|r| r.trial < spec.p2_trials()).count();
+    Ok((pick(search.len())?, pick(p2_n)?))
 }
 
 /// How the daemon ended.
@@ -331,8 +396,65 @@ fn write_best(dir: &Path, best: &BestFile) -> Result<(), DaemonError> {
         source: std::io::Error::other(e),
     })?;
     let tmp = dir.join("best.toml.tmp");
-    std::fs::write(&tmp, text).map_err(io_err(&tmp))?;
-    std::fs::rename(&tmp, &path).map_err(io_err(&path))
+    {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&tmp).map_err(io_err(&tmp))?;
+        f.write_all(text.as_bytes()).map_err(io_err(&tmp))?;
+        // The data reaches the disk before the rename makes it the file.
+        f.sync_all().map_err(io_err(&tmp))?;
+    }
+    std::fs::rename(&tmp, &path).map_err(io_err(&path))?;
+    sync_dir(&path).map_err(io_err(&path))
+}
+
+/// Hold `optimizer.lock` in the run directory for the daemon's life (flock, released by the
+/// kernel when the process dies).
+fn lock_run_dir(dir: &Path) -> Result<std::fs::File, DaemonError> {
+    let lock = dir.join("optimizer.lock");
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&lock)
+        .map_err(io_err(&lock))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(DaemonError::Locked {
+            path: dir.to_path_buf(),
+            lock,
+        }),
+        Err(std::fs::TryLockError::Error(e)) => Err(DaemonError::Io {
+            path: lock,
+            source: e,
+        }),
+    }
+}
+
+/// How waiting for a trial's summary ended.
+enum Waited {
+    /// A complete run: score it.
+    Completed(Box<EpisodeSummary>, u32),
+    /// Cut short `max_cut_short` times in a row: told as a failure.
+    Failed(Box<EpisodeSummary>, u32, String),
+    /// SIGINT/SIGTERM.
+    Interrupted,
+}
+
+fn figures_of(s: &EpisodeSummary) -> Figures {
+    Figures {
+        fitness_pct: s.fitness_pct,
+        inverse_force_sum: s.inverse_force_sum,
+        mean_force_n: s.mean_force_n,
+        peak_force_n: s.peak_force_n,
+        gauge_samples: s.gauge_samples,
+        stale_ticks: s.stale_ticks,
+        overruns: s.overruns,
+        safe_stops: s.safe_stops,
+        completed: s.completed,
+        lateness_us: s.lateness_us,
+        trot_device_time_us: s.trot_device_time_us,
+        ..Figures::default()
+    }
 }
 
 /// Run (or resume) the experiment.
@@ -349,9 +471,10 @@ pub fn run_gated(
     gate: &mut dyn FnMut(u32, Option<f64>) -> bool,
 ) -> Result<Outcome, DaemonError> {
     std::fs::create_dir_all(&spec.run_dir).map_err(io_err(&spec.run_dir))?;
+    let _lock = lock_run_dir(&spec.run_dir)?;
     let total = spec.total_trials();
     let header = Header {
-        journal: "slimdog-optimizer".to_string(),
+        journal: JOURNAL_NAME.to_string(),
         version: JOURNAL_VERSION,
         experiment: spec.experiment.name.clone(),
         run_id: spec.run_id(),
@@ -435,8 +558,8 @@ pub fn run_gated(
     let mut last_support: Option<Option<f64>> = None;
     while (records.len() as u32) < total {
         let trial = records.len() as u32;
-        let (kind, x, support) = if let Some(f) = &spec.fixed {
-            (PlanKind::Replay, f.x.to_vec(), f.support_m)
+        let (kind, x, support, model_fit) = if let Some(f) = &spec.fixed {
+            (PlanKind::Replay, f.x.to_vec(), f.support_m, None)
         } else if trial < spec.search_trials() {
             let support = spec.support_m(trial);
             let s = model.ask(spec.context(support))?;
@@ -445,7 +568,18 @@ pub fn run_gated(
                     "optimizer: trial {trial}: the model's best point was already tried; took the best untried one"
                 );
             }
-            (PlanKind::Search, s.x, support)
+            if let Some(m) = &s.model {
+                tracing::info!(
+                    "optimizer: trial {trial}: {} on a model with lengthscales {:?}, signal variance {:.3}, noise std {:.3} % ({} likelihood evaluations, {} fit)",
+                    s.policy,
+                    m.lengthscales,
+                    m.signal_var,
+                    m.noise_std,
+                    m.evaluations,
+                    if m.fresh { "fresh" } else { "warm" }
+                );
+            }
+            (PlanKind::Search, s.x, support, s.model)
         } else {
             let best = merits(spec, &records).ok_or(DaemonError::Sequence {
                 expected: trial,
@@ -457,6 +591,7 @@ pub fn run_gated(
                 PlanKind::Replay,
                 vec![p2.h_mm, p2.kp1, p2.kv1, p2.kp2, p2.kv2],
                 support,
+                None,
             )
         };
         // A new support height, or a robot to be stood up before every trial.
@@ -470,17 +605,16 @@ pub fn run_gated(
             }
             last_support = Some(support);
         }
-        publish(base_plan(trial, kind, &x, support))?;
+        let plan = base_plan(trial, kind, &x, support);
+        publish(plan)?;
         tracing::info!(
             "optimizer: trial {trial} planned ({kind:?}): x = {x:?}, support {support:?}"
         );
-        let summary = loop {
+        let max_cut_short = spec.experiment.optimizer.max_cut_short.max(1);
+        let mut cut_short = 0u32;
+        let waited = loop {
             if SignalHandler::termination_requested() {
-                tracing::info!(
-                    "optimizer: termination requested; the journal holds {} trials",
-                    records.len()
-                );
-                return Ok(Outcome::Interrupted);
+                break Waited::Interrupted;
             }
             match summaries.receive() {
                 Ok(Some(s)) => {
@@ -488,13 +622,39 @@ pub fn run_gated(
                     if s.run_id != run_id || s.trial != trial {
                         continue;
                     }
-                    if s.completed == 0 {
+                    if s.completed != 0 {
+                        break Waited::Completed(Box::new(s), cut_short);
+                    }
+                    let end = TrialEnd::from_code(s.end_reason);
+                    let reason = match end {
+                        // Cut short, yet "completed": a controller that does not say why.
+                        Some(TrialEnd::Completed) => "cut-short".to_string(),
+                        Some(e) => e.name().to_string(),
+                        None => format!("unknown-end-{}", s.end_reason),
+                    };
+                    if end == Some(TrialEnd::Terminated) {
                         tracing::warn!(
-                            "optimizer: trial {trial} was cut short by a safe stop; waiting for a complete run of it"
+                            "optimizer: trial {trial}: the controller was stopped during the trial; waiting for it to run the trial again (not counted against the parameters)"
                         );
                         continue;
                     }
-                    break s;
+                    cut_short += 1;
+                    if cut_short >= max_cut_short {
+                        tracing::warn!(
+                            "optimizer: trial {trial}: cut short {cut_short} times in a row (last: {reason}); told as a failure, fitness 0"
+                        );
+                        break Waited::Failed(Box::new(s), cut_short, reason);
+                    }
+                    if end.is_some_and(TrialEnd::retryable) {
+                        tracing::warn!(
+                            "optimizer: trial {trial}: cut short ({reason}, {cut_short} of {max_cut_short}); the controller is holding, publishing the plan again"
+                        );
+                        publish(plan)?;
+                    } else {
+                        tracing::warn!(
+                            "optimizer: trial {trial}: cut short ({reason}, {cut_short} of {max_cut_short}); not retryable: waiting for the controller to run it again"
+                        );
+                    }
                 }
                 Ok(None) => {
                     // A controller that subscribed after the plan went out gets it from the
@@ -507,6 +667,27 @@ pub fn run_gated(
                 Err(e) => return Err(DaemonError::Ipc(format!("receive: {e:?}"))),
             }
         };
+        let (y, figures) = match waited {
+            Waited::Interrupted => {
+                tracing::info!(
+                    "optimizer: termination requested; the journal holds {} trials",
+                    records.len()
+                );
+                return Ok(Outcome::Interrupted);
+            }
+            Waited::Completed(s, cut) => {
+                let mut f = figures_of(&s);
+                f.cut_short = cut;
+                (s.fitness_pct, f)
+            }
+            Waited::Failed(s, cut, reason) => {
+                let mut f = figures_of(&s);
+                f.cut_short = cut;
+                f.end_reason = reason;
+                f.fitness_pct = 0.0;
+                (0.0, f)
+            }
+        };
         let record = TrialRecord {
             trial,
             kind: if kind == PlanKind::Search {
@@ -517,31 +698,25 @@ pub fn run_gated(
             .to_string(),
             x: x.clone(),
             support_m: support,
-            y: summary.fitness_pct,
+            y,
             figures: Figures {
-                fitness_pct: summary.fitness_pct,
-                inverse_force_sum: summary.inverse_force_sum,
-                mean_force_n: summary.mean_force_n,
-                peak_force_n: summary.peak_force_n,
-                gauge_samples: summary.gauge_samples,
-                stale_ticks: summary.stale_ticks,
-                overruns: summary.overruns,
-                safe_stops: summary.safe_stops,
-                completed: summary.completed,
-                lateness_us: summary.lateness_us,
-                trot_device_time_us: summary.trot_device_time_us,
+                model: model_fit,
+                ..figures
             },
         };
         journal.append(&record).map_err(Box::new)?;
         if kind == PlanKind::Search {
-            model.tell(&x, spec.context(support), summary.fitness_pct)?;
+            model.tell(&x, spec.context(support), y)?;
         }
         records.push(record);
     }
-    let best = merits(spec, &records).ok_or(DaemonError::Sequence {
+    let mut best = merits(spec, &records).ok_or(DaemonError::Sequence {
         expected: 0,
         found: 0,
     })?;
+    let (p1_mean, p2_mean) = mean_merits(spec, &records)?;
+    best.p1_mean = p1_mean;
+    best.p2_mean = p2_mean;
     write_best(&spec.run_dir, &best)?;
     let last = records
         .last()

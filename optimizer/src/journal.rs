@@ -1,7 +1,12 @@
 //! The run's journal: `journal.jsonl`, one JSON object a line. The first line names the run
 //! (experiment, seed, run id); each further line is one told trial, written and fsynced before
 //! the next plan goes out. Reopened, it gives back every trial; a torn last line (a write cut
-//! short) is reported and dropped; a journal of another run is refused.
+//! short) is reported and dropped, and so is a torn header (the journal is then begun again); a
+//! journal of another run, or of a newer format, is refused.
+//!
+//! Format versions: 1 had no `end_reason`, `cut_short` or `model` in a record's figures; they
+//! read back as "completed", 0 and none. Version 2 readers read both; a newer version is refused
+//! with a message naming it.
 
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
@@ -9,8 +14,13 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::bo::ModelSummary;
+
 /// The journal format's version.
-pub const JOURNAL_VERSION: u32 = 1;
+pub const JOURNAL_VERSION: u32 = 2;
+
+/// The journal's name in its header.
+pub const JOURNAL_NAME: &str = "slimdog-optimizer";
 
 /// The first line.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -30,8 +40,12 @@ pub struct Header {
     pub trials: u32,
 }
 
-/// Episode figures kept with each trial.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+fn completed_name() -> String {
+    "completed".to_string()
+}
+
+/// Episode figures kept with each trial, how the trial ended, and the model that chose it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Figures {
     /// Fitness, % of the weight carried.
     pub fitness_pct: f64,
@@ -57,6 +71,37 @@ pub struct Figures {
     /// simulator's ground truth). Absent in journals written before it was kept: 0, 0.
     #[serde(default)]
     pub trot_device_time_us: [u64; 2],
+    /// How the trial ended (`TrialEnd::name`): "completed", or for a parameter set told as a
+    /// failure after `max_cut_short` runs cut short in a row, the last run's reason.
+    #[serde(default = "completed_name")]
+    pub end_reason: String,
+    /// Runs of this trial cut short before this record (a failure: all of them).
+    #[serde(default)]
+    pub cut_short: u32,
+    /// The fitted model behind the trial's parameters (search trials past the initial design).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<ModelSummary>,
+}
+
+impl Default for Figures {
+    fn default() -> Self {
+        Self {
+            fitness_pct: 0.0,
+            inverse_force_sum: 0.0,
+            mean_force_n: 0.0,
+            peak_force_n: 0.0,
+            gauge_samples: 0,
+            stale_ticks: 0,
+            overruns: 0,
+            safe_stops: 0,
+            completed: 0,
+            lateness_us: [0; 4],
+            trot_device_time_us: [0; 2],
+            end_reason: completed_name(),
+            cut_short: 0,
+            model: None,
+        }
+    }
 }
 
 /// One told trial.
@@ -100,6 +145,18 @@ pub enum JournalError {
         found: String,
         /// This run.
         expected: String,
+    },
+    /// A newer format than this build reads.
+    #[error(
+        "journal {path}: format version {found} (this optimizer reads versions 1 to {supported}): use a newer optimizer or another run directory"
+    )]
+    Version {
+        /// The file.
+        path: PathBuf,
+        /// Its version.
+        found: u32,
+        /// The newest this build reads.
+        supported: u32,
     },
     /// A line other than the last is damaged.
     #[error(
@@ -152,16 +209,20 @@ impl Journal {
             file,
             path: path.to_path_buf(),
         };
-        if text.trim().is_empty() {
+        // Nothing, or only a torn header (a first write cut short: no line end): begin again.
+        let torn_header = !text.trim().is_empty() && !text.contains('\n');
+        if text.trim().is_empty() || torn_header {
             journal.file.set_len(0).map_err(io)?;
             journal.file.seek(SeekFrom::Start(0)).map_err(io)?;
             let line = serde_json::to_string(header).map_err(|e| io(std::io::Error::other(e)))?;
             journal.write_line(&line)?;
+            // The new file's directory entry must reach the disk too.
+            sync_dir(path).map_err(io)?;
             return Ok((
                 journal,
                 Opened {
                     records: Vec::new(),
-                    dropped_torn_line: None,
+                    dropped_torn_line: torn_header.then(|| text.clone()),
                 },
             ));
         }
@@ -187,6 +248,19 @@ impl Journal {
         };
         let found: Header =
             serde_json::from_str(lines[0].0).map_err(|e| corrupt(1, e.to_string()))?;
+        if found.journal != JOURNAL_NAME {
+            return Err(corrupt(
+                1,
+                format!("not a {JOURNAL_NAME} journal ({:?})", found.journal),
+            ));
+        }
+        if found.version == 0 || found.version > JOURNAL_VERSION {
+            return Err(JournalError::Version {
+                path: path.to_path_buf(),
+                found: found.version,
+                supported: JOURNAL_VERSION,
+            });
+        }
         if found.run_id != header.run_id
             || found.experiment != header.experiment
             || found.seed != header.seed
@@ -234,6 +308,11 @@ impl Journal {
         ))
     }
 
+    /// The journal's path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
     fn write_line(&mut self, line: &str) -> Result<(), JournalError> {
         let io = |source| JournalError::Io {
             path: self.path.clone(),
@@ -257,13 +336,22 @@ impl Journal {
     }
 }
 
+/// fsync the directory holding `path` (so a created or renamed entry survives a power cut).
+pub fn sync_dir(path: &Path) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    File::open(dir)?.sync_all()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn header(run: &str) -> Header {
         Header {
-            journal: "slimdog-optimizer".into(),
+            journal: JOURNAL_NAME.into(),
             version: JOURNAL_VERSION,
             experiment: "x".into(),
             run_id: run.into(),
@@ -307,6 +395,44 @@ mod tests {
         let (_, o) = Journal::open(&path, &header("a")).unwrap();
         assert_eq!(o.records.len(), 3);
         assert_eq!(o.dropped_torn_line, None);
+    }
+
+    #[test]
+    fn a_torn_header_is_recovered_and_a_newer_version_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal.jsonl");
+        std::fs::write(&path, "{\"journal\":\"slimdog-opt").unwrap();
+        let (mut j, o) = Journal::open(&path, &header("a")).unwrap();
+        assert_eq!(
+            o.dropped_torn_line.as_deref(),
+            Some("{\"journal\":\"slimdog-opt")
+        );
+        assert!(o.records.is_empty());
+        j.append(&record(0)).unwrap();
+        drop(j);
+        let (_, o) = Journal::open(&path, &header("a")).unwrap();
+        assert_eq!(o.records, vec![record(0)]);
+        // A complete but damaged header is not a torn write: refused.
+        std::fs::write(&path, "garbage\n").unwrap();
+        let err = Journal::open(&path, &header("a")).unwrap_err();
+        assert!(err.to_string().contains("line 1 is damaged"), "{err}");
+        // A newer format.
+        let mut h = header("a");
+        h.version = JOURNAL_VERSION + 1;
+        std::fs::write(&path, format!("{}\n", serde_json::to_string(&h).unwrap())).unwrap();
+        let err = Journal::open(&path, &header("a")).unwrap_err();
+        assert!(err.to_string().contains("format version 3"), "{err}");
+        // A version-1 record (no end_reason, cut_short, model) reads back with their defaults.
+        let mut h1 = header("a");
+        h1.version = 1;
+        let v1 = r#"{"trial":0,"kind":"search","x":[70.0,0.1,0.2,0.3,0.4],"support_m":0.39,"y":50.0,"figures":{"fitness_pct":0.0,"inverse_force_sum":0.0,"mean_force_n":0.0,"peak_force_n":0.0,"gauge_samples":0,"stale_ticks":0,"overruns":0,"safe_stops":0,"completed":0,"lateness_us":[0,0,0,0]}}"#;
+        std::fs::write(
+            &path,
+            format!("{}\n{v1}\n", serde_json::to_string(&h1).unwrap()),
+        )
+        .unwrap();
+        let (_, o) = Journal::open(&path, &header("a")).unwrap();
+        assert_eq!(o.records, vec![record(0)]);
     }
 
     #[test]

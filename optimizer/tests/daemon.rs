@@ -1,6 +1,7 @@
 //! The daemon as a process, against a scripted controller on iceoryx2: a run killed with SIGKILL
-//! and resumed gives exactly the journal of an uninterrupted run; a journal of another run is
-//! refused; ask-tell speaks JSON lines.
+//! and resumed gives exactly the journal of an uninterrupted run (with trials cut short and
+//! retried, and a parameter set told as a failure after three); a journal of another run is
+//! refused; a second daemon on one run directory is refused; ask-tell speaks JSON lines.
 
 #![allow(clippy::unwrap_used)] // test helpers panic on failure by design
 
@@ -12,7 +13,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
-use slimdog_protocol::shm::{EpisodeSummary, PlanKind, ServiceKind, TrialPlan, open_service};
+use slimdog_protocol::shm::{
+    EpisodeSummary, PlanKind, ServiceKind, TrialEnd, TrialPlan, open_service,
+};
 
 const EXPERIMENT: &str = r#"
 name = "daemon-test"
@@ -48,6 +51,7 @@ initial_points = 3
 support_context = false
 hyper_restarts = 1
 candidates = 300
+max_cut_short = 3
 
 [evaluation]
 p2_trials = 6
@@ -66,8 +70,24 @@ fn fitness(p: &TrialPlan) -> f64 {
         + 10.0 * support
 }
 
-/// A controller that answers every plan with a summary, until the experiment is done.
-fn fake_controller(instance: String, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<u32> {
+/// How the scripted controller ends a trial: trial 1 is cut short by a host stall on its first
+/// two runs, trial 5 by a slow transport on every run; the others complete.
+fn scripted_end(trial: u32, run: u32) -> TrialEnd {
+    match (trial, run) {
+        (1, 0 | 1) => TrialEnd::HostStall,
+        (5, _) => TrialEnd::SlowTransport,
+        _ => TrialEnd::Completed,
+    }
+}
+
+/// A controller that answers every plan with a summary, until the experiment is done. With
+/// `hold`, it answers nothing from trial 3 on until `hold` is cleared (so a test can kill the
+/// daemon with exactly three trials journaled). Returns the plans it answered.
+fn fake_controller(
+    instance: String,
+    stop: Arc<AtomicBool>,
+    hold: Option<Arc<AtomicBool>>,
+) -> std::thread::JoinHandle<u32> {
     std::thread::spawn(move || {
         let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
         let plans = open_service::<TrialPlan>(&node, &instance, ServiceKind::TrialPlan)
@@ -83,6 +103,7 @@ fn fake_controller(instance: String, stop: Arc<AtomicBool>) -> std::thread::Join
                 .unwrap();
         let start = Instant::now();
         let mut answered = 0;
+        let mut runs: std::collections::HashMap<u32, u32> = std::collections::HashMap::new();
         while !stop.load(Ordering::Relaxed) && start.elapsed() < Duration::from_secs(300) {
             match plans.receive().unwrap() {
                 Some(sample) => {
@@ -90,6 +111,12 @@ fn fake_controller(instance: String, stop: Arc<AtomicBool>) -> std::thread::Join
                     if p.kind == PlanKind::Done as u32 {
                         break;
                     }
+                    if p.trial >= 3 && hold.as_ref().is_some_and(|h| h.load(Ordering::Relaxed)) {
+                        continue;
+                    }
+                    let run = runs.entry(p.trial).or_insert(0);
+                    let end = scripted_end(p.trial, *run);
+                    *run += 1;
                     let s = EpisodeSummary {
                         trial: p.trial,
                         kind: p.kind,
@@ -97,7 +124,8 @@ fn fake_controller(instance: String, stop: Arc<AtomicBool>) -> std::thread::Join
                         params: p.params,
                         support_height_m: p.support_height_m,
                         has_support: p.has_support,
-                        completed: 1,
+                        completed: u8::from(end == TrialEnd::Completed),
+                        end_reason: end as u32,
                         fitness_pct: fitness(&p),
                         gauge_samples: 80,
                         ..Default::default()
@@ -164,18 +192,37 @@ fn a_run_killed_with_sigkill_resumes_to_the_uninterrupted_result() {
     // Uninterrupted.
     let inst_a = format!("test-{pid}-daemon-a");
     let run_a = dir.path().join("a");
-    let ctl = fake_controller(inst_a.clone(), Arc::new(AtomicBool::new(false)));
+    let ctl = fake_controller(inst_a.clone(), Arc::new(AtomicBool::new(false)), None);
     std::thread::sleep(Duration::from_millis(100));
     let out = wait(spawn_daemon(&exp, &inst_a, &run_a));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert_eq!(ctl.join().unwrap(), 9);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    // Nine trials; trial 1 ran three times, trial 5 three times (then told as a failure).
+    assert_eq!(ctl.join().unwrap(), 13, "{stderr}");
     let a = trial_lines(&run_a);
     assert_eq!(a.len(), 9, "eight search trials and the replay");
     assert_eq!(a[8]["kind"], "replay");
+    // The retried trial: scored on its complete run, its two cut-short runs counted.
+    assert_eq!(a[1]["figures"]["completed"], 1);
+    assert_eq!(a[1]["figures"]["cut_short"], 2);
+    assert_eq!(a[1]["figures"]["end_reason"], "completed");
+    assert!(a[1]["y"].as_f64().unwrap() > 0.0);
+    assert!(
+        stderr.contains("cut short (host-stall, 1 of 3)"),
+        "{stderr}"
+    );
+    // The parameter set that never completes: a failure with its reason, told as fitness 0.
+    assert_eq!(a[5]["y"], 0.0);
+    assert_eq!(a[5]["figures"]["completed"], 0);
+    assert_eq!(a[5]["figures"]["cut_short"], 3);
+    assert_eq!(a[5]["figures"]["end_reason"], "slow-transport");
+    // Past the initial design (3 points) each search trial journals its model.
+    assert!(a[2]["figures"].get("model").is_none());
+    for t in 3..8 {
+        let m = &a[t]["figures"]["model"];
+        assert_eq!(m["lengthscales"].as_array().unwrap().len(), 5, "{t}: {m}");
+        assert!(m["evaluations"].as_u64().unwrap() > 0, "{t}: {m}");
+    }
     let best = std::fs::read_to_string(run_a.join("best.toml")).unwrap();
     assert!(
         best.contains("[p1]") && best.contains("[p2]") && best.contains("[p3]"),
@@ -186,7 +233,8 @@ fn a_run_killed_with_sigkill_resumes_to_the_uninterrupted_result() {
     let inst_b = format!("test-{pid}-daemon-b");
     let run_b = dir.path().join("b");
     let stop = Arc::new(AtomicBool::new(false));
-    let ctl = fake_controller(inst_b.clone(), stop.clone());
+    let hold = Arc::new(AtomicBool::new(true));
+    let ctl = fake_controller(inst_b.clone(), stop.clone(), Some(hold.clone()));
     std::thread::sleep(Duration::from_millis(100));
     let mut first = spawn_daemon(&exp, &inst_b, &run_b);
     let start = Instant::now();
@@ -194,13 +242,15 @@ fn a_run_killed_with_sigkill_resumes_to_the_uninterrupted_result() {
         assert!(start.elapsed() < Duration::from_secs(120));
         std::thread::sleep(Duration::from_millis(1));
     }
+    // The controller holds trial 3: the daemon waits on it, and the kill lands mid-run.
     first.kill().unwrap();
     first.wait().unwrap();
-    let killed_at = trial_lines(&run_b).len();
-    assert!(
-        killed_at < 9,
-        "killed mid-run ({killed_at} trials journaled)"
+    assert_eq!(
+        trial_lines(&run_b).len(),
+        3,
+        "killed with three trials journaled"
     );
+    hold.store(false, Ordering::Relaxed);
     let out = wait(spawn_daemon(&exp, &inst_b, &run_b));
     assert!(
         out.status.success(),
@@ -239,6 +289,28 @@ fn a_journal_of_another_run_is_refused() {
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("belongs to another run"), "{stderr}");
+}
+
+#[test]
+fn a_second_daemon_on_one_run_directory_is_refused() {
+    let (dir, exp) = setup();
+    let run = dir.path().join("r");
+    let inst = format!("test-{}-daemon-lock", std::process::id());
+    // No controller: the first daemon waits on trial 0, holding the run directory.
+    let mut first = spawn_daemon(&exp, &inst, &run);
+    let start = Instant::now();
+    while trial_lines(&run).is_empty() && !run.join("journal.jsonl").exists() {
+        assert!(start.elapsed() < Duration::from_secs(60));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let out = wait(spawn_daemon(&exp, &format!("{inst}-2"), &run));
+    first.kill().unwrap();
+    first.wait().unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("another optimizer is running"), "{stderr}");
+    // The journal is the first daemon's, untouched by the second.
+    assert_eq!(trial_lines(&run).len(), 0);
 }
 
 #[test]
