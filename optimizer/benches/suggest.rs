@@ -95,7 +95,11 @@ fn suggest(c: &mut Criterion) {
     for n in [10usize, 30, 60, 61, 100, 101] {
         let opt = at(&traj, n, false);
         group.bench_with_input(BenchmarkId::new("5d", n), &n, |b, _| {
-            b.iter_batched(|| opt.clone(), |o| o.ask(None).unwrap(), BatchSize::SmallInput)
+            b.iter_batched(
+                || opt.clone(),
+                |o| o.ask(None).unwrap(),
+                BatchSize::SmallInput,
+            )
         });
         let opt = at(&traj_ctx, n, true);
         let ctx = context_of(n);

@@ -942,6 +942,36 @@ mod tests {
     }
 
     #[test]
+    fn no_hyperparameter_sticks_at_a_bound_on_the_standard_functions() {
+        // Every fit of 30-evaluation runs on four functions of the suite (2, 4, 5 and 6
+        // dimensions; smooth, heavy-tailed, multimodal): nothing at the final safety clamp, the
+        // lengthscales strictly inside it, the search converged (a finite objective).
+        for name in ["Branin", "Rosenbrock4", "Ackley5", "Hartmann6"] {
+            let tf = crate::bench::SUITE.iter().find(|t| t.name == name).unwrap();
+            let mut cfg = BoConfig::new(tf.bounds.to_vec(), 3);
+            cfg.maximize = false;
+            cfg.candidates = 300;
+            cfg.budget = Some(30);
+            let mut opt = Optimizer::new(cfg).unwrap();
+            for _ in 0..30 {
+                let s = opt.ask(None).unwrap();
+                if let Some(m) = &s.model {
+                    assert_eq!(m.clamped, 0, "{name}: {m:?}");
+                    assert!(m.objective_per_obs.is_finite(), "{name}: {m:?}");
+                    for l in &m.lengthscales {
+                        assert!((1.01e-3..0.99e3).contains(l), "{name}: {m:?}");
+                    }
+                    assert!(
+                        m.noise_var > crate::gp::NOISE_FLOOR * 1.000_001,
+                        "{name}: {m:?}"
+                    );
+                }
+                opt.tell(&s.x, None, (tf.f)(&s.x)).unwrap();
+            }
+        }
+    }
+
+    #[test]
     fn warm_starts_are_cheaper_than_fresh_fits() {
         let mut cfg = BoConfig::new(vec![[-5.0, 10.0], [0.0, 15.0]], 2);
         cfg.maximize = false;
