@@ -454,7 +454,7 @@ impl Optimizer {
     /// Whether the fit at `m` observations is a fresh multi-start.
     fn is_fresh(&self, m: usize) -> bool {
         let n0 = self.cfg.initial_points as usize;
-        m <= n0 || (m - n0) % self.cfg.hp_period as usize == 0
+        m <= n0 || (m - n0).is_multiple_of(self.cfg.hp_period as usize)
     }
 
     /// The model-space observations of the first `m` and their transform.
@@ -756,7 +756,7 @@ impl Optimizer {
             for _ in 0..30 {
                 let (_, g) = policy.value_grad(gp, &full(&z));
                 let norm = g[..d].iter().map(|v| v * v).sum::<f64>().sqrt();
-                if !(norm > 1e-12) {
+                if norm.is_nan() || norm <= 1e-12 {
                     break;
                 }
                 let trial: Vec<f64> = z

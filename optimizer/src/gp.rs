@@ -292,8 +292,8 @@ impl<'a> Objective<'a> {
         let mut diffs = Vec::with_capacity(n * n.saturating_sub(1) / 2 * d);
         for i in 1..n {
             for j in 0..i {
-                for k in 0..d {
-                    let v = x[i][k] - x[j][k];
+                for (a, b) in x[i].iter().zip(&x[j]) {
+                    let v = a - b;
                     diffs.push(v * v);
                 }
             }
@@ -421,11 +421,10 @@ fn inf_norm(a: &[f64]) -> f64 {
 /// L-BFGS with a backtracking (Armijo) line search whose first step is capped at
 /// `LBFGS_MAX_STEP` in the ∞-norm. Stops on a small gradient, a relative decrease below
 /// `LBFGS_FTOL`, a failed line search, or `max_iters`. Returns the best point and value.
-fn lbfgs(
-    f: &dyn Fn(&[f64]) -> Option<(f64, Vec<f64>)>,
-    x0: Vec<f64>,
-    max_iters: u32,
-) -> Option<(Vec<f64>, f64)> {
+/// A function's value and gradient, None where it cannot be evaluated.
+type ValueGrad<'a> = &'a dyn Fn(&[f64]) -> Option<(f64, Vec<f64>)>;
+
+fn lbfgs(f: ValueGrad<'_>, x0: Vec<f64>, max_iters: u32) -> Option<(Vec<f64>, f64)> {
     let (mut fx, mut g) = f(&x0)?;
     let mut x = x0;
     let mut hist: std::collections::VecDeque<(Vec<f64>, Vec<f64>, f64)> =
@@ -459,7 +458,7 @@ fn lbfgs(
         }
         let mut p: Vec<f64> = q.iter().map(|v| -v).collect();
         let mut slope = dot(&g, &p);
-        if !(slope < 0.0) {
+        if slope.is_nan() || slope >= 0.0 {
             hist.clear();
             let s = 1.0 / inf_norm(&g).max(1.0);
             p = g.iter().map(|v| -v * s).collect();

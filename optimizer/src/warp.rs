@@ -55,7 +55,7 @@ pub fn warp(y: &[f64]) -> (Vec<f64>, f64) {
     let n = y.len() as f64;
     let mean = y.iter().sum::<f64>() / n;
     let sd = (y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
-    if !(sd > 1e-12 * mean.abs().max(1.0)) || y.len() < 3 {
+    if sd.is_nan() || sd <= 1e-12 * mean.abs().max(1.0) || y.len() < 3 {
         return (y.to_vec(), 1.0);
     }
     let z: Vec<f64> = y.iter().map(|v| (v - mean) / sd).collect();

@@ -218,8 +218,8 @@ fn a_run_killed_with_sigkill_resumes_to_the_uninterrupted_result() {
     assert_eq!(a[5]["figures"]["end_reason"], "slow-transport");
     // Past the initial design (3 points) each search trial journals its model.
     assert!(a[2]["figures"].get("model").is_none());
-    for t in 3..8 {
-        let m = &a[t]["figures"]["model"];
+    for (t, line) in a.iter().enumerate().take(8).skip(3) {
+        let m = &line["figures"]["model"];
         assert_eq!(m["lengthscales"].as_array().unwrap().len(), 5, "{t}: {m}");
         assert!(m["evaluations"].as_u64().unwrap() > 0, "{t}: {m}");
     }
