@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! {"bounds": [[lo, hi], ...], "seed": S, "budget": B, "maximize": true}
-//!     -> {"ok": true, "maximize": true, "acquisition": "budget", "budget": B}
+//!     -> {"ok": true, "maximize": true, "acquisition": "budget", "output_warping": "yeo-johnson", "budget": B}
 //! {"ask": true}                      -> {"x": [...], "policy": "log-ei", "model": {...}}
 //! {"tell": {"x": [...], "y": 1.23}}  -> {"ok": true}
 //! {"best": true}                     -> {"x": [...], "y": 1.23, "best_mean": {"x": [...], "y": ..., "mean": ...}}
@@ -13,7 +13,7 @@
 //!   maximises, and the reply to the init line says so (`"maximize": true`).
 //! - Optional settings: `kernel`, `acquisition` ("budget", the default, or "log-ei", "ucb"),
 //!   `kappa`, `kappa_schedule`, `initial_design`, `initial_points` (at least 1),
-//!   `hyper_restarts`, `hp_period`, `candidates`, `output_warping` ("none" or "yeo-johnson").
+//!   `hyper_restarts`, `hp_period`, `candidates`, `output_warping` ("yeo-johnson", the default, or "none").
 //!   The budget-aware default needs `budget` to end on the best posterior mean; without it, it
 //!   is log-EI throughout.
 //! - `ask` replies with the point, the step's policy and, past the initial design, the fitted
@@ -156,6 +156,7 @@ impl Session {
                 cfg.candidates = n;
             }
             let acquisition = serde_json::to_value(cfg.acquisition).unwrap_or(Value::Null);
+            let warping = serde_json::to_value(cfg.output_warping).unwrap_or(Value::Null);
             return match Optimizer::new(cfg) {
                 Ok(o) => {
                     self.optimizer = Some(o);
@@ -164,6 +165,7 @@ impl Session {
                         "ok": true,
                         "maximize": maximize,
                         "acquisition": acquisition,
+                        "output_warping": warping,
                         "budget": init.budget,
                     })
                 }
@@ -265,7 +267,7 @@ mod tests {
         );
         assert_eq!(
             s.handle(r#"{"bounds": [[0, 1], [-2, 2]], "seed": 3, "budget": 10, "maximize": true}"#),
-            json!({"ok": true, "maximize": true, "acquisition": "budget", "budget": 10})
+            json!({"ok": true, "maximize": true, "acquisition": "budget", "output_warping": "yeo-johnson", "budget": 10})
         );
         assert!(
             s.handle(r#"{"bounds": [[0, 1]]}"#)["error"]

@@ -349,7 +349,7 @@ pub fn bo_regret(tf: &TestFunction, budget: u32, seed: u64) -> f64 {
         seed,
         Setting {
             acquisition: Acquisition::Budget,
-            warping: OutputWarping::None,
+            warping: OutputWarping::YeoJohnson,
         },
     )
     .regret

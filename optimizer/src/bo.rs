@@ -53,9 +53,10 @@ pub struct BoConfig {
 }
 
 impl BoConfig {
-    /// Defaults for a box, chosen on the quality suite (`optimizer bench-quality`): Matérn 5/2,
-    /// the budget-aware policy (log-EI, then the best posterior mean), 5 Sobol points,
-    /// maximising. `kappa` 2.576 applies when `acquisition` is UCB.
+    /// Defaults for a box, chosen on the quality suite (`optimizer bench-quality`, 11 functions,
+    /// 20 seeds: the best mean rank of our settings, docs/ARCHITECTURE.md): Matérn 5/2, the
+    /// budget-aware policy (log-EI, then the best posterior mean), Yeo–Johnson output warping,
+    /// 5 Sobol points, maximising. `kappa` 2.576 applies when `acquisition` is UCB.
     pub fn new(bounds: Vec<[f64; 2]>, seed: u64) -> Self {
         Self {
             bounds,
@@ -70,7 +71,7 @@ impl BoConfig {
             hyper_restarts: 2,
             hp_period: 5,
             candidates: 2000,
-            output_warping: OutputWarping::None,
+            output_warping: OutputWarping::YeoJohnson,
             budget: None,
             context_bounds: None,
         }
@@ -214,6 +215,8 @@ pub struct Optimizer {
     /// Fits by the number of observations they saw (a cache: every entry is a pure function
     /// of that prefix).
     fits: RefCell<BTreeMap<usize, Fitted>>,
+    /// The unshifted candidate set (a function of the seed and the settings).
+    sobol: RefCell<Vec<Vec<f64>>>,
 }
 
 /// Points closer than this (in the unit cube, per coordinate) always count as the same point.
@@ -316,6 +319,7 @@ impl Optimizer {
             ctx: Vec::new(),
             y: Vec::new(),
             fits: RefCell::new(BTreeMap::new()),
+            sobol: RefCell::new(Vec::new()),
         })
     }
 
@@ -691,15 +695,34 @@ impl Optimizer {
         // observations with the best posterior means.
         let mut rng =
             ChaCha8Rng::seed_from_u64(self.cfg.seed.wrapping_mul(31).wrapping_add(u64::from(n)));
-        let sobol_seed: u32 = rng.random();
         let total = self.cfg.candidates as usize;
         let mut candidates: Vec<Vec<f64>> = Vec::with_capacity(total + 64);
-        for i in 0..total {
-            candidates.push(full(
-                &(0..d)
-                    .map(|j| f64::from(sobol_burley::sample(i as u32, j as u32, sobol_seed)))
-                    .collect::<Vec<f64>>(),
-            ));
+        {
+            // One scrambled Sobol set per optimiser, shifted by a fresh random vector (mod 1)
+            // at each step: a randomised low-discrepancy set per step at the cost of an add.
+            let mut cache = self.sobol.borrow_mut();
+            if cache.is_empty() {
+                let seed = (self.cfg.seed ^ (self.cfg.seed >> 32)) as u32 ^ 0x5eed_50b0;
+                *cache = (0..total)
+                    .map(|i| {
+                        (0..d)
+                            .map(|j| f64::from(sobol_burley::sample(i as u32, j as u32, seed)))
+                            .collect()
+                    })
+                    .collect();
+            }
+            let shift: Vec<f64> = (0..d).map(|_| rng.random::<f64>()).collect();
+            for p in cache.iter() {
+                let z: Vec<f64> = p
+                    .iter()
+                    .zip(&shift)
+                    .map(|(a, b)| {
+                        let v = a + b;
+                        if v >= 1.0 { v - 1.0 } else { v }
+                    })
+                    .collect();
+                candidates.push(full(&z));
+            }
         }
         let tried_means = gp.predict_many(&self.z);
         let mut order: Vec<usize> = (0..self.y.len()).collect();

@@ -753,44 +753,57 @@ impl Gp {
         (self.y_mean + self.y_std * mu, self.y_std * var.sqrt())
     }
 
-    /// Posterior means and standard deviations at many points (output units): the cross-kernel
-    /// as one matrix, the means one matrix-vector product, the variances one triangular solve
-    /// with all the points as right-hand sides.
+    /// Posterior means and standard deviations at many points (output units), in blocks of
+    /// points small enough for the first-level cache: the cross-kernel rows, the means as
+    /// row sums weighted by α, and the variances by one forward substitution with all the
+    /// block's points as right-hand sides (each step an axpy over the points).
     pub fn predict_many(&self, zs: &[Vec<f64>]) -> Vec<(f64, f64)> {
+        const BLOCK: usize = 64;
         let n = self.x.len();
-        let m = zs.len();
-        if m == 0 {
-            return Vec::new();
-        }
-        let mut ks = DMatrix::zeros(n, m);
-        {
-            let s = ks.as_mut_slice();
-            for (c, z) in zs.iter().enumerate() {
-                let col = &mut s[c * n..(c + 1) * n];
-                for (v, xi) in col.iter_mut().zip(&self.x) {
-                    *v = kernel_r2(
-                        self.kind,
-                        scaled_r2(z, xi, &self.inv_l2),
-                        self.hyper.signal_var,
-                    )
-                    .0;
+        let l = self.chol.l_dirty().as_slice();
+        let sf2 = self.hyper.signal_var;
+        let mut out = Vec::with_capacity(zs.len());
+        let mut v = vec![0.0; n * BLOCK];
+        for chunk in zs.chunks(BLOCK) {
+            let m = chunk.len();
+            for (i, xi) in self.x.iter().enumerate() {
+                let row = &mut v[i * m..(i + 1) * m];
+                for (r, z) in row.iter_mut().zip(chunk) {
+                    *r = kernel_r2(self.kind, scaled_r2(z, xi, &self.inv_l2), sf2).0;
                 }
             }
+            let mut mu = [0.0; BLOCK];
+            for i in 0..n {
+                let a = self.alpha[i];
+                for (mv, r) in mu.iter_mut().zip(&v[i * m..(i + 1) * m]) {
+                    *mv += a * r;
+                }
+            }
+            let mut ss = [0.0; BLOCK];
+            for i in 0..n {
+                let (done, rest) = v.split_at_mut(i * m);
+                let row = &mut rest[..m];
+                for j in 0..i {
+                    let lij = l[j * n + i];
+                    if lij != 0.0 {
+                        for (r, q) in row.iter_mut().zip(&done[j * m..(j + 1) * m]) {
+                            *r -= lij * q;
+                        }
+                    }
+                }
+                let inv = 1.0 / l[i * n + i];
+                for (r, sv) in row.iter_mut().zip(ss.iter_mut()) {
+                    *r *= inv;
+                    *sv += *r * *r;
+                }
+            }
+            for c in 0..m {
+                let var = (sf2 - ss[c]).max(1e-12);
+                let var = if var.is_finite() { var } else { sf2 };
+                out.push((self.y_mean + self.y_std * mu[c], self.y_std * var.sqrt()));
+            }
         }
-        let mu = ks.tr_mul(&self.alpha);
-        let solved = self.chol.l_dirty().solve_lower_triangular_mut(&mut ks);
-        let s = ks.as_slice();
-        (0..m)
-            .map(|c| {
-                let var = if solved {
-                    let col = &s[c * n..(c + 1) * n];
-                    (self.hyper.signal_var - dot(col, col)).max(1e-12)
-                } else {
-                    self.hyper.signal_var
-                };
-                (self.y_mean + self.y_std * mu[c], self.y_std * var.sqrt())
-            })
-            .collect()
+        out
     }
 
     /// Posterior mean and standard deviation at `z` (output units) and their gradients with
