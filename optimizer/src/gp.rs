@@ -39,6 +39,8 @@ const LBFGS_FTOL: f64 = 1e-9;
 const LBFGS_GTOL: f64 = 1e-5;
 const LBFGS_MAX_STEP: f64 = 1.5;
 const ARMIJO: f64 = 1e-4;
+/// Iterations of each start of a multi-start fit before the best one is run to convergence.
+const SCOUT_ITERS: u32 = 6;
 
 /// A LogNormal prior on a positive hyperparameter `v`: `ln v ~ N(mu, sigma²)`. Its density is
 /// taken in natural units, so as a function of `θ = ln v` the negative log density is
@@ -200,6 +202,44 @@ pub enum GpError {
     },
 }
 
+/// `exp(x)` for `x ≤ 0` (the kernels' arguments), inline so that kernel loops vectorise:
+/// `x = k ln 2 + r` with `|r| ≤ ln 2 / 2` (ln 2 split in two parts for an exact product), a
+/// degree-13 Taylor polynomial of `e^r` (truncation below 3e-17 relative), and `2^k` put in the
+/// exponent bits. Relative error within a few ulp; below −708 it returns 0 (the kernel values are
+/// then far below any jitter).
+#[inline]
+fn exp_neg(x: f64) -> f64 {
+    const LN2_HI: f64 = 0.693_147_180_369_123_8;
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52: adding it rounds to an integer
+    if x < -708.0 {
+        return 0.0;
+    }
+    let t = x * std::f64::consts::LOG2_E + ROUND;
+    let k = t - ROUND;
+    let r = (x - k * LN2_HI) - k * LN2_LO;
+    let mut p = 1.0 / 6_227_020_800.0;
+    for c in [
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + c;
+    }
+    let bits = ((k as i64 + 1023) as u64) << 52;
+    p * f64::from_bits(bits)
+}
+
 /// Kernel value and the common factor of its derivatives, from the scaled squared distance
 /// `r2 = Σ (Δ_k / ℓ_k)²`: `∂k/∂ln ℓ_k = c Δ_k² / ℓ_k²` and `∂k/∂a_k = −c Δ_k / ℓ_k²`.
 #[inline]
@@ -207,12 +247,12 @@ fn kernel_r2(kind: Kernel, r2: f64, sf2: f64) -> (f64, f64) {
     match kind {
         Kernel::Matern52 => {
             let r = r2.sqrt();
-            let e = (-SQRT5 * r).exp();
+            let e = exp_neg(-SQRT5 * r);
             let k = sf2 * (1.0 + SQRT5 * r + 5.0 / 3.0 * r2) * e;
             (k, sf2 * 5.0 / 3.0 * (1.0 + SQRT5 * r) * e)
         }
         Kernel::SquaredExponential => {
-            let k = sf2 * (-0.5 * r2).exp();
+            let k = sf2 * exp_neg(-0.5 * r2);
             (k, k)
         }
     }
@@ -357,9 +397,7 @@ impl<'a> Objective<'a> {
         // K⁻¹ = L⁻ᵀ L⁻¹: entry (i, j), i ≥ j, is the dot of columns i and j of L⁻¹ from row i.
         let m = lower_inverse(l, n);
         let kinv = |i: usize, j: usize| -> f64 {
-            let a = &m[i * n + i..(i + 1) * n];
-            let b = &m[j * n + i..(j + 1) * n];
-            a.iter().zip(b).map(|(u, v)| u * v).sum()
+            dot(&m[i * n + i..(i + 1) * n], &m[j * n + i..(j + 1) * n])
         };
         // W = ααᵀ − K⁻¹; ∂NLL/∂θ = −½ tr(W ∂K/∂θ), one pass over the pairs.
         let mut acc = vec![0.0; d];
@@ -410,8 +448,26 @@ impl<'a> Objective<'a> {
     }
 }
 
+/// A dot product with four independent accumulators (a sum in one register is one long chain
+/// of dependent additions; four chains keep the FPU busy and let the compiler vectorise).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(u, v)| u * v).sum()
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let tail: f64 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(u, v)| u * v)
+        .sum();
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
 fn inf_norm(a: &[f64]) -> f64 {
@@ -591,14 +647,23 @@ impl Gp {
         }
         let mut best: Option<(f64, Vec<f64>)> = None;
         if n > 1 {
+            // Several starts: a few iterations each, then only the best is run to convergence
+            // (the others' basins are rarely better once they trail after a few steps).
             let f = |t: &[f64]| objective.eval(t);
+            let scout = if starts.len() > 1 { SCOUT_ITERS } else { 200 };
             for start in &starts {
-                let Some((t, v)) = lbfgs(&f, start.clone(), 200) else {
+                let Some((t, v)) = lbfgs(&f, start.clone(), scout) else {
                     continue;
                 };
                 if best.as_ref().is_none_or(|(bv, _)| v < *bv) {
                     best = Some((v, t));
                 }
+            }
+            if starts.len() > 1
+                && let Some((_, t)) = &best
+                && let Some((t2, v2)) = lbfgs(&f, t.clone(), 200)
+            {
+                best = Some((v2, t2));
             }
         }
         let (objective_per_obs, mut logp) = best.unwrap_or_else(|| (f64::NAN, priors.mode(d)));
@@ -875,6 +940,19 @@ mod tests {
 
     fn fresh() -> FitOptions {
         FitOptions::fresh(2, 1)
+    }
+
+    #[test]
+    fn the_inline_exponential_is_the_exponential() {
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = -707.9 * f64::from(i) / 200_000.0;
+            let rel = (exp_neg(x) - x.exp()).abs() / x.exp();
+            worst = worst.max(rel);
+        }
+        assert!(worst < 4e-16, "worst relative error {worst}");
+        assert_eq!(exp_neg(0.0), 1.0);
+        assert_eq!(exp_neg(-800.0), 0.0);
     }
 
     #[test]
