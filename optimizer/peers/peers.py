@@ -13,7 +13,8 @@ The peers, CPU only, each with its library's defaults except the budget:
                          optimize_acqf(num_restarts=10, raw_samples=512), 5 scrambled Sobol points
 Regret is measured on the noiseless function at the recommendation: each library's own, the
 best observed point. Noise: numpy's default_rng, seeded per run (not the Rust stream: the same
-distribution, not the same draws). Time per suggestion excludes the function's own time.
+distribution, not the same draws). Time per suggestion (wall, and CPU of the main thread: torch
+and BLAS are held to one thread) excludes the function's own time.
 """
 import argparse
 import json
@@ -118,17 +119,20 @@ class Counted:
         self.noise = noise
         self.rng = np.random.default_rng(seed ^ 0x6E6F69736521)
         self.seconds = 0.0
+        self.cpu_seconds = 0.0
         self.best = (math.inf, None)
         self.calls = 0
 
     def __call__(self, x):
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         x = [float(v) for v in x]
         y = self.f(x) + (self.noise * float(self.rng.normal()) if self.noise > 0 else 0.0)
         self.calls += 1
         if y < self.best[0]:
             self.best = (y, x)
         self.seconds += time.perf_counter() - t0
+        self.cpu_seconds += time.thread_time() - c0
         return y
 
 
@@ -226,11 +230,14 @@ def main():
                 for seed in range(args.first_seed, args.first_seed + args.seeds):
                     obj = Counted(f, noise, seed)
                     t0 = time.perf_counter()
+                    c0 = time.thread_time()
                     PEERS[peer](bounds, obj, args.budget, seed)
                     total = time.perf_counter() - t0
+                    cpu = time.thread_time() - c0
                     regret = f(obj.best[1]) - minimum
                     row = {"peer": peer, "function": name, "seed": seed, "regret": regret,
                            "seconds_per_suggestion": (total - obj.seconds) / max(obj.calls, 1),
+                           "cpu_seconds_per_suggestion": (cpu - obj.cpu_seconds) / max(obj.calls, 1),
                            "evaluations": obj.calls, "version": versions.get(peer.split()[0], "")}
                     out.write(json.dumps(row) + "\n")
                     out.flush()

@@ -49,8 +49,8 @@ def main():
     ranks = defaultdict(list)
     losses = defaultdict(int)
     compared = defaultdict(int)
-    print("| function | peer | seeds | median | q25 | q75 | ms per suggestion |")
-    print("|---|---|---|---|---|---|---|")
+    print("| function | peer | seeds | median | q25 | q75 | ms per suggestion (wall) | ms (CPU) |")
+    print("|---|---|---|---|---|---|---|---|")
     for fn in order_f:
         peers = [p for p in order_p if (fn, p) in runs]
         common = set.intersection(*(set(runs[(fn, p)]) for p in peers))
@@ -60,8 +60,11 @@ def main():
             reg = [r["regret"] for r in rows]
             med[p] = quantile(reg, 0.5)
             ms = 1e3 * sum(r["seconds_per_suggestion"] for r in rows) / max(len(rows), 1)
+            cpu = [r.get("cpu_seconds_per_suggestion") for r in rows]
+            cpu = ("-" if any(c is None for c in cpu) or not cpu
+                   else f"{1e3 * sum(cpu) / len(cpu):.1f}")
             print(f"| {fn} | {p} | {len(rows)} | {med[p]:.4g} | {quantile(reg, 0.25):.4g} | "
-                  f"{quantile(reg, 0.75):.4g} | {ms:.1f} |")
+                  f"{quantile(reg, 0.75):.4g} | {ms:.1f} | {cpu} |")
         ordered = sorted(peers, key=lambda p: med[p])
         i = 0
         while i < len(ordered):

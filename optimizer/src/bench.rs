@@ -254,8 +254,19 @@ pub struct RunResult {
     pub regret: f64,
     /// Wall time per suggestion (ask), s.
     pub seconds_per_suggestion: f64,
+    /// CPU time of the asking thread per suggestion, s (Linux `/proc/thread-self/schedstat`;
+    /// NaN elsewhere): unlike the wall time, not inflated by other processes on the machine.
+    pub cpu_seconds_per_suggestion: f64,
     /// Mean likelihood evaluations per model fit.
     pub evaluations_per_fit: f64,
+}
+
+/// CPU time this thread has run, s (NaN where the kernel does not say).
+fn thread_cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse::<u64>().ok())
+        .map_or(f64::NAN, |ns| ns as f64 * 1e-9)
 }
 
 fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
@@ -272,6 +283,7 @@ pub fn bo_run(tf: &TestFunction, budget: u32, seed: u64, setting: Setting) -> Ru
         seed,
         regret: f64::NAN,
         seconds_per_suggestion: f64::NAN,
+        cpu_seconds_per_suggestion: f64::NAN,
         evaluations_per_fit: f64::NAN,
     };
     let mut cfg = BoConfig::new(tf.bounds.to_vec(), seed);
@@ -284,13 +296,16 @@ pub fn bo_run(tf: &TestFunction, budget: u32, seed: u64, setting: Setting) -> Ru
     };
     let mut noise = ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_6521);
     let mut seconds = 0.0;
+    let mut cpu = 0.0;
     let (mut fits, mut evaluations) = (0u32, 0u64);
     for _ in 0..budget {
+        let c0 = thread_cpu_seconds();
         let t0 = Instant::now();
         let Ok(s) = opt.ask(None) else {
             return failed;
         };
         seconds += t0.elapsed().as_secs_f64();
+        cpu += thread_cpu_seconds() - c0;
         if let Some(m) = &s.model {
             fits += 1;
             evaluations += u64::from(m.evaluations);
@@ -314,6 +329,7 @@ pub fn bo_run(tf: &TestFunction, budget: u32, seed: u64, setting: Setting) -> Ru
     RunResult {
         regret: (tf.f)(&x) - tf.minimum,
         seconds_per_suggestion: seconds / f64::from(budget.max(1)),
+        cpu_seconds_per_suggestion: cpu / f64::from(budget.max(1)),
         evaluations_per_fit: evaluations as f64 / f64::from(fits.max(1)),
         ..failed
     }
@@ -337,6 +353,7 @@ pub fn random_run(tf: &TestFunction, budget: u32, seed: u64) -> RunResult {
         seed,
         regret: best - tf.minimum,
         seconds_per_suggestion: 0.0,
+        cpu_seconds_per_suggestion: 0.0,
         evaluations_per_fit: 0.0,
     }
 }

@@ -249,7 +249,7 @@ fn bench_quality(
             let evals =
                 runs.iter().map(|r| r.evaluations_per_fit).sum::<f64>() / runs.len().max(1) as f64;
             println!(
-                "| {} | {} | {:.4} | {:.4} | {:.4} | {ms:.2} | {evals:.1} |",
+                "| {} | {} | {:.4} | {:.4} | {:.4} | {ms:.2} | {cpu_ms:.2} | {evals:.1} |",
                 tf.name,
                 runs.first().map_or("", |r| r.peer.as_str()),
                 quantile(&mut regrets, 0.5),
