@@ -246,6 +246,12 @@ fn bench_quality(
             let mut regrets: Vec<f64> = runs.iter().map(|r| r.regret).collect();
             let ms = 1e3 * runs.iter().map(|r| r.seconds_per_suggestion).sum::<f64>()
                 / runs.len().max(1) as f64;
+            let cpu_ms = 1e3
+                * runs
+                    .iter()
+                    .map(|r| r.cpu_seconds_per_suggestion)
+                    .sum::<f64>()
+                / runs.len().max(1) as f64;
             let evals =
                 runs.iter().map(|r| r.evaluations_per_fit).sum::<f64>() / runs.len().max(1) as f64;
             println!(
