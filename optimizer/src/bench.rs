@@ -224,6 +224,8 @@ pub struct Setting {
     pub acquisition: Acquisition,
     /// Output warping.
     pub warping: OutputWarping,
+    /// Candidates per acquisition (None: the library's default).
+    pub candidates: Option<u32>,
 }
 
 impl Setting {
@@ -234,9 +236,10 @@ impl Setting {
             Acquisition::LogEi => "log-ei",
             Acquisition::Budget => "budget",
         };
+        let c = self.candidates.map_or(String::new(), |c| format!(" c{c}"));
         match self.warping {
-            OutputWarping::None => format!("slimdog {a}"),
-            OutputWarping::YeoJohnson => format!("slimdog {a}+yj"),
+            OutputWarping::None => format!("slimdog {a}{c}"),
+            OutputWarping::YeoJohnson => format!("slimdog {a}+yj{c}"),
         }
     }
 }
@@ -291,6 +294,9 @@ pub fn bo_run(tf: &TestFunction, budget: u32, seed: u64, setting: Setting) -> Ru
     cfg.acquisition = setting.acquisition;
     cfg.output_warping = setting.warping;
     cfg.budget = Some(budget);
+    if let Some(c) = setting.candidates {
+        cfg.candidates = c;
+    }
     let Ok(mut opt) = Optimizer::new(cfg) else {
         return failed;
     };
@@ -367,6 +373,7 @@ pub fn bo_regret(tf: &TestFunction, budget: u32, seed: u64) -> f64 {
         Setting {
             acquisition: Acquisition::Budget,
             warping: OutputWarping::YeoJohnson,
+            candidates: None,
         },
     )
     .regret

@@ -79,6 +79,9 @@ enum Command {
         /// Write one JSON line per run here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Candidates per acquisition (default: the library's).
+        #[arg(long)]
+        candidates: Option<u32>,
     },
 }
 
@@ -104,7 +107,8 @@ fn main() -> anyhow::Result<()> {
             functions,
             settings,
             out,
-        }) => bench_quality(budget, seeds, functions, &settings, out),
+            candidates,
+        }) => bench_quality(budget, seeds, functions, &settings, out, candidates),
         None => {
             let (Some(exp), Some(instance), Some(run_dir)) =
                 (cli.experiment, cli.instance, cli.run_dir)
@@ -180,6 +184,7 @@ fn bench_quality(
     functions: Option<Vec<String>>,
     settings: &[String],
     out: Option<PathBuf>,
+    candidates: Option<u32>,
 ) -> anyhow::Result<()> {
     use slimdog_config::{Acquisition, OutputWarping};
     use slimdog_optimizer::bench::{RunResult, SUITE, Setting, bo_run, quantile, random_run};
@@ -199,6 +204,7 @@ fn bench_quality(
             Ok(Setting {
                 acquisition,
                 warping: w,
+                candidates,
             })
         })
         .collect::<anyhow::Result<_>>()?;
