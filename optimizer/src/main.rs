@@ -230,9 +230,9 @@ fn bench_quality(
     );
     println!();
     println!(
-        "| function | peer | median | q25 | q75 | ms per suggestion | likelihood evaluations per fit |"
+        "| function | peer | median | q25 | q75 | ms per suggestion (wall) | ms (CPU) | likelihood evaluations per fit |"
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|");
     for tf in suite {
         let mut rows: Vec<Vec<RunResult>> = Vec::new();
         for setting in &settings {
