@@ -77,19 +77,51 @@ fn at(traj: &[(Vec<f64>, Option<f64>, f64)], n: usize, context: bool) -> Optimiz
     opt
 }
 
+/// CPU time this thread has run, s (Linux; NaN elsewhere).
+fn thread_cpu_seconds() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse::<u64>().ok())
+        .map_or(f64::NAN, |ns| ns as f64 * 1e-9)
+}
+
 fn suggest(c: &mut Criterion) {
     let traj = trajectory(101, false);
     let traj_ctx = trajectory(101, true);
+    // The machine may be shared: the CPU time of the asking thread, beside criterion's wall
+    // time, is what the suggestion itself costs.
     for n in [10usize, 30, 60, 61, 100, 101] {
-        let s = at(&traj, n, false).ask(None).unwrap();
+        let opt = at(&traj, n, false);
+        let s = opt.clone().ask(None).unwrap();
         let m = s.model.unwrap();
+        let reps = 20;
+        let mut cpu = 0.0;
+        for _ in 0..reps {
+            let o = opt.clone();
+            let c0 = thread_cpu_seconds();
+            let _ = o.ask(None).unwrap();
+            cpu += thread_cpu_seconds() - c0;
+        }
         eprintln!(
-            "n = {n}: {} fit, {} starts, {} likelihood evaluations",
+            "n = {n}: {} fit, {} starts, {} likelihood evaluations, {:.2} ms CPU per suggestion (mean of {reps})",
             if m.fresh { "fresh" } else { "warm" },
             m.starts,
-            m.evaluations
+            m.evaluations,
+            1e3 * cpu / f64::from(reps)
         );
     }
+    let c0 = thread_cpu_seconds();
+    let mut opt = Optimizer::new(config(false)).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    for _ in 0..60 {
+        let s = opt.ask(None).unwrap();
+        let y = objective(&s.x, &mut rng);
+        opt.tell(&s.x, None, y).unwrap();
+    }
+    eprintln!(
+        "a 60-trial run: {:.2} ms CPU per suggestion",
+        1e3 * (thread_cpu_seconds() - c0) / 60.0
+    );
     let mut group = c.benchmark_group("suggestion");
     group.sample_size(20);
     for n in [10usize, 30, 60, 61, 100, 101] {
