@@ -29,6 +29,8 @@ def main():
     ap.add_argument("files", nargs="+")
     ap.add_argument("--reference", default="slimdog budget")
     ap.add_argument("--peers", default=None, help="comma list: only these peers")
+    ap.add_argument("--wide", action="store_true",
+                    help="one row per function, one column per peer: median [q25, q75]")
     args = ap.parse_args()
     runs = defaultdict(dict)  # (function, peer) -> seed -> row
     order_f, order_p = [], []
@@ -49,8 +51,10 @@ def main():
     ranks = defaultdict(list)
     losses = defaultdict(int)
     compared = defaultdict(int)
-    print("| function | peer | seeds | median | q25 | q75 | ms per suggestion (wall) | ms (CPU) |")
-    print("|---|---|---|---|---|---|---|---|")
+    wide = {}
+    if not args.wide:
+        print("| function | peer | seeds | median | q25 | q75 | ms per suggestion (wall) | ms (CPU) |")
+        print("|---|---|---|---|---|---|---|---|")
     for fn in order_f:
         peers = [p for p in order_p if (fn, p) in runs]
         common = set.intersection(*(set(runs[(fn, p)]) for p in peers))
@@ -63,8 +67,11 @@ def main():
             cpu = [r.get("cpu_seconds_per_suggestion") for r in rows]
             cpu = ("-" if any(c is None for c in cpu) or not cpu
                    else f"{1e3 * sum(cpu) / len(cpu):.1f}")
-            print(f"| {fn} | {p} | {len(rows)} | {med[p]:.4g} | {quantile(reg, 0.25):.4g} | "
-                  f"{quantile(reg, 0.75):.4g} | {ms:.1f} | {cpu} |")
+            wide[(fn, p)] = (f"{med[p]:.3g} [{quantile(reg, 0.25):.3g}, {quantile(reg, 0.75):.3g}]",
+                             len(rows))
+            if not args.wide:
+                print(f"| {fn} | {p} | {len(rows)} | {med[p]:.4g} | {quantile(reg, 0.25):.4g} | "
+                      f"{quantile(reg, 0.75):.4g} | {ms:.1f} | {cpu} |")
         ordered = sorted(peers, key=lambda p: med[p])
         i = 0
         while i < len(ordered):
@@ -80,6 +87,23 @@ def main():
                     compared[p] += 1
                     if med[args.reference] < med[p]:
                         losses[p] += 1
+    if args.wide:
+        print("| function (seeds) | " + " | ".join(order_p) + " |")
+        print("|---" * (len(order_p) + 1) + "|")
+        for fn in order_f:
+            seeds = max(wide.get((fn, p), ("", 0))[1] for p in order_p)
+            cells = [wide.get((fn, p), ("-", 0))[0] for p in order_p]
+            print(f"| {fn} ({seeds}) | " + " | ".join(cells) + " |")
+        print()
+        print("| peer | ms per suggestion (wall, mean over all runs) | ms (CPU) |")
+        print("|---|---|---|")
+        for p in order_p:
+            rows = [r for (fn, q), d in runs.items() if q == p for r in d.values()]
+            ms = 1e3 * sum(r["seconds_per_suggestion"] for r in rows) / max(len(rows), 1)
+            cpu = [r.get("cpu_seconds_per_suggestion") for r in rows]
+            cpu = ("-" if any(c is None for c in cpu) or not cpu
+                   else f"{1e3 * sum(cpu) / len(cpu):.1f}")
+            print(f"| {p} | {ms:.1f} | {cpu} |")
     print()
     print(f"| peer | mean rank | functions | functions where {args.reference} has the lower median |")
     print("|---|---|---|---|")
