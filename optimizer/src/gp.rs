@@ -212,9 +212,8 @@ fn exp_neg(x: f64) -> f64 {
     const LN2_HI: f64 = 0.693_147_180_369_123_8;
     const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
     const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 · 2^52: adding it rounds to an integer
-    if x < -708.0 {
-        return 0.0;
-    }
+    // Branch-free (so loops over many values vectorise): below −708 the result is e^−708.
+    let x = x.max(-708.0);
     let t = x * std::f64::consts::LOG2_E + ROUND;
     let k = t - ROUND;
     let r = (x - k * LN2_HI) - k * LN2_LO;
@@ -236,7 +235,9 @@ fn exp_neg(x: f64) -> f64 {
     ] {
         p = p * r + c;
     }
-    let bits = ((k as i64 + 1023) as u64) << 52;
+    // t's low mantissa bits hold k (two's complement): 2^k from integer adds and a shift.
+    let ki = t.to_bits().wrapping_sub(ROUND.to_bits());
+    let bits = ki.wrapping_add(1023) << 52;
     p * f64::from_bits(bits)
 }
 
@@ -829,12 +830,40 @@ impl Gp {
         let sf2 = self.hyper.signal_var;
         let mut out = Vec::with_capacity(zs.len());
         let mut v = vec![0.0; n * BLOCK];
+        let d = self.inv_l2.len();
+        let mut coords = vec![0.0; d * BLOCK];
         for chunk in zs.chunks(BLOCK) {
             let m = chunk.len();
+            // The block's coordinates by dimension, so that each kernel row is computed over
+            // contiguous values (and vectorises): squared distances, then the kernel.
+            for (c, z) in chunk.iter().enumerate() {
+                for (k, zk) in z.iter().enumerate().take(d) {
+                    coords[k * m + c] = *zk;
+                }
+            }
             for (i, xi) in self.x.iter().enumerate() {
                 let row = &mut v[i * m..(i + 1) * m];
-                for (r, z) in row.iter_mut().zip(chunk) {
-                    *r = kernel_r2(self.kind, scaled_r2(z, xi, &self.inv_l2), sf2).0;
+                row.fill(0.0);
+                for k in 0..d {
+                    let (xk, w) = (xi[k], self.inv_l2[k]);
+                    for (r, zc) in row.iter_mut().zip(&coords[k * m..(k + 1) * m]) {
+                        let diff = zc - xk;
+                        *r += diff * diff * w;
+                    }
+                }
+                match self.kind {
+                    Kernel::Matern52 => {
+                        for r in row.iter_mut() {
+                            let r2 = *r;
+                            let rr = r2.sqrt();
+                            *r = sf2 * (1.0 + SQRT5 * rr + 5.0 / 3.0 * r2) * exp_neg(-SQRT5 * rr);
+                        }
+                    }
+                    Kernel::SquaredExponential => {
+                        for r in row.iter_mut() {
+                            *r = sf2 * exp_neg(-0.5 * *r);
+                        }
+                    }
                 }
             }
             let mut mu = [0.0; BLOCK];
@@ -952,7 +981,7 @@ mod tests {
         }
         assert!(worst < 4e-16, "worst relative error {worst}");
         assert_eq!(exp_neg(0.0), 1.0);
-        assert_eq!(exp_neg(-800.0), 0.0);
+        assert!(exp_neg(-800.0) < 1e-300 && exp_neg(-800.0) >= 0.0);
     }
 
     #[test]
