@@ -232,8 +232,12 @@ fn main() -> anyhow::Result<()> {
                         std::process::exit(0);
                     }
                     let mut args = run::RunArgs::load(&dir)?;
-                    // The directory's own copy of the experiment, wherever it is run from.
+                    // The directory's own copies of the experiment and the robot, wherever it
+                    // is run from (runs from before the robot was copied keep their path).
                     args.experiment = dir.join("experiment.toml");
+                    if dir.join("robot.toml").exists() {
+                        args.robot = Some(absolute(dir.join("robot.toml")));
+                    }
                     args.out = dir;
                     args
                 }
@@ -252,6 +256,15 @@ fn main() -> anyhow::Result<()> {
                         .with_context(|| format!("creating {}", out.display()))?;
                     let path = out.join("experiment.toml");
                     run::write_atomic(&path, text.as_bytes())?;
+                    // The robot description goes with the run: a resume, a replay or a reader
+                    // a year later finds the robot the run ran, whatever became of the file.
+                    let robot_text = match &robot {
+                        Some(p) => std::fs::read_to_string(p)
+                            .with_context(|| format!("reading {}", p.display()))?,
+                        None => slimdog_config::DEFAULT_ROBOT_TOML.to_string(),
+                    };
+                    let robot_copy = out.join("robot.toml");
+                    run::write_atomic(&robot_copy, robot_text.as_bytes())?;
                     let mode = mode.unwrap_or(if serial.is_some() {
                         run::Mode::Realtime
                     } else {
@@ -259,7 +272,7 @@ fn main() -> anyhow::Result<()> {
                     });
                     run::RunArgs {
                         experiment: path,
-                        robot: robot.map(absolute),
+                        robot: Some(absolute(robot_copy)),
                         out,
                         seed,
                         trials,

@@ -35,6 +35,15 @@ fn a_three_trial_lockstep_run_completes_and_repeats_exactly() {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["complete"], true, "{summary}");
+    // The robot the run ran is in its directory (the shipped one here).
+    let shipped = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml"),
+    )
+    .unwrap();
+    assert_eq!(
+        std::fs::read_to_string(a.join("robot.toml")).unwrap(),
+        shipped
+    );
     assert_eq!(
         summary["trials"], 4,
         "three search trials and the P3 replay: {summary}"
