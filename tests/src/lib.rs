@@ -3,7 +3,7 @@
 //! when the package has integration tests, and every package with a binary has some (slimdog's
 //! `tests/cli.rs`, slimdog-sim's `pty.rs`, ...): keep it so, or these tests find nothing.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The path of the workspace binary `name` (`slimdog`, `slimdog-sim`, `rt-controller`, ...).
 ///
@@ -22,5 +22,36 @@ pub fn bin(name: &str) -> PathBuf {
         "{} is not built: run the tests with `cargo test --workspace` (or `cargo build --workspace` first)",
         path.display()
     );
+    path
+}
+
+/// The shipped robot description with the real-time limits a shared test machine needs: a hold
+/// only after a second without answers (shipped 20 ms), limp after two (shipped 100 ms, and the
+/// simulated device's watchdog likewise), a start-up probe that accepts round trips up to ten
+/// periods (shipped half a period). Written to `dir/robot.toml`; its path.
+///
+/// # Panics
+/// When the shipped file no longer has one of the values it patches.
+pub fn tolerant_robot(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml"),
+    )
+    .expect("the shipped config/slimdog.toml");
+    let patches = [
+        ("stale_limit_ticks = 4\n", "stale_limit_ticks = 200\n"),
+        ("link_loss_s = 0.1\n", "link_loss_s = 2.0\n"),
+        ("probe_max_share = 0.5\n", "probe_max_share = 10.0\n"),
+        ("watchdog_ms = 100.0", "watchdog_ms = 2000.0"),
+    ];
+    let mut patched = text;
+    for (from, to) in patches {
+        assert!(
+            patched.contains(from),
+            "the shipped config changed: {from:?} is not in it"
+        );
+        patched = patched.replace(from, to);
+    }
+    let path = dir.join("robot.toml");
+    std::fs::write(&path, patched).expect("writing the test's robot.toml");
     path
 }

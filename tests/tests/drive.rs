@@ -50,28 +50,7 @@ fn an_operator_trots_changes_a_gain_stands_and_stops_the_robot_from_a_terminal()
     // 100 ms), and its probe accepts round trips up to 10 periods. The test is about the
     // console, not the machine's timing (that is rt-controller's tests/timing.rs).
     let dir = tempfile::tempdir().unwrap();
-    let robot = dir.path().join("robot.toml");
-    let text = std::fs::read_to_string(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml"),
-    )
-    .unwrap();
-    let patched = text
-        .replace("stale_limit_ticks = 4\n", "stale_limit_ticks = 200\n")
-        .replace("link_loss_s = 0.1\n", "link_loss_s = 2.0\n")
-        .replace("probe_max_share = 0.5\n", "probe_max_share = 10.0\n")
-        .replace("watchdog_ms = 100.0", "watchdog_ms = 2000.0");
-    for key in [
-        "stale_limit_ticks = 200\n",
-        "link_loss_s = 2.0\n",
-        "probe_max_share = 10.0\n",
-        "watchdog_ms = 2000.0",
-    ] {
-        assert!(
-            patched.contains(key),
-            "the shipped config changed: {key} not patched"
-        );
-    }
-    std::fs::write(&robot, patched).unwrap();
+    let robot = slimdog_tests::tolerant_robot(dir.path());
     let session = Session(format!("slimdog-drive-{}", std::process::id()));
     let s = session.0.as_str();
     let slimdog = slimdog_tests::bin("slimdog");

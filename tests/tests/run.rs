@@ -153,29 +153,7 @@ fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
     // trips up to 10 periods (the shipped one half a period): this test is about the operator's
     // prompts, not the machine's timing.
     let dir = tempfile::tempdir().unwrap();
-    let robot = dir.path().join("robot.toml");
-    let text = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml"),
-    )
-    .unwrap();
-    let patched = text
-        .replace("stale_limit_ticks = 4\n", "stale_limit_ticks = 200\n")
-        .replace("link_loss_s = 0.1\n", "link_loss_s = 2.0\n")
-        .replace("probe_max_share = 0.5\n", "probe_max_share = 10.0\n")
-        .replace("watchdog_ms = 100.0", "watchdog_ms = 2000.0");
-    for key in [
-        "stale_limit_ticks = 200\n",
-        "link_loss_s = 2.0\n",
-        "probe_max_share = 10.0\n",
-        "watchdog_ms = 2000.0",
-    ] {
-        assert!(
-            patched.contains(key),
-            "the shipped config changed: {key} not patched"
-        );
-    }
-    assert_ne!(text, patched);
-    std::fs::write(&robot, patched).unwrap();
+    let robot = slimdog_tests::tolerant_robot(dir.path());
     let link = dir.path().join("link");
     let sim_exe = slimdog_tests::bin("slimdog-sim");
     let mut sim = Command::new(sim_exe)
