@@ -7,11 +7,7 @@ use crate::ConfigError;
 use crate::robot::RobotConfig;
 use crate::validate::Check;
 
-/// The number of controller parameters the optimiser tunes (x0..x4 of Table 1).
-pub const PARAM_COUNT: usize = 5;
-
-/// The names of the five parameters, in order.
-pub const PARAM_NAMES: [&str; PARAM_COUNT] = ["h_mm", "kp1", "kv1", "kp2", "kv2"];
+pub use slimdog_protocol::{PARAM_COUNT, PARAM_NAMES};
 
 /// One experiment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -254,6 +250,26 @@ pub struct Evaluation {
     pub p2_trials: u32,
     /// Whether a P3 trial re-runs P2's parameters at the final support height.
     pub p3: bool,
+    /// `slimdog report` replays P1 (and P3) this many times, each with its own sensor-noise
+    /// seed, and compares schedules on the replays, not on the best observed trial (the best of
+    /// ~60 noisy trials is biased upward). Default 3: the spread of three shows whether one
+    /// replay is typical, at about 20 s of lockstep time per run and parameter set.
+    #[serde(default = "default_replays")]
+    pub replays: u32,
+    /// A replay in which the world z of the body's up axis fell below this has fallen: its
+    /// Delta and joint angles are not a gait's and are left out (the fall is counted).
+    /// Default 0.5, a tilt of 60 degrees: the rope holds a trotting robot well within 30
+    /// degrees, and past 60 the feet no longer carry the body.
+    #[serde(default = "default_fall_up_z")]
+    pub fall_up_z: f64,
+}
+
+fn default_replays() -> u32 {
+    3
+}
+
+fn default_fall_up_z() -> f64 {
+    0.5
 }
 
 impl ExperimentConfig {
@@ -367,6 +383,8 @@ impl ExperimentConfig {
             1,
             u64::from(total),
         )?;
+        check.within_int("evaluation.replays", u64::from(e.replays), 1, 50)?;
+        check.within("evaluation.fall_up_z", e.fall_up_z, -1.0, 1.0)?;
         Ok(())
     }
 }

@@ -175,8 +175,8 @@ impl Joint {
     }
 }
 
-/// Number of servos (and joints) of the robot.
-pub const SERVO_COUNT: usize = 12;
+/// Number of servos (and joints) of the robot: the protocol's, defined once there.
+pub use slimdog_protocol::wire::SERVO_COUNT;
 
 /// Calibration of one servo: pulse = neutral_us + direction * us_per_rad * (angle - neutral_rad).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -22,7 +22,7 @@ use std::time::Duration;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_posix::signal::SignalHandler;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use slimdog_config::{ExperimentConfig, RobotConfig, Support};
 use slimdog_protocol::shm::{
     EpisodeSummary, PlanKind, ServiceKind, ShmError, TrialEnd, TrialPlan, cleanup_dead_nodes,
@@ -30,6 +30,7 @@ use slimdog_protocol::shm::{
 };
 
 use crate::bo::{BoConfig, BoError, Optimizer};
+use crate::identity;
 use crate::journal::{
     Figures, Header, JOURNAL_NAME, JOURNAL_VERSION, Journal, JournalError, TrialRecord, sync_dir,
 };
@@ -78,6 +79,22 @@ pub enum DaemonError {
     },
 }
 
+impl DaemonError {
+    /// Whether starting the daemon again on the same run directory would only fail again: a
+    /// journal of another run or a newer format, a damaged journal, a directory held by
+    /// another daemon, a journal out of sequence.
+    pub fn is_permanent(&self) -> bool {
+        match self {
+            DaemonError::Journal(e) => !matches!(**e, JournalError::Io { .. }),
+            DaemonError::Locked { .. } | DaemonError::Sequence { .. } => true,
+            DaemonError::Bo(_)
+            | DaemonError::Shm(_)
+            | DaemonError::Ipc(_)
+            | DaemonError::Io { .. } => false,
+        }
+    }
+}
+
 /// What the daemon runs.
 #[derive(Debug, Clone)]
 pub struct RunSpec {
@@ -95,6 +112,20 @@ pub struct RunSpec {
     pub max_support_m: f64,
     /// Run one fixed parameter set instead of the search (`slimdog replay`).
     pub fixed: Option<Fixed>,
+    /// The robot description as parsed, JSON (for the run id).
+    pub robot_parsed: serde_json::Value,
+    /// The experiment's and the robot's TOML files as written, JSON: the run id hashes only
+    /// the keys they wrote (see [`crate::identity`]). None: every parsed key.
+    pub written: Option<Written>,
+}
+
+/// The files a run was made from, as written (parsed TOML as JSON).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Written {
+    /// The experiment file.
+    pub experiment: serde_json::Value,
+    /// The robot description.
+    pub robot: serde_json::Value,
 }
 
 /// One parameter set run once, at one support (no search, no model).
@@ -122,7 +153,22 @@ impl RunSpec {
             trot_s: None,
             max_support_m: robot.robot.extended_height_m,
             fixed: None,
+            robot_parsed: serde_json::to_value(robot).unwrap_or(serde_json::Value::Null),
+            written: None,
         }
+    }
+
+    /// Hash only what the experiment's and the robot's files wrote (their texts, already
+    /// accepted by the config loader).
+    pub fn with_files(mut self, experiment_toml: &str, robot_toml: &str) -> Self {
+        self.written = match (
+            identity::toml_as_json(experiment_toml),
+            identity::toml_as_json(robot_toml),
+        ) {
+            (Some(experiment), Some(robot)) => Some(Written { experiment, robot }),
+            _ => None,
+        };
+        self
     }
 
     /// Search trials to run (none in a fixed run).
@@ -180,11 +226,39 @@ impl RunSpec {
         self.trot_s.unwrap_or(self.experiment.timing.trot_s)
     }
 
-    /// The run's identity: FNV-1a over everything that decides its plans.
+    /// What decides the run's plans, as one JSON document (see [`crate::identity`]): the
+    /// experiment and the robot (pruned to what their files wrote), the seed, the search
+    /// trials, the trot time and a fixed run's parameters.
+    pub fn identity(&self) -> serde_json::Value {
+        let experiment = serde_json::to_value(&self.experiment).unwrap_or(serde_json::Value::Null);
+        let (experiment, robot) = match &self.written {
+            Some(w) => (
+                identity::pruned(&experiment, &w.experiment),
+                identity::pruned(&self.robot_parsed, &w.robot),
+            ),
+            None => (experiment, self.robot_parsed.clone()),
+        };
+        serde_json::json!({
+            "experiment": experiment,
+            "robot": robot,
+            "seed": self.experiment.seed,
+            "search_trials": self.search_trials(),
+            "trot_s": self.trot_s(),
+            "fixed": self.fixed.as_ref().map(|f| serde_json::json!({"x": f.x, "support_m": f.support_m})),
+        })
+    }
+
+    /// The run's id: the hash of its canonical, versioned identity.
     pub fn run_id(&self) -> String {
+        identity::id_of(&self.identity())
+    }
+
+    /// The id the previous scheme gave this run (a `{:?}` text of the experiment's parts,
+    /// without the robot): journals written before the canonical id still resume.
+    pub fn legacy_run_id(&self) -> String {
         let e = &self.experiment;
-        let text = format!(
-            "{}|{}|{:?}|{:?}|{}|{:?}|{:?}|{:?}|{}|{}|{:?}",
+        identity::legacy::id_of(&format!(
+            "{}|{}|{:?}|{:?}|{}|{:?}|{:?}|{}|{}|{}|{:?}",
             e.name,
             e.seed,
             e.schedule,
@@ -192,17 +266,15 @@ impl RunSpec {
             self.search_trials(),
             e.optimizer,
             e.timing,
-            e.evaluation,
+            // Evaluation as it was printed before it gained `replays` and `fall_up_z`.
+            format_args!(
+                "Evaluation {{ p2_trials: {}, p3: {} }}",
+                e.evaluation.p2_trials, e.evaluation.p3
+            ),
             self.trot_s(),
             self.max_support_m,
             self.fixed
-        );
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in text.bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0000_0100_0000_01b3);
-        }
-        format!("{h:016x}")
+        ))
     }
 
     fn run_id_u64(&self) -> u64 {
@@ -237,8 +309,8 @@ impl RunSpec {
     }
 }
 
-/// One of the paper's figures of merit.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// One of the paper's figures of merit: a trial of `best.toml` (P1, P2, P3).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Merit {
     /// The trial.
     pub trial: u32,
@@ -263,8 +335,9 @@ pub struct Merit {
     pub posterior_mean_pct: Option<f64>,
 }
 
-/// `best.toml`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// `best.toml`: the optimizer's result, written when the run is done; the one definition that
+/// `slimdog run`, `replay` and `report` read it through ([`BestFile::load`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct BestFile {
     /// The experiment.
     pub experiment: String,
@@ -288,6 +361,62 @@ pub struct BestFile {
     /// The same over the first `p2_trials`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub p2_mean: Option<Merit>,
+}
+
+impl Merit {
+    /// The parameters: h (mm), kp1, kv1, kp2, kv2.
+    pub fn x(&self) -> [f64; 5] {
+        [self.h_mm, self.kp1, self.kv1, self.kp2, self.kv2]
+    }
+}
+
+/// Why `best.toml` could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum BestFileError {
+    /// Not readable.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// Not a best.toml.
+    #[error("{path} is not a best.toml: {reason}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What the parser said.
+        reason: String,
+    },
+}
+
+impl BestFile {
+    /// The name in a run directory.
+    pub const NAME: &'static str = "best.toml";
+
+    /// Read `path`.
+    pub fn load(path: &Path) -> Result<Self, BestFileError> {
+        let text = std::fs::read_to_string(path).map_err(|source| BestFileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        toml::from_str(&text).map_err(|e| BestFileError::Parse {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })
+    }
+
+    /// P1, P2 or P3 by name ("p1", "p2", "p3").
+    pub fn get(&self, which: &str) -> Option<&Merit> {
+        match which {
+            "p1" => Some(&self.p1),
+            "p2" => Some(&self.p2),
+            "p3" => self.p3.as_ref(),
+            _ => None,
+        }
+    }
 }
 
 fn merit(r: &TrialRecord) -> Merit {
@@ -482,7 +611,9 @@ pub fn run_gated(
         trials: total,
     };
     let journal_path = spec.run_dir.join("journal.jsonl");
-    let (mut journal, opened) = Journal::open(&journal_path, &header).map_err(Box::new)?;
+    let (mut journal, opened) =
+        Journal::open_accepting(&journal_path, &header, &[spec.legacy_run_id()])
+            .map_err(Box::new)?;
     if let Some(torn) = &opened.dropped_torn_line {
         tracing::warn!(
             "optimizer: {}: dropped a torn last line ({} bytes, a write cut short): {torn:?}",
@@ -736,4 +867,88 @@ pub fn run_gated(
             .map_or(String::new(), |p| format!(", P3 {:.2}%", p.fitness_pct))
     );
     Ok(Outcome::Done(Box::new(best)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped(name: &str) -> RunSpec {
+        let robot = RobotConfig::embedded_default().unwrap();
+        let text = slimdog_config::embedded_experiment_text(name).unwrap();
+        let experiment =
+            ExperimentConfig::from_toml_str(Path::new("e.toml"), text, &robot).unwrap();
+        RunSpec::new(experiment, &robot, "i".into(), PathBuf::from("/tmp/x"))
+            .with_files(text, slimdog_config::DEFAULT_ROBOT_TOML)
+    }
+
+    #[test]
+    fn a_journal_of_the_previous_id_scheme_is_still_this_run() {
+        // The header of a reducing-support run (seed 1, 60 trials, the shipped robot) written
+        // by the code before the canonical id, before `evaluation.replays` and `fall_up_z`.
+        let spec = shipped("reducing-support");
+        assert_eq!(spec.legacy_run_id(), "afb7516a5b6debbe");
+        let dir = std::env::temp_dir().join(format!("slimdog-legacy-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("journal.jsonl");
+        std::fs::write(
+            &path,
+            "{\"journal\":\"slimdog-optimizer\",\"version\":2,\"experiment\":\"reducing-support\",\"run_id\":\"afb7516a5b6debbe\",\"seed\":1,\"trials\":61}\n",
+        )
+        .unwrap();
+        let header = Header {
+            journal: JOURNAL_NAME.to_string(),
+            version: JOURNAL_VERSION,
+            experiment: "reducing-support".into(),
+            run_id: spec.run_id(),
+            seed: 1,
+            trials: 61,
+        };
+        assert!(Journal::open(&path, &header).is_err(), "another id");
+        let (_, opened) = Journal::open_accepting(&path, &header, &[spec.legacy_run_id()]).unwrap();
+        assert!(opened.records.is_empty());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn fields_added_with_defaults_do_not_change_the_id_of_a_file_that_never_set_them() {
+        // `evaluation.replays` and `evaluation.fall_up_z` came after the shipped files were
+        // written: the id hashes only what the file wrote.
+        let spec = shipped("reducing-support");
+        let doc = identity::canonical(&spec.identity());
+        assert!(
+            !doc.contains("fall_up_z") && !doc.contains("replays"),
+            "{doc}"
+        );
+        assert!(doc.contains("\"p2_trials\":50"), "{doc}");
+        // The robot is part of the identity: another controller setting is another run.
+        let robot_text = slimdog_config::DEFAULT_ROBOT_TOML.replacen(
+            "stale_limit_ticks = 4\n",
+            "stale_limit_ticks = 5\n",
+            1,
+        );
+        assert_ne!(robot_text, slimdog_config::DEFAULT_ROBOT_TOML);
+        let robot = RobotConfig::from_toml_str(Path::new("r.toml"), &robot_text).unwrap();
+        let text = slimdog_config::embedded_experiment_text("reducing-support").unwrap();
+        let experiment =
+            ExperimentConfig::from_toml_str(Path::new("e.toml"), text, &robot).unwrap();
+        let heavier = RunSpec::new(experiment, &robot, "i".into(), PathBuf::from("/tmp/x"))
+            .with_files(text, &robot_text);
+        assert_ne!(heavier.run_id(), spec.run_id());
+        // Comments and spacing are not the run.
+        let spaced = format!("# a comment\n{}", text.replace(" = ", "   =   "));
+        let robot0 = RobotConfig::embedded_default().unwrap();
+        let experiment =
+            ExperimentConfig::from_toml_str(Path::new("e.toml"), &spaced, &robot0).unwrap();
+        let same = RunSpec::new(experiment, &robot0, "j".into(), PathBuf::from("/tmp/y"))
+            .with_files(&spaced, slimdog_config::DEFAULT_ROBOT_TOML);
+        assert_eq!(same.run_id(), spec.run_id());
+        // The seed and the trial count are.
+        let mut seeded = spec.clone();
+        seeded.experiment.seed = 2;
+        assert_ne!(seeded.run_id(), spec.run_id());
+        let mut shorter = spec.clone();
+        shorter.trials = Some(6);
+        assert_ne!(shorter.run_id(), spec.run_id());
+    }
 }

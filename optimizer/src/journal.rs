@@ -192,6 +192,16 @@ impl Journal {
     /// Open `path` for `header`'s run: create it with the header, or read it back (checking it
     /// is the same run) and drop a torn last line.
     pub fn open(path: &Path, header: &Header) -> Result<(Self, Opened), JournalError> {
+        Self::open_accepting(path, header, &[])
+    }
+
+    /// [`Journal::open`], also taking a journal whose header has one of `also_ids` for its
+    /// run id (the same run's id under an earlier identity scheme).
+    pub fn open_accepting(
+        path: &Path,
+        header: &Header,
+        also_ids: &[String],
+    ) -> Result<(Self, Opened), JournalError> {
         let io = |source| JournalError::Io {
             path: path.to_path_buf(),
             source,
@@ -261,10 +271,8 @@ impl Journal {
                 supported: JOURNAL_VERSION,
             });
         }
-        if found.run_id != header.run_id
-            || found.experiment != header.experiment
-            || found.seed != header.seed
-        {
+        let same_id = found.run_id == header.run_id || also_ids.contains(&found.run_id);
+        if !same_id || found.experiment != header.experiment || found.seed != header.seed {
             let describe = |h: &Header| {
                 format!(
                     "experiment {:?}, run id {}, seed {}",

@@ -9,5 +9,6 @@ pub mod bench;
 pub mod bo;
 pub mod daemon;
 pub mod gp;
+pub mod identity;
 pub mod journal;
 pub mod warp;

@@ -117,12 +117,28 @@ fn main() -> anyhow::Result<()> {
                     "optimizer: the daemon needs --experiment, --instance and --run-dir (or use `optimizer ask-tell`)"
                 );
             };
-            let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
-            let mut experiment = ExperimentConfig::load(&exp, &robot)?;
+            // A config that does not load, or a run directory that is not this run's, will not
+            // change by starting again: say "do not retry" to `slimdog run`.
+            let refuse = |e: &dyn std::fmt::Display| -> ! {
+                eprintln!("{e:#}");
+                std::process::exit(slimdog_protocol::exit::DO_NOT_RETRY)
+            };
+            let robot =
+                RobotConfig::load_or_default(cli.robot.as_deref()).unwrap_or_else(|e| refuse(&e));
+            let mut experiment =
+                ExperimentConfig::load(&exp, &robot).unwrap_or_else(|e| refuse(&e));
             if let Some(seed) = cli.seed {
                 experiment.seed = seed;
             }
-            let mut spec = RunSpec::new(experiment, &robot, instance, run_dir);
+            let experiment_text = std::fs::read_to_string(&exp)
+                .with_context(|| format!("optimizer: reading {}", exp.display()))?;
+            let robot_text = match &cli.robot {
+                Some(p) => std::fs::read_to_string(p)
+                    .with_context(|| format!("optimizer: reading {}", p.display()))?,
+                None => slimdog_config::DEFAULT_ROBOT_TOML.to_string(),
+            };
+            let mut spec = RunSpec::new(experiment, &robot, instance, run_dir)
+                .with_files(&experiment_text, &robot_text);
             spec.trials = cli.trials;
             spec.trot_s = cli.trot_seconds;
             if let Some(x) = cli.fixed {
@@ -160,13 +176,27 @@ fn main() -> anyhow::Result<()> {
                 spec.fixed = Some(slimdog_optimizer::daemon::Fixed { x, support_m });
             }
             let outcome = if cli.confirm_support {
-                run_gated(&spec, &mut ask_operator)?
+                run_gated(&spec, &mut ask_operator)
             } else {
-                run(&spec)?
+                run(&spec)
+            };
+            let outcome = match outcome {
+                Ok(o) => o,
+                Err(e) if e.is_permanent() => refuse(&e),
+                Err(e) => return Err(e.into()),
             };
             match outcome {
                 Outcome::Done(best) => {
-                    println!("{}", serde_json::to_string(&*best)?);
+                    // The result is best.toml in the run directory (BestFile); this line is
+                    // for people.
+                    eprintln!(
+                        "optimizer: done: P1 {:.2}% (trial {}); {} written",
+                        best.p1.fitness_pct,
+                        best.p1.trial + 1,
+                        spec.run_dir
+                            .join(slimdog_optimizer::daemon::BestFile::NAME)
+                            .display()
+                    );
                     Ok(())
                 }
                 Outcome::Interrupted => {

@@ -286,7 +286,12 @@ fn a_journal_of_another_run_is_refused() {
     .unwrap();
     let inst = format!("test-{}-daemon-other", std::process::id());
     let out = wait(spawn_daemon(&exp, &inst, &run));
-    assert!(!out.status.success());
+    // "Do not retry": starting it again would only refuse again.
+    assert_eq!(
+        out.status.code(),
+        Some(slimdog_protocol::exit::DO_NOT_RETRY),
+        "{out:?}"
+    );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("belongs to another run"), "{stderr}");
 }

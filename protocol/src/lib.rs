@@ -2,15 +2,36 @@
 //!
 //! - [`wire`]: the serial frames between the PC and the robot's microcontroller (or the
 //!   simulator standing in for it), specified in `docs/PROTOCOL.md`;
+//! - [`files`]: how the files between processes are written (atomically);
 //! - [`link`]: whether a baud rate can carry the control loop;
 //! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names.
 
+pub mod files;
 pub mod link;
 #[cfg(feature = "shm")]
 pub mod shm;
 pub mod wire;
 
 pub use link::LinkBudget;
+
+/// Number of controller parameters the optimiser tunes and a plan carries (x0..x4 of the
+/// paper's Table 1: h, kp1, kv1, kp2, kv2).
+pub const PARAM_COUNT: usize = 5;
+
+/// The names of the parameters, in order: the one list every file, log and series uses.
+pub const PARAM_NAMES: [&str; PARAM_COUNT] = ["h_mm", "kp1", "kv1", "kp2", "kv2"];
+
+/// Exit codes that one slimdog process gives another to act on.
+pub mod exit {
+    /// "Do not retry": the process refused what it was asked (a run directory of another run,
+    /// a journal of a newer format, a bad config, a directory held by another process) and
+    /// starting it again with the same arguments would only refuse again. 78 is sysexits'
+    /// `EX_CONFIG`. `slimdog run` does not restart an optimizer that exits with it.
+    pub const DO_NOT_RETRY: i32 = 78;
+    /// The Rerun recording could not be written (the disk is full, the file sink failed):
+    /// `viewer-bridge` exits with it so that `slimdog run` marks the recording lost.
+    pub const RECORDING_LOST: i32 = 74;
+}
 
 /// Most lines a support rig may have: the ground truth carries one tension per line
 /// ([`shm::GroundTruth::rope_line_tension_n`]), and the robot description is refused beyond it.

@@ -13,8 +13,7 @@ use iceoryx2::prelude::*;
 
 use crate::wire::SERVO_COUNT;
 
-/// Number of controller parameters in a plan (h, kp1, kv1, kp2, kv2).
-pub const PARAM_COUNT: usize = 5;
+pub use crate::PARAM_COUNT;
 
 /// Number of legs.
 pub const LEG_COUNT: usize = 4;

@@ -144,7 +144,7 @@ fn wrap(a: f64) -> f64 {
 mod tests {
     use super::*;
 
-    const G: f64 = 9.81;
+    const G: f64 = slimdog_config::GRAVITY_M_S2;
 
     fn tilted(roll: f64, pitch: f64) -> ImuSample {
         // Specific force of a body at rest with this roll and pitch.

@@ -133,7 +133,7 @@ const EVENT_QUEUE: usize = 256;
 const WORKER_PERIOD: Duration = Duration::from_millis(1);
 
 /// What the bus counted: every loss has its counter, reported in the controller's report.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct BusCounts {
     /// Telemetry samples dropped because the queue was full (the worker fell behind).
     pub telemetry_dropped: u64,

@@ -12,5 +12,6 @@ pub mod ipc;
 pub mod law;
 #[cfg(any(test, feature = "mock"))]
 pub mod mock;
+pub mod report;
 pub mod rt;
 pub mod runtime;

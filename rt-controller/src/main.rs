@@ -13,17 +13,17 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::{Parser, ValueEnum};
 use rt_controller::clock::{LockstepClock, MonotonicClock};
 use rt_controller::device::{FramedDevice, SerialLink};
 use rt_controller::ipc::{BusCounts, WorkerBus};
+use rt_controller::report::{ControllerReport, StopKind};
 use rt_controller::runtime::{
     Pacing, RunStats, Runtime, RuntimeConfig, RuntimeError, Stop, latency_timer_fix,
     latency_timer_ms,
 };
 use slimdog_config::{ExperimentConfig, RobotConfig};
-use slimdog_protocol::shm::StallCause;
 
 /// The 200 Hz controller: Raibert in-place trot through the serial link.
 #[derive(Debug, Parser)]
@@ -76,52 +76,6 @@ fn read_link_file(path: &Path) -> anyhow::Result<String> {
         "rt-controller: no serial port path appeared in {} within 30 s",
         path.display()
     )
-}
-
-struct ReportContext {
-    stop: &'static str,
-    reason: Option<String>,
-    cause: Option<&'static str>,
-    fifo: bool,
-    memory: String,
-    bus: BusCounts,
-}
-
-fn report_json(stats: &RunStats, ctx: &ReportContext) -> serde_json::Value {
-    let by_cause = |c: StallCause| stats.stalls_by_cause[c as usize];
-    serde_json::json!({
-        "stop": ctx.stop,
-        "safe_stop_reason": ctx.reason,
-        "safe_stop_cause": ctx.cause,
-        "servos_disabled": stats.servos_disabled,
-        "ticks": stats.ticks,
-        "trials": stats.trials,
-        "cut_trials": stats.cut_trials,
-        "stale_ticks": stats.stale,
-        "late_answers": stats.late_answers,
-        "overruns": stats.overruns,
-        "holds": stats.holds,
-        "hold_ticks": stats.hold_ticks,
-        "stalls": {
-            "host_stall": by_cause(StallCause::HostStall),
-            "slow_transport": by_cause(StallCause::SlowTransport),
-            "link_loss": by_cause(StallCause::LinkLoss),
-        },
-        "safe_stops": stats.safe_stops,
-        "rejected_samples": stats.rejected_samples,
-        "rejected_plans": stats.rejected_plans,
-        "repeated_summaries": stats.repeated_summaries,
-        "device_rx_errors": stats.device_rx_errors,
-        "device_clamps": stats.device_clamps,
-        "dropped_frames": stats.dropped_frames,
-        "lateness_us": stats.lateness.percentiles(),
-        "compute_us": stats.compute.percentiles(),
-        "round_trip_us": stats.round_trip.percentiles(),
-        "probe_round_trip_us": stats.probe.percentiles(),
-        "sched_fifo": ctx.fifo,
-        "memory": ctx.memory,
-        "bus": ctx.bus,
-    })
 }
 
 /// Start the session and run it; the stats and the bus's counts whatever the outcome.
@@ -247,34 +201,21 @@ fn run() -> anyhow::Result<()> {
         }
     };
     let stop = match &result {
-        Ok(Stop::Done) => "done",
-        Ok(Stop::Terminated) => "terminated",
-        Ok(Stop::TickLimit) => "tick-limit",
-        Err(RuntimeError::SafeStop { .. }) => "safe-stop",
-        Err(RuntimeError::PlanRefused { .. }) => "plan-refused",
-        Err(_) => "error",
+        Ok(Stop::Done) => StopKind::Done,
+        Ok(Stop::Terminated) => StopKind::Terminated,
+        Ok(Stop::TickLimit) => StopKind::TickLimit,
+        Err(RuntimeError::SafeStop { .. }) => StopKind::SafeStop,
+        Err(RuntimeError::PlanRefused { .. }) => StopKind::PlanRefused,
+        Err(_) => StopKind::Error,
     };
-    let (reason, cause) = match &result {
-        Err(RuntimeError::SafeStop { reason, cause, .. }) => {
-            (Some(reason.clone()), Some(cause.name()))
-        }
-        _ => (None, None),
+    let safe_stop = match &result {
+        Err(RuntimeError::SafeStop { reason, cause, .. }) => Some((reason.clone(), *cause)),
+        _ => None,
     };
-    let report = report_json(
-        &stats,
-        &ReportContext {
-            stop,
-            reason,
-            cause,
-            fifo,
-            memory,
-            bus,
-        },
-    );
-    println!("{report}");
+    let report = ControllerReport::new(&stats, stop, safe_stop, fifo, memory, bus);
+    println!("{}", serde_json::to_string(&report)?);
     if let Some(path) = &cli.report {
-        std::fs::write(path, format!("{report}\n"))
-            .with_context(|| format!("writing {}", path.display()))?;
+        report.write(path)?;
     }
     result?;
     Ok(())

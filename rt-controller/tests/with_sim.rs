@@ -269,7 +269,7 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
     // One ground-truth row a control period the device was stepped.
     let truth = std::fs::read_to_string(dir.path().join("truth.csv")).unwrap();
     let mut lines = truth.lines();
-    assert_eq!(lines.next(), Some(slimdog_sim::link::TRUTH_CSV_HEADER));
+    assert_eq!(lines.next(), Some(slimdog_sim::truth::header().as_str()));
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
         .collect();

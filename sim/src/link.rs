@@ -15,6 +15,7 @@ use slimdog_config::RobotConfig;
 use slimdog_protocol::shm::{GroundTruth, ServiceKind, ShmError, open_service};
 
 use crate::device::{Clocking, Device, DeviceError, DeviceStats};
+use crate::truth::TruthRow;
 
 /// Why serving the link failed.
 #[derive(Debug, thiserror::Error)]
@@ -115,18 +116,8 @@ struct Truth {
 }
 
 /// The world z component of the body's up axis: 1 upright, 0 on its side, -1 upside down.
-fn up_z(q: [f64; 4]) -> f64 {
-    let [x, y, _, _] = q;
-    1.0 - 2.0 * (x * x + y * y)
-}
-
-/// The columns of the ground-truth CSV (joint angles rad, index 3 * leg + joint; `up_z` is the
-/// world z of the body's up axis; `rope_force_n` is what the gauge feels, the vertical sum of the
-/// lines; `line<k>_n` each rope line's tension in the rig's order, 0 for lines it does not have).
-pub const TRUTH_CSV_HEADER: &str = "device_time_us,cog_height_m,body_z_m,rope_force_n,\
-support_height_m,has_support,servos_enabled,contact_fl,contact_fr,contact_rl,contact_rr,\
-q0,q1,q2,q3,q4,q5,q6,q7,q8,q9,q10,q11,body_x_m,body_y_m,up_z,\
-line0_n,line1_n,line2_n,line3_n,line4_n,line5_n,line6_n,line7_n";
+/// The columns of the ground-truth CSV: [`crate::truth`] (its one definition).
+pub use crate::truth::header as truth_csv_header;
 
 impl Truth {
     fn publish(&mut self, sample: GroundTruth) -> Result<(), LinkError> {
@@ -144,40 +135,12 @@ impl Truth {
             }
         }
         if let Some((path, w)) = &mut self.csv {
-            let g = &sample;
-            let c = g.foot_contact;
-            let q = g.joint_angles_rad;
-            writeln!(
-                w,
-                "{},{:.6},{:.6},{:.4},{:.4},{},{},{},{},{},{},{},{:.5},{:.5},{:.5},{}",
-                g.device_time_us,
-                g.cog_height_m,
-                g.body_position_m[2],
-                g.rope_force_n,
-                g.support_height_m,
-                g.has_support,
-                g.servos_enabled,
-                c[0],
-                c[1],
-                c[2],
-                c[3],
-                q.iter()
-                    .map(|a| format!("{a:.5}"))
-                    .collect::<Vec<_>>()
-                    .join(","),
-                g.body_position_m[0],
-                g.body_position_m[1],
-                up_z(g.body_orientation_xyzw),
-                g.rope_line_tension_n
-                    .iter()
-                    .map(|t| format!("{t:.4}"))
-                    .collect::<Vec<_>>()
-                    .join(","),
-            )
-            .map_err(|source| LinkError::TruthCsv {
-                path: path.clone(),
-                source,
-            })?;
+            TruthRow::from_ground_truth(&sample)
+                .write_csv(w)
+                .map_err(|source| LinkError::TruthCsv {
+                    path: path.clone(),
+                    source,
+                })?;
         }
         Ok(())
     }
@@ -274,7 +237,7 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
                 source,
             };
             let mut w = BufWriter::new(File::create(path).map_err(err)?);
-            writeln!(w, "{TRUTH_CSV_HEADER}").map_err(err)?;
+            writeln!(w, "{}", truth_csv_header()).map_err(err)?;
             Some((path.clone(), w))
         }
         None => None,

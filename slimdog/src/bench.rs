@@ -7,6 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use rt_controller::report::ControllerReport;
 
 /// Benchmarks.
 #[derive(Debug, clap::Subcommand)]
@@ -101,49 +102,45 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
         let _ = child.kill();
         let _ = child.wait();
     }
-    let text = match std::fs::read_to_string(&report) {
-        Ok(t) => t,
-        Err(_) => {
+    let r = match ControllerReport::load(&report) {
+        Ok(r) => r,
+        Err(e) => {
             let log = std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
             bail!(
-                "slimdog bench: rt-controller stopped ({}) without a report:\n{log}",
+                "slimdog bench: rt-controller stopped ({}) without a readable report ({e}):\n{log}",
                 early.map_or("terminated".to_string(), |s| s.to_string())
             );
         }
     };
-    let r: serde_json::Value = serde_json::from_str(&text)?;
-    let pct = |key: &str| {
-        serde_json::json!({
-            "p50": r[key][0], "p99": r[key][1], "p99_9": r[key][2], "max": r[key][3]
-        })
-    };
+    let pct =
+        |p: [u32; 4]| serde_json::json!({"p50": p[0], "p99": p[1], "p99_9": p[2], "max": p[3]});
     let out = serde_json::json!({
         "bench": "jitter",
         "seconds": start.elapsed().as_secs_f64(),
-        "ticks": r["ticks"],
-        "lateness_us": pct("lateness_us"),
-        "compute_us": pct("compute_us"),
-        "round_trip_us": pct("round_trip_us"),
-        "probe_round_trip_us": pct("probe_round_trip_us"),
-        "overruns": r["overruns"],
-        "stale_ticks": r["stale_ticks"],
-        "late_answers": r["late_answers"],
+        "ticks": r.ticks,
+        "lateness_us": pct(r.lateness_us),
+        "compute_us": pct(r.compute_us),
+        "round_trip_us": pct(r.round_trip_us),
+        "probe_round_trip_us": pct(r.probe_round_trip_us),
+        "overruns": r.overruns,
+        "stale_ticks": r.stale_ticks,
+        "late_answers": r.late_answers,
         // Stalls past controller.stale_limit_ticks hold (gait frozen, standing) instead of
         // stopping; each is attributed to the host, the transport or a silent link.
-        "holds": r["holds"],
-        "hold_ticks": r["hold_ticks"],
-        "stalls": r["stalls"],
-        "sched_fifo": r["sched_fifo"],
-        "memory": r["memory"],
+        "holds": r.holds,
+        "hold_ticks": r.hold_ticks,
+        "stalls": r.stalls,
+        "sched_fifo": r.sched_fifo,
+        "memory": r.memory,
         "controller_cpu": cpu,
         // A safe stop (the simulated device's watchdog after a stall of more than 100 ms, a
         // silent link) ends the run early; the figures cover the time up to it.
         "completed": early.is_none(),
-        "stop": r["stop"],
-        "safe_stop_reason": r["safe_stop_reason"],
-        "safe_stop_cause": r["safe_stop_cause"],
-        "servos_disabled_by_a_safe_stop": r["safe_stops"].as_u64().unwrap_or(0) > 0,
-        "bus": r["bus"],
+        "stop": r.stop,
+        "safe_stop_reason": r.safe_stop_reason,
+        "safe_stop_cause": r.safe_stop_cause,
+        "servos_disabled_by_a_safe_stop": r.safe_stops > 0,
+        "bus": r.bus,
     });
     println!("{out}");
     let _ = std::fs::remove_dir_all(&dir);

@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use rt_controller::report::ControllerReport;
 use slimdog_config::{ExperimentConfig, RobotConfig};
 use slimdog_protocol::shm::{
     ControlState, EpisodeSummary, PARAM_COUNT, PlanKind, ServiceKind, StallCause, Telemetry,
@@ -120,12 +121,12 @@ fn initial_params(args: &DriveArgs, exp: &ExperimentConfig) -> anyhow::Result<([
         return Ok((x, "--params".to_string()));
     }
     if let Some(best) = &args.best {
-        let table = crate::report::read_best(best)?;
-        let m = crate::report::merit(&table, &args.which, best)?.with_context(|| {
+        let file = slimdog_optimizer::daemon::BestFile::load(best)?;
+        let m = file.get(&args.which).with_context(|| {
             format!("slimdog drive: {} has no [{}]", best.display(), args.which)
         })?;
         return Ok((
-            m.x,
+            m.x(),
             format!("{} [{}] (trial {})", best.display(), args.which, m.trial),
         ));
     }
@@ -338,7 +339,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         &source,
         &mut procs,
     );
-    let report = std::fs::read_to_string(dir.join("controller-report.json")).unwrap_or_default();
+    let report = ControllerReport::load(&dir.join(ControllerReport::NAME));
     let tail = procs
         .iter()
         .find(|p| p.name() == "controller")
@@ -348,21 +349,24 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         p.terminate();
     }
     let code = status?;
-    let r: serde_json::Value = serde_json::from_str(&report).unwrap_or_default();
-    println!(
-        "slimdog drive: the controller stopped ({}){}; servos {}",
-        r["stop"].as_str().unwrap_or("without a report"),
-        r["safe_stop_reason"]
-            .as_str()
-            .map_or(String::new(), |s| format!(": {s}")),
-        if r["servos_disabled"] == true {
-            "off"
-        } else {
-            "unknown"
+    match &report {
+        Ok(r) => println!(
+            "slimdog drive: the controller stopped ({}){}; servos {}",
+            serde_json::to_value(r.stop)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_default(),
+            r.safe_stop_reason
+                .as_deref()
+                .map_or(String::new(), |s| format!(": {s}")),
+            if r.servos_disabled { "off" } else { "on" }
+        ),
+        Err(e) => {
+            println!(
+                "slimdog drive: the controller stopped without a report ({e}); servos unknown"
+            );
+            eprintln!("{tail}");
         }
-    );
-    if r.is_null() {
-        eprintln!("{tail}");
     }
     let _ = std::fs::remove_dir_all(&dir);
     Ok(code)

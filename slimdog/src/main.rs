@@ -2,8 +2,10 @@
 
 mod bench;
 mod drive;
+mod files;
 mod report;
 mod run;
+mod stats;
 
 use std::path::PathBuf;
 
@@ -92,8 +94,9 @@ enum Command {
         #[arg(long)]
         no_viewer: bool,
     },
-    /// The paper's results for run directories: Fig. 2-4 as PNG and report.md (replays each
-    /// run's best parameters for 15 s first, unless done before).
+    /// The paper's results for run directories: Fig. 2-4 as PNG and report.md, its claims
+    /// checked with a rank test and a bootstrap interval on fresh replays of each run's P1 and
+    /// P3 (made first, unless made before with the same parameters, length and seed).
     Report {
         /// Run directories of `slimdog run`.
         #[arg(required = true)]
@@ -101,6 +104,10 @@ enum Command {
         /// Where report.md and the figures go (default: report/ in the current directory).
         #[arg(long, default_value = "report")]
         out: PathBuf,
+        /// Replays of each run's P1 and P3, each with its own sensor-noise seed (default: the
+        /// experiment's `evaluation.replays`, 3).
+        #[arg(long)]
+        replays: Option<u32>,
     },
     /// Drive the robot live from this terminal: one parameter set trots in real time on the
     /// simulator (or a robot on --serial); keys stand, trot, stop and change the parameters
@@ -332,8 +339,11 @@ fn main() -> anyhow::Result<()> {
             })?;
             std::process::exit(run::run(&args)?);
         }
-        Command::Report { runs, out } => {
-            report::report(&runs, &out)?;
+        Command::Report { runs, out, replays } => {
+            if replays == Some(0) {
+                anyhow::bail!("slimdog report: --replays 0: at least one replay is needed");
+            }
+            report::report(&runs, &out, replays)?;
         }
         Command::Bench { which } => {
             bench::run(&which)?;

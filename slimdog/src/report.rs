@@ -1,5 +1,8 @@
 //! `slimdog replay` (one parameter set, with ground truth) and `slimdog report` (the paper's
-//! Fig. 2-4 and Table 2 for run directories, as PNG figures and report.md).
+//! Fig. 2-4, Table 2 and claims for run directories, as PNG figures and report.md). The report
+//! judges on fresh replays of each run's P1 and P3 (several sensor-noise seeds), compares
+//! schedules with a rank test and a bootstrap interval ([`crate::stats`]), and says "not shown"
+//! where that is the honest answer.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -8,9 +11,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, anyhow, bail};
 use plotters::prelude::*;
 use slimdog_config::{ExperimentConfig, RobotConfig, Support};
-use slimdog_optimizer::journal::TrialRecord;
+use slimdog_optimizer::daemon::{BestFile, Merit};
+use slimdog_sim::truth::read_truth_csv;
 
+use crate::files::{Summary, TrialRow};
 use crate::run::{FixedRun, Mode, RunArgs, read_journal};
+use crate::stats::{self, median, spread};
 
 /// What `slimdog replay` was asked.
 #[derive(Debug)]
@@ -35,45 +41,6 @@ pub struct ReplayRequest<'a> {
     pub seed: Option<u64>,
     /// No recording.
     pub no_viewer: bool,
-}
-
-/// One of best.toml's parameter sets.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Merit {
-    /// Its trial.
-    pub trial: u32,
-    /// Its fitness, %.
-    pub fitness_pct: f64,
-    /// h (mm), kp1, kv1, kp2, kv2.
-    pub x: [f64; 5],
-}
-
-pub(crate) fn merit(table: &toml::Table, key: &str, file: &Path) -> anyhow::Result<Option<Merit>> {
-    let Some(m) = table.get(key) else {
-        return Ok(None);
-    };
-    let num = |k: &str| -> anyhow::Result<f64> {
-        m.get(k)
-            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-            .with_context(|| format!("{}: [{key}] has no number {k}", file.display()))
-    };
-    Ok(Some(Merit {
-        trial: num("trial")? as u32,
-        fitness_pct: num("fitness_pct")?,
-        x: [
-            num("h_mm")?,
-            num("kp1")?,
-            num("kv1")?,
-            num("kp2")?,
-            num("kv2")?,
-        ],
-    }))
-}
-
-pub(crate) fn read_best(file: &Path) -> anyhow::Result<toml::Table> {
-    let text =
-        std::fs::read_to_string(file).with_context(|| format!("reading {}", file.display()))?;
-    toml::from_str(&text).with_context(|| format!("{} is not a best.toml", file.display()))
 }
 
 /// The experiment a run directory ran (its copy; older runs kept it under its own name).
@@ -107,18 +74,15 @@ fn run_experiment(
 
 /// The run arguments of a replay.
 pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
-    let best = read_best(r.best)?;
+    let best = BestFile::load(r.best)?;
     let params = match r.params {
         "p1" | "p2" | "p3" => r.params,
         other => bail!("slimdog replay: --params is p1, p2 or p3, not {other:?}"),
     };
-    let m = merit(&best, params, r.best)?
+    let m = best
+        .get(params)
         .with_context(|| format!("{} has no [{params}]", r.best.display()))?;
-    let name = best
-        .get("experiment")
-        .and_then(toml::Value::as_str)
-        .unwrap_or_default()
-        .to_string();
+    let name = best.experiment.clone();
     let run_dir = r.best.parent().unwrap_or(Path::new("."));
     let text = match r.experiment {
         Some(p) => {
@@ -157,7 +121,7 @@ pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
         mode: Mode::Lockstep,
         serial: None,
         fixed: Some(FixedRun {
-            x: m.x,
+            x: m.x(),
             support: r.support.map(str::to_string),
         }),
         truth_csv: true,
@@ -165,9 +129,42 @@ pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
     })
 }
 
-/// The trot of a replay, from the simulator's ground truth.
+/// The paper's claims about the period of Red_P1's joint angles (Sec. 4, Fig. 3: "about 3 s")
+/// and the tolerance within which a measured period counts as "about" it, s.
+const PAPER_PERIOD_S: f64 = 3.0;
+const PERIOD_TOLERANCE_S: f64 = 0.5;
+
+/// Red_P1 and Min_P1 count as "the same parameters" (the paper's Table 2 has one row for both)
+/// within this distance in the unit cube of the bounds (0.1: a tenth of every range at once,
+/// or a third of one range).
+const SAME_PARAMS_DISTANCE: f64 = 0.1;
+
+/// A difference between schedules is "shown" when the rank test's two-sided p-value is below
+/// this and the bootstrap interval of the difference of medians excludes zero on the claimed
+/// side.
+const ALPHA: f64 = 0.05;
+
+/// The highest frequency considered for a gait's period, Hz (a trot in place is well below).
+const MAX_GAIT_HZ: f64 = 5.0;
+
+/// Joint indices of Fig. 3 in the ground truth (3 * leg + joint; leg 0 front-left; joint 1 the
+/// hip pitch, 2 the knee).
+const FL_HIP: usize = 1;
+const FL_KNEE: usize = 2;
+
+/// One replay of a parameter set, read from its journal and ground truth.
 #[derive(Debug, Clone)]
-struct Trot {
+struct Replay {
+    /// Its directory.
+    dir: PathBuf,
+    /// The simulator's seed (sensor noise).
+    seed: u64,
+    /// Its fitness, %.
+    fitness_pct: f64,
+    /// The lowest world z of the body's up axis in the trot.
+    min_up_z: f64,
+    /// Whether it fell (min_up_z below `evaluation.fall_up_z`).
+    fell: bool,
     /// Time since the trot began, s.
     t_s: Vec<f64>,
     /// Front-left hip pitch, deg.
@@ -176,20 +173,20 @@ struct Trot {
     knee_deg: Vec<f64>,
     /// Centre-of-gravity height, m.
     cog_m: Vec<f64>,
-    /// The replay's fitness, %.
-    fitness_pct: f64,
+    /// Dominant period of the hip and knee angles, s.
+    hip_period_s: Option<f64>,
+    knee_period_s: Option<f64>,
 }
 
-impl Trot {
+impl Replay {
     /// max - min of the CoG height, mm (the paper's "Delta").
     fn delta_mm(&self) -> f64 {
-        let max = self.cog_m.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let min = self.cog_m.iter().copied().fold(f64::INFINITY, f64::min);
-        (max - min) * 1000.0
+        let (lo, hi) = spread(&self.cog_m);
+        (hi - lo) * 1000.0
     }
 }
 
-fn read_trot(dir: &Path) -> anyhow::Result<Trot> {
+fn read_replay(dir: &Path, seed: u64, fall_up_z: f64) -> anyhow::Result<Replay> {
     let records = read_journal(dir);
     let r = records
         .first()
@@ -198,42 +195,83 @@ fn read_trot(dir: &Path) -> anyhow::Result<Trot> {
     if t1 <= t0 {
         bail!("{}: the replay's journal has no trot times", dir.display());
     }
-    let path = dir.join("ground_truth.csv");
-    let text =
-        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let mut trot = Trot {
+    let rows = read_truth_csv(&dir.join("ground_truth.csv"))?;
+    let mut rep = Replay {
+        dir: dir.to_path_buf(),
+        seed,
+        fitness_pct: r.y,
+        min_up_z: f64::INFINITY,
+        fell: false,
         t_s: Vec::new(),
         hip_deg: Vec::new(),
         knee_deg: Vec::new(),
         cog_m: Vec::new(),
-        fitness_pct: r.y,
+        hip_period_s: None,
+        knee_period_s: None,
     };
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let v: Vec<f64> = line
-            .split(',')
-            .map(str::parse)
-            .collect::<Result<_, _>>()
-            .with_context(|| format!("{}:{}: not a row of numbers", path.display(), i + 1))?;
-        if v.len() < 23 {
-            bail!(
-                "{}:{}: {} columns, 23 expected",
-                path.display(),
-                i + 1,
-                v.len()
-            );
-        }
-        let t = v[0] as u64;
-        if (t0..=t1).contains(&t) {
-            trot.t_s.push((t - t0) as f64 / 1e6);
-            trot.cog_m.push(v[1]);
-            trot.hip_deg.push(v[12].to_degrees());
-            trot.knee_deg.push(v[13].to_degrees());
-        }
+    for row in rows
+        .iter()
+        .filter(|w| (t0..=t1).contains(&w.device_time_us))
+    {
+        rep.t_s.push((row.device_time_us - t0) as f64 / 1e6);
+        rep.cog_m.push(row.cog_height_m);
+        rep.hip_deg.push(row.joint_angles_rad[FL_HIP].to_degrees());
+        rep.knee_deg
+            .push(row.joint_angles_rad[FL_KNEE].to_degrees());
+        rep.min_up_z = rep.min_up_z.min(row.up_z);
     }
-    if trot.t_s.is_empty() {
-        bail!("{}: no ground truth inside the trot", path.display());
+    if rep.t_s.len() < 2 {
+        bail!("{}: no ground truth inside the trot", dir.display());
     }
-    Ok(trot)
+    rep.fell = rep.min_up_z < fall_up_z;
+    let dt_s = (rep.t_s[rep.t_s.len() - 1] - rep.t_s[0]) / (rep.t_s.len() - 1) as f64;
+    rep.hip_period_s = stats::dominant_period_s(&rep.hip_deg, dt_s, MAX_GAIT_HZ);
+    rep.knee_period_s = stats::dominant_period_s(&rep.knee_deg, dt_s, MAX_GAIT_HZ);
+    Ok(rep)
+}
+
+/// P1 or P3 of a run and its replays.
+#[derive(Debug)]
+struct Replayed {
+    /// The parameters.
+    merit: Merit,
+    /// The replays, one per sensor-noise seed.
+    replays: Vec<Replay>,
+}
+
+impl Replayed {
+    fn fitness(&self) -> f64 {
+        median(
+            &self
+                .replays
+                .iter()
+                .map(|r| r.fitness_pct)
+                .collect::<Vec<_>>(),
+        )
+    }
+
+    fn upright(&self) -> impl Iterator<Item = &Replay> {
+        self.replays.iter().filter(|r| !r.fell)
+    }
+
+    fn falls(&self) -> usize {
+        self.replays.iter().filter(|r| r.fell).count()
+    }
+
+    /// Median Delta of the upright replays, mm (NaN when all fell).
+    fn delta_mm(&self) -> f64 {
+        median(&self.upright().map(Replay::delta_mm).collect::<Vec<_>>())
+    }
+
+    /// Median dominant period of the upright replays' hip and knee angles, s.
+    fn period_s(&self) -> f64 {
+        let v: Vec<f64> = self
+            .upright()
+            .flat_map(|r| [r.hip_period_s, r.knee_period_s])
+            .flatten()
+            .collect();
+        median(&v)
+    }
 }
 
 /// One run directory, read.
@@ -242,71 +280,144 @@ struct RunData {
     dir: PathBuf,
     name: String,
     seed: u64,
-    records: Vec<TrialRecord>,
-    p1: Merit,
-    p2: Merit,
-    p3: Option<Merit>,
+    /// The run's trials (its trials.csv).
+    records: Vec<TrialRow>,
+    best: BestFile,
+    /// The bounds of the five parameters (for distances in the unit cube).
+    bounds: [[f64; 2]; 5],
+    /// Search trials before this index are "trials 1-50" (the experiment's `p2_trials`, scaled
+    /// as the optimizer scales it for a shorter run).
+    early_trials: u32,
     final_support: String,
-    trot: Trot,
+    p1: Replayed,
+    p3: Option<Replayed>,
 }
 
-/// The median of the finite values of `v` (NaN when none).
-fn median(v: &[f64]) -> f64 {
-    let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-    slimdog_optimizer::bench::median(&mut v)
+impl RunData {
+    fn search(&self) -> impl Iterator<Item = &TrialRow> {
+        self.records.iter().filter(|r| r.kind == "search")
+    }
+
+    /// Mean search fitness over trials 1-50 (before `early_trials`), %.
+    fn early_mean(&self) -> f64 {
+        mean(
+            self.search()
+                .filter(|r| r.trial < self.early_trials)
+                .map(|r| r.fitness_pct),
+        )
+    }
+
+    /// Mean search fitness over trials 51-60 (from `early_trials` on), %.
+    fn late_mean(&self) -> f64 {
+        mean(
+            self.search()
+                .filter(|r| r.trial >= self.early_trials)
+                .map(|r| r.fitness_pct),
+        )
+    }
+
+    /// P1 in the unit cube of the bounds.
+    fn p1_unit(&self) -> [f64; 5] {
+        let x = self.p1.merit.x();
+        std::array::from_fn(|i| {
+            let [lo, hi] = self.bounds[i];
+            (x[i] - lo) / (hi - lo)
+        })
+    }
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let v: Vec<f64> = v.collect();
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
 }
 
 /// How much a run learned: the mean fitness of the last third of its search trials minus that
 /// of the first sixth, points (for 60 trials: trials 41-60 against 1-10). None below 6 trials.
-fn learning_gain(records: &[TrialRecord]) -> Option<f64> {
+fn learning_gain(records: &[TrialRow]) -> Option<f64> {
     let y: Vec<f64> = records
         .iter()
         .filter(|r| r.kind == "search")
-        .map(|r| r.y)
+        .map(|r| r.fitness_pct)
         .collect();
     let n = y.len();
     if n < 6 {
         return None;
     }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
-    Some(mean(&y[n - n / 3..]) - mean(&y[..n / 6]))
+    let m = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    Some(m(&y[n - n / 3..]) - m(&y[..n / 6]))
 }
 
-fn spread(v: &[f64]) -> (f64, f64) {
-    v.iter()
-        .copied()
-        .filter(|x| x.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
-            (lo.min(x), hi.max(x))
-        })
+/// Where replay `k` of `which` lives: its name carries the parameters, the trot time and the
+/// seed, so a replay is reused only for the same request.
+fn replay_dir(dir: &Path, which: &str, merit: &Merit, seconds: f64, seed: u64) -> PathBuf {
+    let key = format!(
+        "{:?}|{}|{}",
+        merit.x().map(f64::to_bits),
+        seconds.to_bits(),
+        seed
+    );
+    let hash = slimdog_optimizer::identity::fnv1a_hex(&key);
+    dir.join("replays")
+        .join(format!("{which}-{}-seed{seed}", &hash[..8]))
 }
 
-/// Replay p1 of `dir` for the experiment's trot time at its final support (once).
-fn ensure_replay(dir: &Path, seed: u64, robot: Option<&Path>) -> anyhow::Result<PathBuf> {
-    let out = dir.join("replay-p1");
-    let done = std::fs::read_to_string(out.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|s| s["complete"] == true);
-    if done && out.join("ground_truth.csv").exists() {
+/// Whether `out` holds a finished replay of exactly this request.
+fn replay_matches(out: &Path, merit: &Merit, seconds: f64, seed: u64) -> bool {
+    let Ok(args) = RunArgs::load(out) else {
+        return false;
+    };
+    Summary::load(out).is_ok_and(|s| s.complete)
+        && out.join("ground_truth.csv").exists()
+        && args.fixed.as_ref().is_some_and(|f| f.x == merit.x())
+        && args.trot_seconds == Some(seconds)
+        && args.seed == Some(seed)
+}
+
+/// Replay `which` of the run in `dir` at its final support for `seconds` with `seed` (unless a
+/// matching replay is there).
+fn ensure_replay(
+    dir: &Path,
+    which: &str,
+    merit: &Merit,
+    seconds: f64,
+    seed: u64,
+    robot: Option<&Path>,
+) -> anyhow::Result<PathBuf> {
+    let out = replay_dir(dir, which, merit, seconds, seed);
+    if replay_matches(&out, merit, seconds, seed) {
         return Ok(out);
     }
+    // A matching replay under another name (made by hand, or by an older slimdog) counts too:
+    // what it ran is in its own run.json.
+    if let Ok(entries) = std::fs::read_dir(dir.join("replays")) {
+        let mut found: Vec<PathBuf> = entries
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .filter(|p| replay_matches(p, merit, seconds, seed))
+            .collect();
+        found.sort();
+        if let Some(p) = found.into_iter().next() {
+            return Ok(p);
+        }
+    }
     eprintln!(
-        "slimdog report: replaying the best parameters of {} (15 s trot) for Fig. 3 and 4",
+        "slimdog report: replaying {} of {} ({seconds} s trot, sensor seed {seed})",
+        which.to_uppercase(),
         dir.display()
     );
     let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
     let mut cmd = std::process::Command::new(exe);
     cmd.arg("replay")
-        .arg(dir.join("best.toml"))
-        .args([
-            "--params",
-            "p1",
-            "--no-viewer",
-            "--seed",
-            &seed.to_string(),
-            "--out",
-        ])
+        .arg(dir.join(BestFile::NAME))
+        .args(["--params", which, "--no-viewer", "--seconds"])
+        .arg(seconds.to_string())
+        .arg("--seed")
+        .arg(seed.to_string())
+        .arg("--out")
         .arg(&out);
     if let Some(robot) = robot {
         // The robot the run was made with.
@@ -315,65 +426,131 @@ fn ensure_replay(dir: &Path, seed: u64, robot: Option<&Path>) -> anyhow::Result<
     let status = cmd
         .status()
         .context("slimdog report: cannot start slimdog replay")?;
-    if !status.success() {
+    if !status.success() || !replay_matches(&out, merit, seconds, seed) {
         bail!(
-            "slimdog report: the replay of {} failed ({status}); its logs are in {}",
-            dir.display(),
+            "the replay of {} in {} failed ({status}); its logs are in {}",
+            which.to_uppercase(),
+            out.display(),
             out.join("logs").display()
         );
     }
     Ok(out)
 }
 
-fn load_run(dir: &Path) -> anyhow::Result<RunData> {
-    // The robot the run was made with (run.json), else the shipped one.
+/// The sensor seeds of a run's replays: the run's seed and the next ones, offset so that no
+/// replay shares the noise of the search trials' simulator (seeded with the run's seed).
+fn replay_seeds(run_seed: u64, replays: u32) -> Vec<u64> {
+    (1..=u64::from(replays))
+        .map(|k| run_seed.wrapping_mul(1000).wrapping_add(k))
+        .collect()
+}
+
+fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
+    // The robot the run was made with (its copy, named in run.json), else the shipped one.
     let robot_path = RunArgs::load(dir).ok().and_then(|a| a.robot);
     let robot = &RobotConfig::load_or_default(robot_path.as_deref())?;
-    let best_path = dir.join("best.toml");
-    let best = read_best(&best_path)
-        .with_context(|| format!("{} is not a finished run (no best.toml)", dir.display()))?;
-    let name = best
-        .get("experiment")
-        .and_then(toml::Value::as_str)
-        .unwrap_or("?")
-        .to_string();
-    let summary: serde_json::Value = std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or_default();
-    let seed = summary["seed"]
-        .as_u64()
-        .or_else(|| {
-            best.get("seed")
-                .and_then(toml::Value::as_integer)
-                .map(|s| s as u64)
-        })
-        .unwrap_or(0);
-    let p1 = merit(&best, "p1", &best_path)?
-        .with_context(|| format!("{}: no [p1]", best_path.display()))?;
-    let p2 = merit(&best, "p2", &best_path)?
-        .with_context(|| format!("{}: no [p2]", best_path.display()))?;
-    let p3 = merit(&best, "p3", &best_path)?;
-    let (_, experiment) = run_experiment(dir, &name, robot)?;
+    let best = BestFile::load(&dir.join(BestFile::NAME))
+        .with_context(|| format!("{} is not a finished run", dir.display()))?;
+    let summary = Summary::load(dir).ok();
+    let seed = summary.as_ref().map_or(best.seed, |s| s.seed);
+    let (_, experiment) = run_experiment(dir, &best.experiment, robot)?;
     let final_support = match experiment.final_support() {
         Some(Support::Height(cm)) => format!("{cm} cm"),
         _ => "none".to_string(),
     };
-    let replay = ensure_replay(dir, seed, robot_path.as_deref())?;
-    let trot = read_trot(&replay)?;
+    let records = TrialRow::load(dir)?;
+    if records.is_empty() {
+        bail!("{}: its trials.csv holds no trial", dir.display());
+    }
+    let search = records.iter().filter(|r| r.kind == "search").count() as u32;
+    let all = experiment.trial_count();
+    let early_trials = if search == all || all == 0 {
+        experiment.evaluation.p2_trials
+    } else {
+        ((u64::from(experiment.evaluation.p2_trials) * u64::from(search)).div_ceil(u64::from(all)))
+            as u32
+    };
+    let seconds = experiment.timing.trot_s;
+    let seeds = replay_seeds(seed, replays.unwrap_or(experiment.evaluation.replays));
+    let fall = experiment.evaluation.fall_up_z;
+    let replay_set = |which: &str, merit: &Merit| -> anyhow::Result<Replayed> {
+        let replays = seeds
+            .iter()
+            .map(|&s| {
+                let out = ensure_replay(dir, which, merit, seconds, s, robot_path.as_deref())?;
+                read_replay(&out, s, fall)
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        Ok(Replayed {
+            merit: merit.clone(),
+            replays,
+        })
+    };
+    let p1 = replay_set("p1", &best.p1)?;
+    let p3 = best.p3.as_ref().map(|m| replay_set("p3", m)).transpose()?;
+    let b = &experiment.bounds;
     Ok(RunData {
         dir: dir.to_path_buf(),
-        name,
+        name: best.experiment.clone(),
         seed,
-        records: read_journal(dir),
-        p1,
-        p2,
-        p3,
+        records,
+        bounds: b.as_array(),
+        best,
+        early_trials,
         final_support,
-        trot,
+        p1,
+        p3,
     })
 }
 
+/// One comparison between two schedules on one figure per run.
+struct Comparison {
+    /// The paper's claim, in words.
+    claim: String,
+    /// What is compared.
+    metric: &'static str,
+    /// The two schedules (short names) and their values, one per run.
+    a: (String, Vec<f64>),
+    b: (String, Vec<f64>),
+    /// +1: the claim is a > b; -1: a < b.
+    direction: f64,
+}
+
+/// The outcome of a comparison.
+#[derive(Debug, Clone, PartialEq)]
+struct Verdict {
+    effect: f64,
+    low: f64,
+    high: f64,
+    p: f64,
+    text: String,
+}
+
+fn judge(a: &[f64], b: &[f64], direction: f64) -> Option<Verdict> {
+    let a: Vec<f64> = a.iter().copied().filter(|v| v.is_finite()).collect();
+    let b: Vec<f64> = b.iter().copied().filter(|v| v.is_finite()).collect();
+    let (effect, low, high) = stats::median_difference(&a, &b)?;
+    let p = stats::mann_whitney_p(&a, &b)?;
+    let (lo_dir, hi_dir) = if direction > 0.0 {
+        (low, high)
+    } else {
+        (-high, -low)
+    };
+    let text = if p < ALPHA && lo_dir > 0.0 {
+        "shown".to_string()
+    } else if p < ALPHA && hi_dir < 0.0 {
+        "contradicted (the opposite is shown)".to_string()
+    } else {
+        format!("not shown at n = {}, {}", a.len(), b.len())
+    };
+    Some(Verdict {
+        effect,
+        low,
+        high,
+        p,
+        text,
+    })
+}
 const COLOURS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
@@ -402,34 +579,13 @@ fn short(name: &str) -> String {
     }
 }
 
-/// Register a TrueType font for the figures' text: `SLIMDOG_FONT`, or a usual system path.
-fn register_font() -> anyhow::Result<PathBuf> {
-    let mut candidates: Vec<PathBuf> = std::env::var_os("SLIMDOG_FONT")
-        .map(PathBuf::from)
-        .into_iter()
-        .collect();
-    candidates.extend(
-        [
-            "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-            "/usr/share/fonts/TTF/DejaVuSans.ttf",
-            "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-            "/usr/share/fonts/dejavu-sans-fonts/DejaVuSans.ttf",
-            "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
-            "/Library/Fonts/Arial.ttf",
-        ]
-        .map(PathBuf::from),
-    );
-    for path in candidates {
-        if let Ok(bytes) = std::fs::read(&path) {
-            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-            if plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).is_ok() {
-                return Ok(path);
-            }
-        }
-    }
-    bail!(
-        "slimdog report: no TrueType font for the figures' text: install one (Debian: apt install fonts-dejavu-core) or set SLIMDOG_FONT to a .ttf file"
-    )
+/// The figures' font, in the binary: DejaVu Sans (Bitstream Vera licence, beside it in
+/// `slimdog/assets/DejaVuSans.LICENSE`), so that no system package is needed.
+const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+fn register_font() -> anyhow::Result<()> {
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| anyhow!("slimdog report: the embedded font did not load"))
 }
 
 fn pe<E: std::fmt::Debug>(e: E) -> anyhow::Error {
@@ -464,7 +620,8 @@ fn fig2(path: &Path, groups: &BTreeMap<String, Vec<&RunData>>) -> anyhow::Result
     for (gi, (name, runs)) in groups.iter().enumerate() {
         let colour = colour_of(name, gi);
         let len = runs.iter().map(|r| r.records.len()).min().unwrap_or(0);
-        let column = |i: usize| -> Vec<f64> { runs.iter().map(|r| r.records[i].y).collect() };
+        let column =
+            |i: usize| -> Vec<f64> { runs.iter().map(|r| r.records[i].fitness_pct).collect() };
         if runs.len() > 1 {
             let mut band: Vec<(f64, f64)> = (0..len)
                 .map(|i| ((i + 1) as f64, spread(&column(i)).1))
@@ -499,9 +656,9 @@ fn fig2(path: &Path, groups: &BTreeMap<String, Vec<&RunData>>) -> anyhow::Result
         // P1, P2, P3 of the group's median run (by P1).
         if let Some(r) = median_run(runs) {
             let marks = [
-                Some(("P1", &r.p1, 0)),
-                Some(("P2", &r.p2, 1)),
-                r.p3.as_ref().map(|p| ("P3", p, 2)),
+                Some(("P1", &r.best.p1, 0)),
+                Some(("P2", &r.best.p2, 1)),
+                r.best.p3.as_ref().map(|p| ("P3", p, 2)),
             ];
             for (label, m, k) in marks.into_iter().flatten() {
                 let p = ((m.trial + 1) as f64, m.fitness_pct);
@@ -528,10 +685,11 @@ fn fig2(path: &Path, groups: &BTreeMap<String, Vec<&RunData>>) -> anyhow::Result
     Ok(())
 }
 
-/// The run of a group whose P1 fitness is the median (the lower middle of an even count).
+/// The run of a group whose replayed P1 fitness is the median (the lower middle of an even
+/// count).
 fn median_run<'a>(runs: &[&'a RunData]) -> Option<&'a RunData> {
     let mut sorted: Vec<&RunData> = runs.to_vec();
-    sorted.sort_by(|a, b| a.p1.fitness_pct.total_cmp(&b.p1.fitness_pct));
+    sorted.sort_by(|a, b| a.p1.fitness().total_cmp(&b.p1.fitness()));
     sorted.get((sorted.len().saturating_sub(1)) / 2).copied()
 }
 
@@ -540,17 +698,17 @@ fn time_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
     caption: &str,
     y_desc: &str,
-    shown: &[(String, RGBColor, &RunData)],
-    series: &dyn Fn(&Trot) -> Vec<f64>,
-    legend: &dyn Fn(&str, &Trot) -> String,
+    shown: &[(String, RGBColor, &Replay)],
+    series: &dyn Fn(&Replay) -> Vec<f64>,
+    legend: &dyn Fn(&str, &Replay) -> String,
 ) -> anyhow::Result<()> {
     let t_max = shown
         .iter()
-        .filter_map(|(_, _, r)| r.trot.t_s.last().copied())
+        .filter_map(|(_, _, r)| r.t_s.last().copied())
         .fold(1.0, f64::max);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for (_, _, r) in shown {
-        let (a, b) = spread(&series(&r.trot));
+        let (a, b) = spread(&series(r));
         lo = lo.min(a);
         hi = hi.max(b);
     }
@@ -573,14 +731,14 @@ fn time_panel<DB: DrawingBackend>(
         .map_err(pe)?;
     for (label, colour, r) in shown {
         let colour = *colour;
-        let ys = series(&r.trot);
+        let ys = series(r);
         chart
             .draw_series(LineSeries::new(
-                r.trot.t_s.iter().copied().zip(ys),
+                r.t_s.iter().copied().zip(ys),
                 colour.stroke_width(2),
             ))
             .map_err(pe)?
-            .label(legend(label, &r.trot))
+            .label(legend(label, r))
             .legend(move |(x, y)| {
                 PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
             });
@@ -596,236 +754,480 @@ fn time_panel<DB: DrawingBackend>(
     Ok(())
 }
 
-/// Write the report of `runs` into `out`.
-pub fn report(runs: &[PathBuf], out: &Path) -> anyhow::Result<()> {
-    let font = register_font()?;
+/// Format a number or "-" when it is not finite.
+fn num(v: f64, digits: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.digits$}")
+    } else {
+        "-".to_string()
+    }
+}
+
+/// "median [min, max]" of the finite values, or "-".
+fn cell(v: &[f64], digits: usize) -> String {
+    let finite: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if finite.is_empty() {
+        return "-".into();
+    }
+    let (lo, hi) = spread(&finite);
+    format!(
+        "{} [{}, {}]",
+        num(median(&finite), digits),
+        num(lo, digits),
+        num(hi, digits)
+    )
+}
+
+/// Write the report of `runs` into `out`; `replays` overrides each experiment's
+/// `evaluation.replays`. A run that cannot be read (or replayed) is reported and skipped.
+pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Result<()> {
+    register_font()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let data: Vec<RunData> = runs
-        .iter()
-        .map(|d| load_run(d).with_context(|| format!("slimdog report: {}", d.display())))
-        .collect::<anyhow::Result<_>>()?;
+    let mut data: Vec<RunData> = Vec::new();
+    let mut skipped: Vec<(PathBuf, String)> = Vec::new();
+    for d in runs {
+        match load_run(d, replays) {
+            Ok(r) => data.push(r),
+            Err(e) => {
+                eprintln!("slimdog report: skipping {}: {e:#}", d.display());
+                skipped.push((d.clone(), format!("{e:#}")));
+            }
+        }
+    }
+    if data.is_empty() {
+        bail!(
+            "slimdog report: none of the {} run directories could be read (see above)",
+            runs.len()
+        );
+    }
     let mut groups: BTreeMap<String, Vec<&RunData>> = BTreeMap::new();
     for r in &data {
         groups.entry(r.name.clone()).or_default().push(r);
     }
-    // Fig. 3 and 4 show each schedule's median run (by P1), as the paper shows one run each.
-    let shown: Vec<(String, RGBColor, &RunData)> = groups
+    // Fig. 3 and 4 show each schedule's median run (by replayed P1 fitness), its first upright
+    // replay, as the paper shows one run each.
+    let shown: Vec<(String, RGBColor, &Replay)> = groups
         .iter()
         .enumerate()
         .filter_map(|(gi, (name, runs))| {
-            median_run(runs).map(|r| {
-                (
-                    format!("{}_P1 (seed {})", short(name), r.seed),
-                    colour_of(name, gi),
-                    r,
-                )
-            })
+            let r = median_run(runs)?;
+            let rep = r.p1.upright().next()?;
+            Some((
+                format!("{}_P1 (seed {})", short(name), r.seed),
+                colour_of(name, gi),
+                rep,
+            ))
         })
         .collect();
 
     fig2(&out.join("fig2-fitness.png"), &groups)?;
-    {
+    let mut figures = vec!["![Fig. 2](fig2-fitness.png)".to_string()];
+    if shown.is_empty() {
+        figures.push("Fig. 3 and 4 are not drawn: every replay of P1 fell.".to_string());
+    } else {
         let path = out.join("fig3-joint-angles.png");
         let root = BitMapBackend::new(&path, (1100, 760)).into_drawing_area();
         root.fill(&WHITE).map_err(pe)?;
         let (top, bottom) = root.split_vertically(380);
         time_panel(
             &top,
-            "Fig. 3a: front-left hip pitch over the 15 s trot of P1",
+            "Fig. 3a: front-left hip pitch over the trot of a replay of P1",
             "hip pitch, deg",
             &shown,
             &|t| t.hip_deg.clone(),
-            &|l, _| l.to_string(),
+            &|l, t| {
+                format!(
+                    "{l}: period {} s",
+                    num(t.hip_period_s.unwrap_or(f64::NAN), 2)
+                )
+            },
         )?;
         time_panel(
             &bottom,
-            "Fig. 3b: front-left knee over the 15 s trot of P1",
+            "Fig. 3b: front-left knee over the trot of a replay of P1",
             "knee, deg",
             &shown,
             &|t| t.knee_deg.clone(),
-            &|l, _| l.to_string(),
+            &|l, t| {
+                format!(
+                    "{l}: period {} s",
+                    num(t.knee_period_s.unwrap_or(f64::NAN), 2)
+                )
+            },
         )?;
         root.present().map_err(pe)?;
-    }
-    {
         let path = out.join("fig4-cog-height.png");
         let root = BitMapBackend::new(&path, (1100, 480)).into_drawing_area();
         root.fill(&WHITE).map_err(pe)?;
         time_panel(
             &root,
-            "Fig. 4: height of the centre of gravity over the 15 s trot of P1",
+            "Fig. 4: height of the centre of gravity over the trot of a replay of P1",
             "CoG height, mm",
             &shown,
             &|t| t.cog_m.iter().map(|m| m * 1000.0).collect(),
-            &|l, t| format!("{l}: Delta {:.1} mm", t.delta_mm()),
+            &|l, t| {
+                format!(
+                    "{l}: Delta {:.1} mm, lowest up_z {:.2}",
+                    t.delta_mm(),
+                    t.min_up_z
+                )
+            },
         )?;
         root.present().map_err(pe)?;
+        figures.push("![Fig. 3](fig3-joint-angles.png)".into());
+        figures.push("![Fig. 4](fig4-cog-height.png)".into());
     }
 
     let mut md = String::new();
     writeln!(md, "# slimdog report\n")?;
     writeln!(
         md,
-        "Runs: {}. Figures drawn with the font {}. Fig. 3 and 4 come from a 15 s replay of each shown run's P1 parameters at its experiment's final support, cut to the trot, from the simulator's ground truth (`replay-p1/ground_truth.csv` in each run directory).\n",
+        "Runs: {} read{}. Every figure of merit below comes from fresh replays of each run's P1 (and P3) at its experiment's final support, each replay with its own sensor-noise seed (`replays/` in each run directory), not from the best observed trial: the best of some 60 noisy trials is biased upward. A replay whose body's up axis fell below `evaluation.fall_up_z` is a fall: it is counted, and its Delta and joint angles are left out.\n",
         data.len(),
-        font.display()
+        if skipped.is_empty() {
+            String::new()
+        } else {
+            format!(", {} skipped (below)", skipped.len())
+        }
+    )?;
+    writeln!(
+        md,
+        "How to read the comparisons: *n* is the number of runs (seeds) of each schedule; the effect is the difference of their medians with a 95 % percentile-bootstrap interval ({} resamples, fixed seed); *p* is the two-sided Mann-Whitney rank test (exact without ties up to 20 runs a side). A claim is **shown** when p < {ALPHA} and the interval excludes zero on the claimed side, **contradicted** when the same holds on the other side, and otherwise **not shown at n = a, b**: with 3 runs a side no rank test can reach p < 0.05 (the smallest possible is 0.1); 4 a side can (0.029).\n",
+        stats::BOOTSTRAP_RESAMPLES
     )?;
     writeln!(md, "## Runs\n")?;
     writeln!(
         md,
-        "| run | experiment | seed | trials | P1 fitness (trial) | P2 fitness (trial) | P3 fitness | replay of P1 | Delta, mm |"
+        "| run | experiment | seed | trials | replayed at | P1 observed (trial) | P1 replayed (n) | P3 observed | P3 replayed | falls (P1, P3) | Delta of P1, mm | lowest up_z | joint period, s |"
     )?;
-    writeln!(md, "|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|---|---|---|---|")?;
     for r in &data {
+        let p1_fit: Vec<f64> = r.p1.replays.iter().map(|x| x.fitness_pct).collect();
+        let p3_fit: Vec<f64> =
+            r.p3.iter()
+                .flat_map(|p| p.replays.iter().map(|x| x.fitness_pct))
+                .collect();
+        let up: Vec<f64> = r.p1.replays.iter().map(|x| x.min_up_z).collect();
         writeln!(
             md,
-            "| {} | {} | {} | {} | {:.2}% ({}) | {:.2}% ({}) | {} | {:.2}% at {} | {:.1} |",
+            "| {} | {} | {} | {} | {} | {:.2}% ({}) | {}% ({}) | {} | {} | {}, {} | {} | {} | {} |",
             r.dir.display(),
             r.name,
             r.seed,
             r.records.len(),
-            r.p1.fitness_pct,
-            r.p1.trial + 1,
-            r.p2.fitness_pct,
-            r.p2.trial + 1,
-            r.p3.as_ref()
-                .map_or("-".to_string(), |p| format!("{:.2}%", p.fitness_pct)),
-            r.trot.fitness_pct,
             r.final_support,
-            r.trot.delta_mm()
+            r.best.p1.fitness_pct,
+            r.best.p1.trial + 1,
+            cell(&p1_fit, 2),
+            p1_fit.len(),
+            r.best
+                .p3
+                .as_ref()
+                .map_or("-".to_string(), |p| format!("{:.2}%", p.fitness_pct)),
+            if p3_fit.is_empty() {
+                "-".to_string()
+            } else {
+                format!("{}%", cell(&p3_fit, 2))
+            },
+            r.p1.falls(),
+            r.p3.as_ref()
+                .map_or("-".to_string(), |p| p.falls().to_string()),
+            num(r.p1.delta_mm(), 1),
+            cell(&up, 2),
+            num(r.p1.period_s(), 2),
         )?;
     }
-    writeln!(md, "\n## Per schedule (median, and min-max over seeds)\n")?;
+    writeln!(md, "\nThe replays:\n")?;
     writeln!(
         md,
-        "Learning gain: the mean fitness of a run's last third of search trials minus that of its first sixth (for 60 trials: trials 41-60 against 1-10), points.\n"
+        "| replay | sensor seed | fitness | lowest up_z | fell | Delta, mm |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|")?;
+    let mut listed: Vec<&Path> = Vec::new();
+    for r in &data {
+        for rep in
+            r.p1.replays
+                .iter()
+                .chain(r.p3.iter().flat_map(|p| &p.replays))
+        {
+            // P3 with P1's parameters reuses P1's replays: listed once.
+            if listed.contains(&rep.dir.as_path()) {
+                continue;
+            }
+            listed.push(&rep.dir);
+            writeln!(
+                md,
+                "| {} | {} | {:.2}% | {:.3} | {} | {} |",
+                rep.dir.display(),
+                rep.seed,
+                rep.fitness_pct,
+                rep.min_up_z,
+                if rep.fell { "yes" } else { "no" },
+                if rep.fell {
+                    "- (fell)".to_string()
+                } else {
+                    format!("{:.1}", rep.delta_mm())
+                }
+            )?;
+        }
+    }
+    if !skipped.is_empty() {
+        writeln!(md, "\nSkipped (damaged or unfinished):\n")?;
+        for (d, why) in &skipped {
+            writeln!(md, "- {}: {}", d.display(), why.replace('\n', " "))?;
+        }
+    }
+
+    writeln!(md, "\n## Per schedule (median [min, max] over runs)\n")?;
+    writeln!(
+        md,
+        "Learning gain: the mean fitness of a run's last third of search trials minus that of its first sixth (for 60 trials: 41-60 against 1-10), points. Falls: replays that fell, of all replays.\n"
     )?;
     writeln!(
         md,
-        "| experiment | seeds | best fitness P1, % | P2, % | P3, % | Delta, mm | learning gain, points |"
+        "| experiment | runs | P1 replayed, % | P3 replayed, % | Delta of P1, mm (upright) | falls of P1 | falls of P3 | search mean 1-50, % | search mean 51-60, % | learning gain, points |"
     )?;
-    writeln!(md, "|---|---|---|---|---|---|---|")?;
-    // (name, median P1, median Delta, P1 range, Delta range)
-    type Range = (f64, f64);
-    let mut medians: Vec<(String, f64, f64, Range, Range)> = Vec::new();
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|---|")?;
     for (name, runs) in &groups {
-        let p1: Vec<f64> = runs.iter().map(|r| r.p1.fitness_pct).collect();
-        let p2: Vec<f64> = runs.iter().map(|r| r.p2.fitness_pct).collect();
-        let p3: Vec<f64> = runs
-            .iter()
-            .filter_map(|r| r.p3.as_ref().map(|p| p.fitness_pct))
-            .collect();
-        let delta: Vec<f64> = runs.iter().map(|r| r.trot.delta_mm()).collect();
+        let col = |f: &dyn Fn(&RunData) -> f64| -> Vec<f64> { runs.iter().map(|r| f(r)).collect() };
+        let falls = |f: &dyn Fn(&RunData) -> Option<&Replayed>| -> String {
+            let (fell, all) = runs
+                .iter()
+                .filter_map(|r| f(r))
+                .fold((0, 0), |(a, b), p| (a + p.falls(), b + p.replays.len()));
+            if all == 0 {
+                "-".into()
+            } else {
+                format!("{fell} of {all}")
+            }
+        };
         let gain: Vec<f64> = runs
             .iter()
             .filter_map(|r| learning_gain(&r.records))
             .collect();
-        let cell = |v: &[f64], digits: usize| -> String {
-            if v.is_empty() {
-                return "-".into();
-            }
-            let (lo, hi) = spread(v);
-            format!("{:.d$} [{:.d$}-{:.d$}]", median(v), lo, hi, d = digits)
-        };
         writeln!(
             md,
-            "| {name} | {} | {} | {} | {} | {} | {} |",
+            "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             runs.len(),
-            cell(&p1, 2),
-            cell(&p2, 2),
-            cell(&p3, 2),
-            cell(&delta, 1),
-            cell(&gain, 1)
+            cell(&col(&|r| r.p1.fitness()), 2),
+            cell(
+                &col(&|r| r.p3.as_ref().map_or(f64::NAN, Replayed::fitness)),
+                2
+            ),
+            cell(&col(&|r| r.p1.delta_mm()), 1),
+            falls(&|r| Some(&r.p1)),
+            falls(&|r| r.p3.as_ref()),
+            cell(&col(&RunData::early_mean), 2),
+            cell(&col(&RunData::late_mean), 2),
+            cell(&gain, 1),
         )?;
-        medians.push((
-            name.clone(),
-            median(&p1),
-            median(&delta),
-            spread(&p1),
-            spread(&delta),
-        ));
     }
-    writeln!(md, "\n## Table 2: the best parameters (P1)\n")?;
-    writeln!(md, "| run | h, mm | kp1 | kv1 | kp2 | kv2 | fitness |")?;
+
+    // The paper's claims, each a comparison between two schedules.
+    let values = |name: &str, f: &dyn Fn(&RunData) -> f64| -> Vec<f64> {
+        groups
+            .get(name)
+            .map(|runs| runs.iter().map(|r| f(r)).collect())
+            .unwrap_or_default()
+    };
+    let (min, red, no) = ("minimum-support", "reducing-support", "no-support");
+    let comparisons = [
+        Comparison {
+            claim: "Minimum support scores above reducing support over trials 1-50".into(),
+            metric: "mean search fitness, trials 1-50, %",
+            a: ("Min".into(), values(min, &RunData::early_mean)),
+            b: ("Red".into(), values(red, &RunData::early_mean)),
+            direction: 1.0,
+        },
+        Comparison {
+            claim: "Reducing support scores above minimum support over trials 51-60".into(),
+            metric: "mean search fitness, trials 51-60, %",
+            a: ("Red".into(), values(red, &RunData::late_mean)),
+            b: ("Min".into(), values(min, &RunData::late_mean)),
+            direction: 1.0,
+        },
+        Comparison {
+            claim: "Red_P1 scores above Min_P1".into(),
+            metric: "replayed P1 fitness, %",
+            a: ("Red".into(), values(red, &|r| r.p1.fitness())),
+            b: ("Min".into(), values(min, &|r| r.p1.fitness())),
+            direction: 1.0,
+        },
+        Comparison {
+            claim:
+                "Reducing support learns a more stable gait than minimum support (Delta Red < Min)"
+                    .into(),
+            metric: "Delta of replayed P1, mm (upright replays)",
+            a: ("Red".into(), values(red, &|r| r.p1.delta_mm())),
+            b: ("Min".into(), values(min, &|r| r.p1.delta_mm())),
+            direction: -1.0,
+        },
+        Comparison {
+            claim: "Minimum support learns a more stable gait than no support (Delta Min < No)"
+                .into(),
+            metric: "Delta of replayed P1, mm (upright replays)",
+            a: ("Min".into(), values(min, &|r| r.p1.delta_mm())),
+            b: ("No".into(), values(no, &|r| r.p1.delta_mm())),
+            direction: -1.0,
+        },
+    ];
+    writeln!(md, "\n## The paper's claims\n")?;
+    writeln!(
+        md,
+        "| claim | compared | n | medians | effect [95 % interval] | p | verdict |"
+    )?;
     writeln!(md, "|---|---|---|---|---|---|---|")?;
-    for r in &data {
-        let x = r.p1.x;
+    for c in &comparisons {
+        let na = c.a.1.iter().filter(|v| v.is_finite()).count();
+        let nb = c.b.1.iter().filter(|v| v.is_finite()).count();
+        match judge(&c.a.1, &c.b.1, c.direction) {
+            Some(v) => writeln!(
+                md,
+                "| {} | {}: {} - {} | {na}, {nb} | {}, {} | {} [{}, {}] | {:.3} | {} |",
+                c.claim,
+                c.metric,
+                c.a.0,
+                c.b.0,
+                num(median(&c.a.1), 2),
+                num(median(&c.b.1), 2),
+                num(v.effect, 2),
+                num(v.low, 2),
+                num(v.high, 2),
+                v.p,
+                v.text
+            )?,
+            None => writeln!(
+                md,
+                "| {} | {}: {} - {} | {na}, {nb} | - | - | - | not tested: {} has no value (no runs, or every replay fell) |",
+                c.claim,
+                c.metric,
+                c.a.0,
+                c.b.0,
+                if na == 0 { &c.a.0 } else { &c.b.0 }
+            )?,
+        }
+    }
+    // The period of Red_P1's joint angles.
+    let periods = values(red, &|r| r.p1.period_s());
+    let finite_periods: Vec<f64> = periods.iter().copied().filter(|p| p.is_finite()).collect();
+    if finite_periods.is_empty() {
         writeln!(
             md,
-            "| {} (seed {}) | {:.1} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2}% |",
-            r.name, r.seed, x[0], x[1], x[2], x[3], x[4], r.p1.fitness_pct
+            "\n- Red_P1's joint angles have a period of about {PAPER_PERIOD_S} s: not tested (no upright replay of a reducing-support run)."
+        )?;
+    } else {
+        let m = median(&finite_periods);
+        writeln!(
+            md,
+            "\n- Red_P1's joint angles have a period of about {PAPER_PERIOD_S} s (the dominant period of the spectrum of the front-left hip and knee angles, median over upright replays, then over runs): {} s (over runs, median [min, max]: {}) at n = {}: {}.",
+            num(m, 2),
+            cell(&finite_periods, 2),
+            finite_periods.len(),
+            if (m - PAPER_PERIOD_S).abs() <= PERIOD_TOLERANCE_S {
+                format!("holds (within {PERIOD_TOLERANCE_S} s)")
+            } else {
+                format!("does not hold (more than {PERIOD_TOLERANCE_S} s away)")
+            }
+        )?;
+    }
+    // Red_P1 = Min_P1: distances in the unit cube, pairs of the same seed where there are.
+    let reds = groups.get(red).cloned().unwrap_or_default();
+    let mins = groups.get(min).cloned().unwrap_or_default();
+    let dist = |a: &RunData, b: &RunData| -> f64 {
+        let (x, y) = (a.p1_unit(), b.p1_unit());
+        x.iter()
+            .zip(&y)
+            .map(|(p, q)| (p - q).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let mut pairs: Vec<f64> = Vec::new();
+    for a in &reds {
+        for b in mins.iter().filter(|b| b.seed == a.seed) {
+            pairs.push(dist(a, b));
+        }
+    }
+    let paired = !pairs.is_empty();
+    if !paired {
+        for a in &reds {
+            for b in &mins {
+                pairs.push(dist(a, b));
+            }
+        }
+    }
+    if pairs.is_empty() {
+        writeln!(
+            md,
+            "- Red_P1 and Min_P1 are the same parameters (Table 2): not tested (give runs of both schedules)."
+        )?;
+    } else {
+        let mut within: Vec<f64> = Vec::new();
+        for (i, a) in reds.iter().enumerate() {
+            for b in reds.iter().skip(i + 1) {
+                within.push(dist(a, b));
+            }
+        }
+        let m = median(&pairs);
+        writeln!(
+            md,
+            "- Red_P1 and Min_P1 are the same parameters (Table 2): their distance in the unit cube of the bounds is {} (median [min, max]: {}) over {} {} (between reducing-support runs of different seeds: {}): {}.",
+            num(m, 3),
+            cell(&pairs, 3),
+            pairs.len(),
+            if paired {
+                "pairs of the same seed"
+            } else {
+                "pairs (no seed in common)"
+            },
+            if within.is_empty() {
+                "-".to_string()
+            } else {
+                num(median(&within), 3)
+            },
+            if m < SAME_PARAMS_DISTANCE {
+                format!("the same within {SAME_PARAMS_DISTANCE}")
+            } else {
+                format!(
+                    "not the same (the paper's equality is not reproduced; {SAME_PARAMS_DISTANCE} would count as the same)"
+                )
+            }
+        )?;
+    }
+
+    writeln!(md, "\n## Table 2: the best parameters (P1)\n")?;
+    writeln!(
+        md,
+        "| run | h, mm | kp1 | kv1 | kp2 | kv2 | observed fitness | replayed fitness |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|")?;
+    for r in &data {
+        let x = r.p1.merit.x();
+        writeln!(
+            md,
+            "| {} (seed {}) | {:.1} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2}% | {}% |",
+            r.name,
+            r.seed,
+            x[0],
+            x[1],
+            x[2],
+            x[3],
+            x[4],
+            r.best.p1.fitness_pct,
+            num(r.p1.fitness(), 2)
         )?;
     }
     writeln!(
         md,
         "\nThe paper's Table 2 (Red_P1 = Min_P1): h = 78.0 mm, kp1 = -0.083, kv1 = 0.172, kp2 = 0.486, kv2 = -0.052.\n"
     )?;
-    writeln!(md, "## The paper's claim\n")?;
-    let get = |n: &str| medians.iter().find(|m| m.0 == n);
-    let overlap = |a: (f64, f64), b: (f64, f64)| {
-        if a.0 <= b.1 && b.0 <= a.1 {
-            " (but the min-max ranges over seeds overlap)"
-        } else {
-            ""
-        }
-    };
-    let yes = |b: bool| if b { "yes" } else { "no" };
-    match (
-        get("reducing-support"),
-        get("minimum-support"),
-        get("no-support"),
-    ) {
-        (Some(red), Some(min), no) => {
-            writeln!(
-                md,
-                "- Reducing support learns a more stable gait (smaller median Delta) than minimum support: {} ({:.1} mm against {:.1} mm){}.",
-                yes(red.2 < min.2),
-                red.2,
-                min.2,
-                overlap(red.4, min.4)
-            )?;
-            writeln!(
-                md,
-                "- Its median best fitness is higher: {} ({:.2}% against {:.2}%){}.",
-                yes(red.1 > min.1),
-                red.1,
-                min.1,
-                overlap(red.3, min.3)
-            )?;
-            if let Some(no) = no {
-                let both_overlap = |a: Range, b: Range, c: Range| {
-                    if overlap(a, c).is_empty() && overlap(b, c).is_empty() {
-                        ""
-                    } else {
-                        " (ranges overlap)"
-                    }
-                };
-                writeln!(
-                    md,
-                    "- Both beat no support (median fitness {:.2}%, Delta {:.1} mm) in best fitness: {}{}; in Delta: {}{}.",
-                    no.1,
-                    no.2,
-                    yes(red.1 > no.1 && min.1 > no.1),
-                    both_overlap(red.3, min.3, no.3),
-                    yes(red.2 < no.2 && min.2 < no.2),
-                    both_overlap(red.4, min.4, no.4)
-                )?;
-            }
-        }
-        _ => writeln!(
-            md,
-            "Give runs of both minimum-support and reducing-support to judge it."
-        )?,
-    }
-    writeln!(md, "\n## Figures\n")?;
-    writeln!(md, "![Fig. 2](fig2-fitness.png)\n")?;
-    writeln!(md, "![Fig. 3](fig3-joint-angles.png)\n")?;
-    writeln!(md, "![Fig. 4](fig4-cog-height.png)")?;
+    writeln!(md, "## Figures\n")?;
+    writeln!(md, "{}", figures.join("\n\n"))?;
     let path = out.join("report.md");
-    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
+    crate::run::write_atomic(&path, md.as_bytes())?;
     eprintln!(
-        "slimdog report: {} and three figures written",
-        path.display()
+        "slimdog report: {} and {} figures written",
+        path.display(),
+        figures.iter().filter(|f| f.starts_with("![")).count()
     );
     Ok(())
 }
@@ -834,14 +1236,20 @@ pub fn report(runs: &[PathBuf], out: &Path) -> anyhow::Result<()> {
 mod tests {
     use super::*;
 
-    fn record(kind: &str, y: f64) -> TrialRecord {
-        TrialRecord {
+    fn record(kind: &str, y: f64) -> TrialRow {
+        TrialRow {
             trial: 0,
             kind: kind.to_string(),
-            x: vec![0.0; 5],
-            support_m: None,
-            y,
-            figures: Default::default(),
+            support_cm: None,
+            x: [0.0; 5],
+            fitness_pct: y,
+            mean_force_n: 0.0,
+            peak_force_n: 0.0,
+            inverse_force_sum: 0.0,
+            gauge_samples: 0,
+            stale_ticks: 0,
+            overruns: 0,
+            safe_stops: 0,
         }
     }
 
@@ -849,7 +1257,7 @@ mod tests {
     fn learning_gain_compares_the_last_third_with_the_first_sixth_of_the_search_trials() {
         // 60 search trials: 1-10 score 10, 11-40 score 50, 41-60 score 40; a replay of 90 is
         // not a search trial.
-        let mut records: Vec<TrialRecord> = (0..60)
+        let mut records: Vec<TrialRow> = (0..60)
             .map(|i| {
                 record(
                     "search",
@@ -866,5 +1274,28 @@ mod tests {
         records.push(record("replay", 90.0));
         assert_eq!(learning_gain(&records), Some(30.0));
         assert_eq!(learning_gain(&records[..5]), None);
+    }
+
+    #[test]
+    fn a_verdict_needs_the_test_and_the_interval() {
+        // Separated, 6 a side: shown (exact p = 2 / 924).
+        let a = [60.0, 61.0, 62.0, 63.0, 64.0, 65.0];
+        let b = [40.0, 41.0, 42.0, 43.0, 44.0, 45.0];
+        let v = judge(&a, &b, 1.0).unwrap();
+        assert_eq!(v.text, "shown");
+        assert!((v.p - 2.0 / 924.0).abs() < 1e-12);
+        assert_eq!(v.effect, 20.0);
+        // The claim the other way round: contradicted.
+        assert_eq!(
+            judge(&a, &b, -1.0).unwrap().text,
+            "contradicted (the opposite is shown)"
+        );
+        // Separated but 3 a side: p = 0.1, not shown.
+        let v = judge(&a[..3], &b[..3], 1.0).unwrap();
+        assert_eq!(v.text, "not shown at n = 3, 3");
+        // NaN (a run whose replays all fell) is left out of n.
+        let v = judge(&[1.0, f64::NAN, 2.0], &[1.5, 2.5], 1.0).unwrap();
+        assert_eq!(v.text, "not shown at n = 2, 2");
+        assert_eq!(judge(&[], &b, 1.0), None);
     }
 }

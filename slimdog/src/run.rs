@@ -13,10 +13,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use rt_controller::report::{ControllerReport, StopKind};
 use serde::{Deserialize, Serialize};
-use serde_json::json;
 use slimdog_config::{ExperimentConfig, RobotConfig};
+use slimdog_optimizer::daemon::BestFile;
 use slimdog_optimizer::journal::TrialRecord;
+
+use crate::files::{Lateness, Summary, TrialRow};
 
 /// How often a crashed optimizer is restarted before the run gives up.
 const MAX_OPTIMIZER_RESTARTS: u32 = 3;
@@ -42,29 +45,11 @@ fn install_signal_handlers() {
     }
 }
 
-/// Write `bytes` to `path` so that a reader (or a resume after a crash) sees the old file or
-/// the new one, never a part: a temporary file beside it, fsync, rename, fsync of the directory.
+/// Write `bytes` to `path` atomically ([`slimdog_protocol::files::write_atomic`]), the error
+/// naming the file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .with_context(|| format!("{} has no file name", path.display()))?;
-    let tmp = dir.join(format!(
-        ".{}.tmp-{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
-    let write = || -> std::io::Result<()> {
-        let mut f = File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)?;
-        File::open(dir)?.sync_all()
-    };
-    write().with_context(|| format!("writing {}", path.display()))
+    slimdog_protocol::files::write_atomic(path, bytes)
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// A line from stdin, or `None` when a stop was asked (Ctrl-C) or stdin closed: the prompt
@@ -324,38 +309,11 @@ pub fn read_journal(dir: &Path) -> Vec<TrialRecord> {
 }
 
 fn write_trials_csv(dir: &Path, records: &[TrialRecord]) -> anyhow::Result<()> {
-    let mut f: Vec<u8> = Vec::new();
-    writeln!(
-        f,
-        "trial,kind,support_cm,h_mm,kp1,kv1,kp2,kv2,fitness_pct,mean_force_n,peak_force_n,inverse_force_sum,gauge_samples,stale_ticks,overruns,safe_stops"
-    )?;
-    for r in records {
-        let support = r
-            .support_m
-            .map_or(String::from("none"), |m| format!("{:.1}", m * 100.0));
-        let g = &r.figures;
-        writeln!(
-            f,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            r.trial,
-            r.kind,
-            support,
-            r.x[0],
-            r.x[1],
-            r.x[2],
-            r.x[3],
-            r.x[4],
-            g.fitness_pct,
-            g.mean_force_n,
-            g.peak_force_n,
-            g.inverse_force_sum,
-            g.gauge_samples,
-            g.stale_ticks,
-            g.overruns,
-            g.safe_stops
-        )?;
-    }
-    write_atomic(&dir.join("trials.csv"), &f)
+    let rows: Vec<TrialRow> = records.iter().map(TrialRow::from_record).collect();
+    write_atomic(
+        &dir.join(TrialRow::NAME),
+        TrialRow::to_csv(&rows).as_bytes(),
+    )
 }
 
 fn support_text(m: Option<f64>) -> String {
@@ -486,10 +444,7 @@ fn invocation_number(dir: &Path) -> u32 {
 
 /// Whether `dir` holds a finished run (its summary says complete).
 pub fn finished(dir: &Path) -> bool {
-    std::fs::read_to_string(dir.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|v| v["complete"] == true)
+    Summary::load(dir).is_ok_and(|s| s.complete)
 }
 
 /// Run the experiment; returns the process exit code.
@@ -708,6 +663,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     let mut optimizer_done = false;
     let mut optimizer_restarts = 0u32;
     let mut bridge_lost: Option<String> = None;
+    // The optimizer refused the directory ("do not retry"): nothing of it is rewritten.
+    let mut refused = false;
     loop {
         progress.update(&read_journal(dir));
         if let Ok((trial, support, answer)) = prompt_rx.try_recv() {
@@ -761,6 +718,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                 .find(|p| p.name == name)
                 .map(Proc::tail)
                 .unwrap_or_default();
+            let do_not_retry = status.code() == Some(slimdog_protocol::exit::DO_NOT_RETRY);
+            if name == "optimizer" && do_not_retry {
+                refused = true;
+                failure = Some(format!(
+                    "the optimizer refused the run directory (not restarted: it would refuse again); nothing in it was changed. Its last lines:\n{tail}"
+                ));
+                break;
+            }
             if name == "optimizer" && optimizer_restarts < MAX_OPTIMIZER_RESTARTS {
                 // Its journal holds every told trial, and the controller answers a re-planned
                 // trial with the summary it sent before: a restart loses nothing.
@@ -783,7 +748,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                         "slimdog: viewer-bridge exited ({status}); the run goes on without a recording from here. Its last lines:\n{tail}"
                     )
                 });
-                bridge_lost = Some(status.to_string());
+                bridge_lost = Some(
+                    if status.code() == Some(slimdog_protocol::exit::RECORDING_LOST) {
+                        format!("the recording could not be written ({status})")
+                    } else {
+                        status.to_string()
+                    },
+                );
                 procs.retain(|p| p.name != "bridge");
                 continue;
             }
@@ -800,17 +771,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                     }
                     std::thread::sleep(Duration::from_millis(20));
                 }
-                let report = std::fs::read_to_string(dir.join("controller-report.json"))
-                    .ok()
-                    .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
-                if let Some(r) = report
-                    && r["stop"] == "safe-stop"
+                if let Ok(r) = ControllerReport::load(&dir.join(ControllerReport::NAME))
+                    && r.stop == StopKind::SafeStop
                 {
                     text.push_str(&format!(
                         "\nthe controller made a safe stop: {}",
-                        r["safe_stop_reason"]
-                            .as_str()
-                            .unwrap_or("(no reason given)")
+                        r.safe_stop_reason.as_deref().unwrap_or("(no reason given)")
                     ));
                 }
             }
@@ -853,52 +819,64 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     let records = read_journal(dir);
     progress.update(&records);
     progress.finish();
+    if refused {
+        let f = failure.unwrap_or_default();
+        eprintln!("slimdog: {f}");
+        return Ok(1);
+    }
     let wall_s = start.elapsed().as_secs_f64();
     write_trials_csv(dir, &records)?;
-    let report: serde_json::Value = std::fs::read_to_string(dir.join("controller-report.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(json!({}));
-    let period_s = robot.controller.period_s();
-    let ticks = report["ticks"].as_u64().unwrap_or(0);
-    let simulated_s = ticks as f64 * period_s;
-    let best_file: serde_json::Value = std::fs::read_to_string(logs.join("optimizer.out"))
-        .ok()
-        .and_then(|t| t.lines().last().and_then(|l| serde_json::from_str(l).ok()))
-        .unwrap_or(json!(null));
-    let summary = json!({
-        "experiment": experiment.name,
-        "seed": seed,
-        "mode": mode,
-        "serial": args.serial,
-        "pinned": args.pin,
-        "fixed": args.fixed,
-        "instance": instance,
-        "trials": records.len(),
-        "best_fitness_pct": best_file["p1"]["fitness_pct"],
-        "best_params": best_file["p1"],
-        "p1": best_file["p1"],
-        "p2": best_file["p2"],
-        "p3": best_file["p3"],
-        "wall_s": wall_s,
-        "simulated_s": simulated_s,
-        "realtime_factor": if wall_s > 0.0 { simulated_s / wall_s } else { 0.0 },
-        "control_ticks": ticks,
-        "overruns": report["overruns"],
-        "stale_ticks": report["stale_ticks"],
-        "safe_stops": report["safe_stops"],
-        "safe_stop_reason": report["safe_stop_reason"],
-        "lateness_us": { "p50": report["lateness_us"][0], "p99": report["lateness_us"][1], "max": report["lateness_us"][3] },
-        "optimizer_restarts": optimizer_restarts,
-        "repeated_summaries": report["repeated_summaries"],
-        "recording_lost": bridge_lost,
-        "complete": failure.is_none() && optimizer_done,
-        "error": failure,
-    });
-    write_atomic(
-        &dir.join("summary.json"),
-        (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
-    )?;
+    let report = ControllerReport::load(&dir.join(ControllerReport::NAME));
+    if let Err(e) = &report
+        && args.serial.is_none()
+    {
+        progress.suspend(|| eprintln!("slimdog: no controller report: {e}"));
+    }
+    let report = report.ok();
+    let ticks = report.as_ref().map_or(0, |r| r.ticks);
+    let simulated_s = ticks as f64 * robot.controller.period_s();
+    // The optimizer's result: best.toml (absent until the run is done).
+    let best = BestFile::load(&dir.join(BestFile::NAME)).ok();
+    let summary = Summary {
+        experiment: experiment.name.clone(),
+        seed,
+        mode: args.mode,
+        serial: args.serial.clone(),
+        pinned: args.pin,
+        fixed: args.fixed.clone(),
+        instance: instance.clone(),
+        trials: records.len(),
+        best_fitness_pct: best.as_ref().map(|b| b.p1.fitness_pct),
+        best_params: best.as_ref().map(|b| b.p1.clone()),
+        p1: best.as_ref().map(|b| b.p1.clone()),
+        p2: best.as_ref().map(|b| b.p2.clone()),
+        p3: best.as_ref().and_then(|b| b.p3.clone()),
+        wall_s,
+        simulated_s,
+        realtime_factor: if wall_s > 0.0 {
+            simulated_s / wall_s
+        } else {
+            0.0
+        },
+        control_ticks: ticks,
+        overruns: report.as_ref().map_or(0, |r| r.overruns),
+        stale_ticks: report.as_ref().map_or(0, |r| r.stale_ticks),
+        safe_stops: report.as_ref().map_or(0, |r| r.safe_stops),
+        safe_stop_reason: report.as_ref().and_then(|r| r.safe_stop_reason.clone()),
+        lateness_us: report
+            .as_ref()
+            .map_or_else(Lateness::default, |r| Lateness {
+                p50: r.lateness_us[0],
+                p99: r.lateness_us[1],
+                max: r.lateness_us[3],
+            }),
+        optimizer_restarts,
+        repeated_summaries: report.as_ref().map_or(0, |r| r.repeated_summaries),
+        recording_lost: bridge_lost,
+        complete: failure.is_none() && optimizer_done,
+        error: failure.clone(),
+    };
+    summary.write(dir)?;
     match failure {
         Some(f) => {
             eprintln!("slimdog: {f}");
@@ -908,7 +886,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             eprintln!(
                 "slimdog: done: {} trials, best fitness {:.2}%, {:.0} s simulated in {:.1} s ({:.1}x real time); results in {}",
                 records.len(),
-                best_file["p1"]["fitness_pct"].as_f64().unwrap_or(f64::NAN),
+                summary.best_fitness_pct.unwrap_or(f64::NAN),
                 simulated_s,
                 wall_s,
                 simulated_s / wall_s.max(1e-9),

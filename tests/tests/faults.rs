@@ -283,6 +283,67 @@ fn resuming_a_finished_run_changes_nothing() {
     assert_eq!(snapshot(&out), before, "every file as it was");
 }
 
+#[test]
+fn a_resume_the_optimizer_refuses_is_not_retried_and_rewrites_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("edited");
+    let first = Command::new(slimdog_tests::bin("slimdog"))
+        .args([
+            "run",
+            "reducing-support",
+            "--trials",
+            "2",
+            "--trot-seconds",
+            "1",
+            "--no-viewer",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    // As if it had been interrupted, and then its experiment edited: another run's journal.
+    let summary_text = std::fs::read_to_string(out.join("summary.json"))
+        .unwrap()
+        .replace("\"complete\": true", "\"complete\": false");
+    std::fs::write(out.join("summary.json"), &summary_text).unwrap();
+    let exp = std::fs::read_to_string(out.join("experiment.toml")).unwrap();
+    std::fs::write(
+        out.join("experiment.toml"),
+        exp.replacen("seed = 1", "seed = 7", 1),
+    )
+    .unwrap();
+    let kept = ["summary.json", "trials.csv", "journal.jsonl", "best.toml"];
+    let before: Vec<Vec<u8>> = kept
+        .iter()
+        .map(|f| std::fs::read(out.join(f)).unwrap())
+        .collect();
+    let output = Command::new(slimdog_tests::bin("slimdog"))
+        .args(["run", "--resume"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("refused the run directory") && stderr.contains("belongs to another run"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("restarting"), "not retried: {stderr}");
+    let after: Vec<Vec<u8>> = kept
+        .iter()
+        .map(|f| std::fs::read(out.join(f)).unwrap())
+        .collect();
+    assert!(
+        before == after,
+        "summary, trials, journal and best untouched"
+    );
+}
+
 /// Whether `pid` is gone (or a zombie no one has reaped yet: it runs no more).
 fn gone(pid: i32) -> bool {
     match std::fs::read_to_string(format!("/proc/{pid}/stat")) {

@@ -112,36 +112,71 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
         truth.lines().count()
     );
 
-    // The report (it replays P1 of the run for 15 s itself).
+    // The report (it replays P1 and P3 of the run for 15 s itself, once each here).
     let out = dir.path().join("report");
-    let status = Command::new(slimdog_tests::bin("slimdog"))
-        .arg("report")
-        .arg(&a)
-        .arg("--out")
-        .arg(&out)
-        .status()
-        .unwrap();
-    assert!(status.success());
-    for png in [
-        "fig2-fitness.png",
-        "fig3-joint-angles.png",
-        "fig4-cog-height.png",
-    ] {
+    let report = || {
+        Command::new(slimdog_tests::bin("slimdog"))
+            .arg("report")
+            .arg(&a)
+            .args(["--replays", "1", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let first = report();
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    // Fig. 3 and 4 come only from a replay in which the robot stayed upright: with every
+    // replay of P1 fallen (a 3-trial run's P1 may not trot 15 s) the report says so instead.
+    let p1_fell = md
+        .lines()
+        .filter(|l| l.contains("/replays/p1-"))
+        .all(|l| l.contains("| yes |"));
+    let mut pngs = vec!["fig2-fitness.png"];
+    if p1_fell {
+        assert!(md.contains("every replay of P1 fell"), "{md}");
+        assert!(!out.join("fig3-joint-angles.png").exists());
+    } else {
+        pngs.extend(["fig3-joint-angles.png", "fig4-cog-height.png"]);
+    }
+    for png in pngs {
         let bytes = std::fs::read(out.join(png)).unwrap();
         assert_eq!(&bytes[1..4], b"PNG", "{png}");
         assert!(bytes.len() > 10_000, "{png} has content");
     }
-    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("## Table 2"), "{md}");
-    assert!(md.contains("![Fig. 4](fig4-cog-height.png)"));
+    assert!(md.contains("## The paper's claims"), "{md}");
     let p1 = best["p1"]["fitness_pct"].as_float().unwrap();
     assert!(md.contains(&format!("{p1:.2}%")), "P1 in the report: {md}");
-    let replay = a.join("replay-p1");
-    let truth = std::fs::read_to_string(replay.join("ground_truth.csv")).unwrap();
+    // One schedule only: every comparison says it cannot be made.
+    assert!(md.contains("not tested: Min has no value"), "{md}");
+    let replays: Vec<_> = std::fs::read_dir(a.join("replays"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    // One replay of P1 and one of P3, or one only where P3's parameters are P1's (the same
+    // request: the replay is reused).
+    let p3_is_p1 = best["p3"]["kp1"].as_float() == best["p1"]["kp1"].as_float()
+        && best["p3"]["h_mm"].as_float() == best["p1"]["h_mm"].as_float();
+    assert_eq!(replays.len(), if p3_is_p1 { 1 } else { 2 }, "{replays:?}");
+    let p1_replay = replays
+        .iter()
+        .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("p1-"))
+        .unwrap();
+    let truth = std::fs::read_to_string(p1_replay.join("ground_truth.csv")).unwrap();
     assert!(
         truth.lines().count() > 15 * 200,
         "the 15 s replay behind Fig. 3 and 4"
     );
+    // A second report reuses the replays: same parameters, length and seed.
+    let second = report();
+    assert!(second.status.success());
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert!(!stderr.contains("replaying"), "{stderr}");
 }
 
 #[test]

@@ -543,7 +543,7 @@ impl Bridge {
         if PlanKind::from_code(p.kind) == Some(PlanKind::Done) {
             return Ok(());
         }
-        for (name, v) in ["h_mm", "kp1", "kv1", "kp2", "kv2"].iter().zip(p.params) {
+        for (name, v) in slimdog_protocol::PARAM_NAMES.iter().zip(p.params) {
             self.rec
                 .log(format!("trial/params/{name}"), &rerun::Scalars::new([v]))
                 .map_err(rr)?;

@@ -1,0 +1,297 @@
+//! `slimdog report` on a fixture of run directories with a known answer: written by this test
+//! (trials, best.toml and finished replays with their ground truth), so the report makes no
+//! replay of its own and its claims can be checked against what the fixture was built to show.
+//!
+//! The fixture: five seeds each of minimum, reducing and no support, and one damaged directory.
+//! - trials 1-50: minimum 60-64 %, reducing 30-34 % -> "Min above Red" is shown (exact p 2/252);
+//! - trials 51-60: reducing 80-84 %, minimum 50-54 % -> "Red above Min" is shown;
+//! - replayed P1: reducing 70, 72, ..., minimum 71, 73, ... (interleaved) -> not shown at n = 5;
+//! - Delta: reducing 10-14 mm, minimum 20-24 mm -> "Delta Red < Min" is shown; every replay of
+//!   no support falls (up_z 0.2) -> its Delta is not tested, and its falls are counted;
+//! - the front-left hip and knee of every replay swing with a period of 3 s -> holds;
+//! - Red_P1 differs from Min_P1 of the same seed by 0.01 in kp1 -> the same parameters.
+
+#![allow(clippy::unwrap_used)] // test helpers panic on failure by design
+
+use std::path::Path;
+use std::process::Command;
+
+use serde_json::json;
+
+const SECONDS: f64 = 15.0;
+const REPLAYS: u64 = 2;
+
+fn experiment_text(name: &str) -> String {
+    std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../config/experiments")
+            .join(format!("{name}.toml")),
+    )
+    .unwrap()
+}
+
+fn merit_toml(trial: u32, fitness: f64, x: [f64; 5]) -> String {
+    format!(
+        "trial = {trial}\nfitness_pct = {fitness:?}\nh_mm = {:?}\nkp1 = {:?}\nkv1 = {:?}\nkp2 = {:?}\nkv2 = {:?}\n",
+        x[0], x[1], x[2], x[3], x[4]
+    )
+}
+
+/// The columns of ground_truth.csv (the sim's header, asked of the binary's own test through
+/// the file: the test writes the same header the simulator writes).
+fn truth_header() -> String {
+    let mut c: Vec<String> = [
+        "device_time_us",
+        "cog_height_m",
+        "body_z_m",
+        "rope_force_n",
+        "support_height_m",
+        "has_support",
+        "servos_enabled",
+        "contact_fl",
+        "contact_fr",
+        "contact_rl",
+        "contact_rr",
+    ]
+    .map(String::from)
+    .to_vec();
+    c.extend((0..12).map(|i| format!("q{i}")));
+    c.extend(["body_x_m", "body_y_m", "up_z"].map(String::from));
+    c.extend((0..8).map(|k| format!("line{k}_n")));
+    c.join(",")
+}
+
+/// A finished replay of `x` with `fitness`, a CoG that swings by `delta_mm` and an up axis at
+/// `up_z`, hip and knee at a 3 s period.
+fn write_replay(dir: &Path, x: [f64; 5], seed: u64, fitness: f64, delta_mm: f64, up_z: f64) {
+    std::fs::create_dir_all(dir).unwrap();
+    let t0: u64 = 2_000_000;
+    let rows = 1800u64; // 9 s at 200 Hz
+    let t1 = t0 + (rows - 1) * 5000;
+    let mut truth = truth_header() + "\n";
+    for i in 0..rows {
+        let t = i as f64 * 0.005;
+        let phase = std::f64::consts::TAU * t / 3.0;
+        let cog = 0.2 + delta_mm / 2000.0 * phase.sin();
+        let mut q = [0.0f64; 12];
+        q[1] = 0.4 + 0.2 * phase.sin();
+        q[2] = -0.8 + 0.3 * phase.cos();
+        let qs: Vec<String> = q.iter().map(|v| format!("{v:.5}")).collect();
+        truth.push_str(&format!(
+            "{},{cog:.6},{cog:.6},5.0,0.325,1,1,1,1,1,1,{},0.0,0.0,{up_z:.5},0,0,0,0,0,0,0,0\n",
+            t0 + i * 5000,
+            qs.join(",")
+        ));
+    }
+    std::fs::write(dir.join("ground_truth.csv"), truth).unwrap();
+    let figures = json!({
+        "fitness_pct": fitness, "inverse_force_sum": 0.0, "mean_force_n": 5.0,
+        "peak_force_n": 9.0, "gauge_samples": 1200, "stale_ticks": 0, "overruns": 0,
+        "safe_stops": 0, "completed": 1, "lateness_us": [0, 0, 0, 0],
+        "trot_device_time_us": [t0, t1]
+    });
+    let record = json!({"trial": 0, "kind": "replay", "x": x, "support_m": 0.325,
+                        "y": fitness, "figures": figures});
+    std::fs::write(
+        dir.join("journal.jsonl"),
+        format!("{{\"header\": \"fixture\"}}\n{record}\n"),
+    )
+    .unwrap();
+    let run = json!({
+        "experiment": dir.join("experiment.toml"), "robot": null, "out": dir, "seed": seed,
+        "trials": null, "trot_seconds": SECONDS, "no_viewer": true, "mode": "lockstep",
+        "serial": null, "fixed": {"x": x, "support": null}, "truth_csv": true, "pin": false
+    });
+    std::fs::write(dir.join("run.json"), run.to_string()).unwrap();
+    write_summary(dir, seed, "replay");
+}
+
+fn write_summary(dir: &Path, seed: u64, experiment: &str) {
+    let summary = json!({
+        "experiment": experiment, "seed": seed, "mode": "lockstep", "serial": null,
+        "pinned": false, "fixed": null, "instance": "fixture", "trials": 1,
+        "best_fitness_pct": null, "best_params": null, "p1": null, "p2": null, "p3": null,
+        "wall_s": 1.0, "simulated_s": 1.0, "realtime_factor": 1.0, "control_ticks": 200,
+        "overruns": 0, "stale_ticks": 0, "safe_stops": 0, "safe_stop_reason": null,
+        "lateness_us": {"p50": 0, "p99": 0, "max": 0}, "optimizer_restarts": 0,
+        "repeated_summaries": 0, "recording_lost": null, "complete": true, "error": null
+    });
+    std::fs::write(dir.join("summary.json"), summary.to_string()).unwrap();
+}
+
+struct Plan {
+    early: f64,
+    late: f64,
+    p1_fitness: f64,
+    delta_mm: f64,
+    up_z: f64,
+    x: [f64; 5],
+}
+
+fn write_run(dir: &Path, name: &str, seed: u64, plan: &Plan) {
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(dir.join("experiment.toml"), experiment_text(name)).unwrap();
+    let mut csv = String::from(
+        "trial,kind,support_cm,h_mm,kp1,kv1,kp2,kv2,fitness_pct,mean_force_n,peak_force_n,inverse_force_sum,gauge_samples,stale_ticks,overruns,safe_stops\n",
+    );
+    for i in 0..60u32 {
+        let y = if i < 50 { plan.early } else { plan.late };
+        csv.push_str(&format!(
+            "{i},search,40.0,90,0,0,0,0,{y},5,9,0.1,1200,0,0,0\n"
+        ));
+    }
+    std::fs::write(dir.join("trials.csv"), csv).unwrap();
+    let p3_x = [plan.x[0], plan.x[1], plan.x[2], plan.x[3], 0.5];
+    std::fs::write(
+        dir.join("best.toml"),
+        format!(
+            "experiment = \"{name}\"\nseed = {seed}\nrun_id = \"fixture\"\ntrials = 60\n\n[p1]\n{}\n[p2]\n{}\n[p3]\n{}",
+            merit_toml(55, plan.late, plan.x),
+            merit_toml(40, plan.early, p3_x),
+            merit_toml(60, plan.late, p3_x),
+        ),
+    )
+    .unwrap();
+    write_summary(dir, seed, name);
+    for k in 0..REPLAYS {
+        // Any name: the report finds a replay by what its run.json says it ran.
+        let s = seed * 1000 + k + 1;
+        for (which, x) in [("p1", plan.x), ("p3", p3_x)] {
+            write_replay(
+                &dir.join("replays").join(format!("fixture-{which}-{k}")),
+                x,
+                s,
+                plan.p1_fitness,
+                plan.delta_mm,
+                plan.up_z,
+            );
+        }
+    }
+}
+
+#[test]
+fn the_report_claims_what_the_fixture_shows_and_no_more() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut dirs = Vec::new();
+    for seed in 1..=5u64 {
+        let i = seed as f64;
+        let base = [90.0, 0.2, 0.1, -0.3, 0.4];
+        let mut red_x = base;
+        red_x[1] += 0.01;
+        let plans = [
+            (
+                "minimum-support",
+                Plan {
+                    early: 59.0 + i,
+                    late: 49.0 + i,
+                    p1_fitness: 69.0 + 2.0 * i,
+                    delta_mm: 19.0 + i,
+                    up_z: 0.98,
+                    x: base,
+                },
+            ),
+            (
+                "reducing-support",
+                Plan {
+                    early: 29.0 + i,
+                    late: 79.0 + i,
+                    p1_fitness: 68.0 + 2.0 * i,
+                    delta_mm: 9.0 + i,
+                    up_z: 0.97,
+                    x: red_x,
+                },
+            ),
+            (
+                "no-support",
+                Plan {
+                    early: 10.0 + i,
+                    late: 12.0 + i,
+                    p1_fitness: 5.0 + i,
+                    delta_mm: 150.0,
+                    up_z: 0.2,
+                    x: base,
+                },
+            ),
+        ];
+        for (name, plan) in plans {
+            let d = tmp.path().join(format!("{name}-{seed}"));
+            write_run(&d, name, seed, &plan);
+            dirs.push(d);
+        }
+    }
+    // A damaged run: no best.toml.
+    let damaged = tmp.path().join("damaged");
+    std::fs::create_dir_all(&damaged).unwrap();
+    std::fs::write(damaged.join("journal.jsonl"), "{}\n").unwrap();
+    dirs.push(damaged);
+
+    let out = tmp.path().join("report");
+    let output = Command::new(slimdog_tests::bin("slimdog"))
+        .arg("report")
+        .args(&dirs)
+        .args(["--replays", &REPLAYS.to_string(), "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert!(
+        !stderr.contains("replaying"),
+        "the fixture's replays are used, none is made: {stderr}"
+    );
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let line = |claim: &str| -> String {
+        md.lines()
+            .find(|l| l.contains(claim))
+            .unwrap_or_else(|| panic!("no line for {claim:?} in:\n{md}"))
+            .to_string()
+    };
+    let early = line("Minimum support scores above reducing support over trials 1-50");
+    assert!(early.ends_with("| shown |"), "{early}");
+    assert!(early.contains("| 5, 5 |"), "{early}");
+    // Complete separation, 5 against 5: the exact two-sided p is 2/252 = 0.008.
+    assert!(early.contains("| 0.008 |"), "{early}");
+    // Medians 62 and 32: the effect is 30 points.
+    assert!(early.contains("| 30.00 ["), "{early}");
+    let late = line("Reducing support scores above minimum support over trials 51-60");
+    assert!(late.ends_with("| shown |"), "{late}");
+    let p1 = line("Red_P1 scores above Min_P1");
+    assert!(p1.ends_with("| not shown at n = 5, 5 |"), "{p1}");
+    let delta = line("(Delta Red < Min)");
+    assert!(delta.ends_with("| shown |"), "{delta}");
+    // Every replay of no support fell: no Delta to compare.
+    let no = line("(Delta Min < No)");
+    assert!(no.contains("not tested: No has no value"), "{no}");
+    let period = line("Red_P1's joint angles have a period of about 3 s");
+    assert!(period.contains(": 3.00 s"), "{period}");
+    assert!(period.contains("holds"), "{period}");
+    let same = line("Red_P1 and Min_P1 are the same parameters");
+    assert!(same.contains("pairs of the same seed"), "{same}");
+    assert!(same.contains("the same within 0.1"), "{same}");
+    // Falls per schedule: all 10 replays of P1 of no support, none of the others.
+    let no_row = md
+        .lines()
+        .find(|l| l.starts_with("| no-support | 5 |"))
+        .unwrap_or_else(|| panic!("no per-schedule row of no-support:\n{md}"));
+    assert!(no_row.contains("| 10 of 10 |"), "{no_row}");
+    let red_row = md
+        .lines()
+        .find(|l| l.starts_with("| reducing-support | 5 |"))
+        .unwrap();
+    assert!(red_row.contains("| 0 of 10 |"), "{red_row}");
+    // The damaged run is named and skipped, not fatal.
+    assert!(md.contains("15 read, 1 skipped"), "{md}");
+    assert!(
+        md.lines()
+            .any(|l| l.contains("damaged") && l.contains("not a finished run")),
+        "{md}"
+    );
+    for png in [
+        "fig2-fitness.png",
+        "fig3-joint-angles.png",
+        "fig4-cog-height.png",
+    ] {
+        let bytes = std::fs::read(out.join(png)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{png}");
+    }
+}
