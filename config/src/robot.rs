@@ -441,6 +441,12 @@ impl RobotConfig {
         self.robot.total_mass_kg * GRAVITY_M_S2
     }
 
+    /// Physics steps per control period (the simulator publishes its ground truth once per
+    /// control period, so its step count advances by this much between two samples).
+    pub fn physics_steps_per_period(&self) -> u64 {
+        ((self.controller.period_s() / self.sim.physics_dt_s).round() as u64).max(1)
+    }
+
     /// The calibration of the servo of `leg`/`joint`.
     pub fn servo(&self, leg: Leg, joint: Joint) -> Option<&ServoCalibration> {
         self.servos

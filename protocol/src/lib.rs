@@ -3,8 +3,10 @@
 //! - [`wire`]: the serial frames between the PC and the robot's microcontroller (or the
 //!   simulator standing in for it), specified in `docs/PROTOCOL.md`;
 //! - [`link`]: whether a baud rate can carry the control loop;
-//! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names.
+//! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names;
+//! - [`exit_code`]: the exit codes a parent reads from its children.
 
+pub mod exit_code;
 pub mod link;
 #[cfg(feature = "shm")]
 pub mod shm;

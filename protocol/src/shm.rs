@@ -304,6 +304,45 @@ pub struct Telemetry {
     pub device_clamps_total: u32,
 }
 
+impl Telemetry {
+    /// The names of every field, in declaration order: what a consumer that must record or
+    /// forward every field (the viewer bridge) checks its own table against. A test below
+    /// compares it with the struct itself, so a field added to [`Telemetry`] and not here fails.
+    pub const FIELDS: &'static [&'static str] = &[
+        "tick",
+        "device_time_us",
+        "deadline_us",
+        "trial",
+        "trial_phase",
+        "roll_rad",
+        "pitch_rad",
+        "roll_rate_rad_s",
+        "pitch_rate_rad_s",
+        "accel_m_s2",
+        "gyro_rad_s",
+        "gauge_force_n",
+        "gait_phase",
+        "joint_cmd_rad",
+        "pulse_us",
+        "stance_mask",
+        "stale",
+        "gauge_new",
+        "servos_enabled",
+        "lateness_us",
+        "compute_us",
+        "stale_total",
+        "overruns_total",
+        "rejected_samples_total",
+        "link_errors_total",
+        "round_trip_us",
+        "control_state",
+        "stall_cause",
+        "holds_total",
+        "device_rx_errors",
+        "device_clamps_total",
+    ];
+}
+
 /// The next trial, published by the optimizer.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("slimdog.TrialPlan.v1")]
@@ -634,6 +673,63 @@ mod tests {
         for s in ServiceKind::ALL {
             assert!(service_name("exp-1", s).is_ok());
         }
+    }
+
+    /// The field names of a struct, from its pretty `Debug` form (one `name: value` line per
+    /// field at the first indentation level).
+    fn debug_field_names(pretty: &str) -> Vec<String> {
+        pretty
+            .lines()
+            .filter_map(|l| {
+                let rest = l.strip_prefix("    ")?;
+                if rest.starts_with(' ') {
+                    return None;
+                }
+                let (name, _) = rest.split_once(':')?;
+                Some(name.to_string())
+            })
+            .collect()
+    }
+
+    #[test]
+    fn telemetry_fields_name_every_field() {
+        // A struct literal without `..`: a new field does not compile here until it is given,
+        // and the Debug form then shows it to the comparison below.
+        let t = Telemetry {
+            tick: 0,
+            device_time_us: 0,
+            deadline_us: 0,
+            trial: 0,
+            trial_phase: 0,
+            roll_rad: 0.0,
+            pitch_rad: 0.0,
+            roll_rate_rad_s: 0.0,
+            pitch_rate_rad_s: 0.0,
+            accel_m_s2: [0.0; 3],
+            gyro_rad_s: [0.0; 3],
+            gauge_force_n: 0.0,
+            gait_phase: 0.0,
+            joint_cmd_rad: [0.0; SERVO_COUNT],
+            pulse_us: [0; SERVO_COUNT],
+            stance_mask: 0,
+            stale: 0,
+            gauge_new: 0,
+            servos_enabled: 0,
+            lateness_us: 0,
+            compute_us: 0,
+            stale_total: 0,
+            overruns_total: 0,
+            rejected_samples_total: 0,
+            link_errors_total: 0,
+            round_trip_us: 0,
+            control_state: 0,
+            stall_cause: 0,
+            holds_total: 0,
+            device_rx_errors: 0,
+            device_clamps_total: 0,
+        };
+        let names = debug_field_names(&format!("{t:#?}"));
+        assert_eq!(names, Telemetry::FIELDS, "Telemetry::FIELDS is out of date");
     }
 
     #[test]

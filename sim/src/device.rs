@@ -106,7 +106,7 @@ impl Device {
         let q0 = geometry.standing_pose(stance);
         let world = World::new(robot, servo_map.clone(), &q0, stance)?;
         let sensors = Sensors::new(&robot.imu, &robot.gauge, seed);
-        let steps = (robot.controller.period_s() / robot.sim.physics_dt_s).round() as u64;
+        let steps = robot.physics_steps_per_period();
         Ok(Self {
             world,
             sensors,

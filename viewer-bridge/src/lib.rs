@@ -1,12 +1,17 @@
 //! The Rerun bridge: subscribes to one run's iceoryx2 services (telemetry, trial plans, episode
 //! summaries, and the simulator's ground truth when there is one) and writes them into a Rerun
 //! recording on timelines that carry the source's time (`tick`, `device_time`, `trial`), never
-//! the time of receipt.
+//! the time of receipt (Rerun's own `log_time` is turned off).
 //!
 //! It runs in its own process, so nothing it does can slow the 200 Hz loop: iceoryx2's safe
 //! overflow makes a slow bridge lose the oldest samples instead of blocking the publisher, and
-//! the bridge counts what it lost from gaps in the tick and step sequences. Time series go out in
-//! column batches (`send_columns`); the 3-D scene is logged at `scene_hz` of device time.
+//! the bridge counts what it lost from gaps in the tick and step sequences. Time series go out
+//! in column batches (`send_columns`), one multi-instance `Scalars` entity per group of the
+//! tables in [`series`]; the 3-D scene is logged at `scene_hz` of device time, the body as a
+//! `Transform3D` with its geometry (logged once, statically) in the body frame. A recording that
+//! can no longer be written is detected ([`BridgeError::RecordingLost`]).
+
+pub mod series;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -14,13 +19,15 @@ use std::time::{Duration, Instant};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_posix::signal::SignalHandler;
-use rerun::{RecordingStream, TimeColumn};
+use rerun::{RecordingStream, TimeCell, TimeColumn};
 use slimdog_config::{RobotConfig, SERVO_COUNT};
 use slimdog_protocol::shm::{
-    EpisodeSummary, GroundTruth, PlanKind, ServiceKind, ShmError, Telemetry, TrialPlan,
+    EpisodeSummary, GroundTruth, LEG_COUNT, PlanKind, ServiceKind, ShmError, Telemetry, TrialPlan,
     open_service,
 };
 use slimdog_robot::Geometry;
+
+use series::Table;
 
 /// Why the bridge stopped.
 #[derive(Debug, thiserror::Error)]
@@ -34,6 +41,15 @@ pub enum BridgeError {
     /// Rerun.
     #[error("viewer-bridge: rerun: {0}")]
     Rerun(String),
+    /// The recording file cannot be written (cannot be created, the disk is full, Rerun's file
+    /// writer stopped): what was written before stays readable, nothing more goes in.
+    #[error("viewer-bridge: the recording {path} is lost: {reason}")]
+    RecordingLost {
+        /// The .rrd file.
+        path: String,
+        /// Rerun's reason.
+        reason: String,
+    },
     /// Nothing to write to.
     #[error("viewer-bridge: give --rrd PATH and/or --connect [ADDR]")]
     NoSink,
@@ -52,6 +68,16 @@ pub struct Sinks {
     pub connect: Option<String>,
 }
 
+/// What identifies the recording.
+#[derive(Debug, Clone, Default)]
+pub struct RecordingIdentity {
+    /// The recording's name in the viewer.
+    pub name: String,
+    /// Rerun's recording id: recordings with the same id (the files of a run and of its
+    /// resumptions) are merged by the viewer into one. `None`: a fresh random id.
+    pub id: Option<String>,
+}
+
 /// Counts of a bridge run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct BridgeStats {
@@ -61,7 +87,7 @@ pub struct BridgeStats {
     pub telemetry_dropped: u64,
     /// Ground-truth samples received.
     pub truth: u64,
-    /// Ground-truth samples lost (gaps in the step sequence).
+    /// Ground-truth samples lost (gaps in the step sequence, in control periods).
     pub truth_dropped: u64,
     /// Plans received.
     pub plans: u64,
@@ -71,63 +97,95 @@ pub struct BridgeStats {
     pub batches: u64,
 }
 
-const SCALARS: [&str; 10] = [
-    "telemetry/attitude/roll_rad",
-    "telemetry/attitude/pitch_rad",
-    "telemetry/attitude/roll_rate_rad_s",
-    "telemetry/attitude/pitch_rate_rad_s",
-    "telemetry/gauge_force_n",
-    "telemetry/timing/lateness_us",
-    "telemetry/timing/compute_us",
-    "telemetry/counters/stale",
-    "telemetry/counters/overruns",
-    "telemetry/gait_phase",
-];
-
-/// A batch of telemetry columns.
+/// The rows of one entity waiting to be sent as columns.
 #[derive(Debug, Default)]
-struct TelemetryBatch {
+struct Columns {
     ticks: Vec<i64>,
-    times: Vec<f64>,
-    values: Vec<Vec<f64>>,
-    joints: Vec<Vec<f64>>,
+    times_ns: Vec<i64>,
+    /// Row-major: one value per series of the group, row after row.
+    values: Vec<f64>,
 }
 
-impl TelemetryBatch {
-    fn new() -> Self {
+impl Columns {
+    fn clear(&mut self) {
+        self.ticks.clear();
+        self.times_ns.clear();
+        self.values.clear();
+    }
+}
+
+/// Rows waiting to be sent, for every entity of one table.
+struct Batch<T> {
+    table: Table<T>,
+    columns: Vec<Columns>,
+    rows: usize,
+}
+
+impl<T> Batch<T> {
+    fn new(table: Table<T>) -> Self {
+        let columns = table.groups.iter().map(|_| Columns::default()).collect();
         Self {
-            ticks: Vec::new(),
-            times: Vec::new(),
-            values: vec![Vec::new(); SCALARS.len()],
-            joints: vec![Vec::new(); SERVO_COUNT],
+            table,
+            columns,
+            rows: 0,
         }
     }
 
-    fn push(&mut self, t: &Telemetry) {
-        self.ticks.push(t.tick as i64);
-        self.times.push(t.device_time_us as f64 / 1e6);
-        let v = [
-            f64::from(t.roll_rad),
-            f64::from(t.pitch_rad),
-            f64::from(t.roll_rate_rad_s),
-            f64::from(t.pitch_rate_rad_s),
-            f64::from(t.gauge_force_n),
-            f64::from(t.lateness_us),
-            f64::from(t.compute_us),
-            f64::from(t.stale_total),
-            f64::from(t.overruns_total),
-            f64::from(t.gait_phase),
-        ];
-        for (col, x) in self.values.iter_mut().zip(v) {
-            col.push(x);
+    fn push(&mut self, sample: &T, tick: Option<i64>, time_us: u64) {
+        for (group, cols) in self.table.groups.iter().zip(&mut self.columns) {
+            if !group.takes(sample) {
+                continue;
+            }
+            if let Some(t) = tick {
+                cols.ticks.push(t);
+            }
+            cols.times_ns.push(time_us as i64 * 1000);
+            cols.values
+                .extend(group.series.iter().map(|s| s.value(sample)));
         }
-        for (col, x) in self.joints.iter_mut().zip(t.joint_cmd_rad) {
-            col.push(f64::from(x));
-        }
+        self.rows += 1;
     }
 
-    fn len(&self) -> usize {
-        self.ticks.len()
+    /// Send every entity's rows as columns (the `tick` timeline only for rows that have one).
+    fn send(&mut self, rec: &RecordingStream) -> Result<(), BridgeError> {
+        for (group, cols) in self.table.groups.iter().zip(&mut self.columns) {
+            let rows = cols.times_ns.len();
+            if rows == 0 {
+                continue;
+            }
+            let mut times = vec![TimeColumn::new_duration_nanos(
+                "device_time",
+                cols.times_ns.iter().copied(),
+            )];
+            if cols.ticks.len() == rows {
+                times.push(TimeColumn::new_sequence("tick", cols.ticks.iter().copied()));
+            }
+            let n = group.series.len();
+            rec.send_columns(
+                group.entity,
+                times,
+                rerun::Scalars::update_fields()
+                    .with_scalars(cols.values.iter().copied())
+                    .columns(std::iter::repeat_n(n, rows))
+                    .map_err(rr)?,
+            )
+            .map_err(rr)?;
+            cols.clear();
+        }
+        self.rows = 0;
+        Ok(())
+    }
+
+    /// The legend of every entity, once, statically.
+    fn log_names(&self, rec: &RecordingStream) -> Result<(), BridgeError> {
+        for group in &self.table.groups {
+            rec.log_static(
+                group.entity,
+                &rerun::SeriesLines::new().with_names(group.series.iter().map(|s| s.name.clone())),
+            )
+            .map_err(rr)?;
+        }
+        Ok(())
     }
 }
 
@@ -163,23 +221,50 @@ fn f32x3(v: [f64; 3]) -> [f32; 3] {
     [v[0] as f32, v[1] as f32, v[2] as f32]
 }
 
+const BODY_RGB: [u8; 3] = [90, 140, 220];
+const LEGS_TRUE_RGB: [u8; 3] = [230, 230, 230];
+const LEGS_CMD_RGB: [u8; 3] = [240, 160, 40];
+const FOOT_CONTACT_RGB: [u8; 3] = [40, 220, 80];
+const FOOT_FREE_RGB: [u8; 3] = [160, 160, 160];
+
+fn rgb(c: [u8; 3]) -> rerun::Color {
+    rerun::Color::from_rgb(c[0], c[1], c[2])
+}
+
+/// Telemetry rows a batch holds before it is sent (2 s of a 200 Hz loop).
+const BATCH_ROWS: usize = 400;
+
+/// How a failed flush is read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SinkKind {
+    File,
+    Grpc,
+    FileAndGrpc,
+}
+
 /// The bridge.
 pub struct Bridge {
     rec: RecordingStream,
+    sink: SinkKind,
+    rrd: Option<PathBuf>,
     geometry: Geometry,
-    body_half: [f32; 3],
     stance_height: f64,
-    platform_height: f64,
     /// Each rope line: attachment (body frame, m), anchor (world, m), name.
     rope_lines: Vec<([f64; 3], [f64; 3], String)>,
     weight_n: f64,
+    steps_per_period: u64,
     scene_period_us: u64,
-    next_scene_us: u64,
-    batch: TelemetryBatch,
+    next_cmd_scene_us: Option<u64>,
+    next_truth_scene_us: Option<u64>,
+    telemetry: Batch<Telemetry>,
+    truth: Batch<GroundTruth>,
     last_tick: Option<u64>,
     last_step: Option<u64>,
-    last_truth: Option<GroundTruth>,
+    /// (has_support, support height in m) as last logged.
+    support: Option<(u8, f64)>,
+    feet: Option<[u8; LEG_COUNT]>,
     best_fitness: f64,
+    grpc_warned: bool,
     stats: BridgeStats,
 }
 
@@ -196,36 +281,48 @@ impl Bridge {
     pub fn new(
         robot: &RobotConfig,
         sinks: &Sinks,
-        recording_name: &str,
+        identity: &RecordingIdentity,
         scene_hz: f64,
     ) -> Result<Self, BridgeError> {
-        let builder = rerun::RecordingStreamBuilder::new("slimdog").recording_name(recording_name);
-        let rec = match (&sinks.rrd, &sinks.connect) {
-            (Some(path), None) => builder.save(path).map_err(rr)?,
-            (None, Some(url)) => builder.connect_grpc_opts(url.clone()).map_err(rr)?,
+        let mut builder =
+            rerun::RecordingStreamBuilder::new("slimdog").recording_name(identity.name.clone());
+        if let Some(id) = &identity.id {
+            builder = builder.recording_id(id.clone());
+        }
+        let lost = |path: &PathBuf, e: &dyn std::fmt::Display| BridgeError::RecordingLost {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        };
+        let (rec, sink) = match (&sinks.rrd, &sinks.connect) {
+            (Some(path), None) => (
+                builder.save(path).map_err(|e| lost(path, &e))?,
+                SinkKind::File,
+            ),
+            (None, Some(url)) => (
+                builder.connect_grpc_opts(url.clone()).map_err(rr)?,
+                SinkKind::Grpc,
+            ),
             (Some(path), Some(url)) => {
                 let rec = builder.connect_grpc_opts(url.clone()).map_err(rr)?;
                 // Tee: a file sink beside the viewer.
-                let file = rerun::sink::FileSink::new(path).map_err(rr)?;
+                let file = rerun::sink::FileSink::new(path).map_err(|e| lost(path, &e))?;
                 let uri = url
                     .parse::<rerun::external::re_uri::ProxyUri>()
                     .map_err(rr)?;
                 rec.set_sinks((file, rerun::sink::GrpcSink::new(uri)));
-                rec
+                (rec, SinkKind::FileAndGrpc)
             }
             (None, None) => return Err(BridgeError::NoSink),
         };
-        let r = &robot.robot;
+        // Source timelines only: no time of receipt on every log call.
+        rec.set_log_time_enabled(false);
+        rec.set_log_tick_enabled(false);
         let bridge = Self {
             rec,
+            sink,
+            rrd: sinks.rrd.clone(),
             geometry: Geometry::new(robot),
-            body_half: [
-                (r.body_length_m / 2.0) as f32,
-                robot.geometry.hip_y_m as f32,
-                (r.body_thickness_m / 2.0) as f32,
-            ],
             stance_height: robot.controller.stance_height_m,
-            platform_height: robot.rig.platform_height_m,
             rope_lines: robot
                 .rig
                 .ropes
@@ -241,16 +338,21 @@ impl Bridge {
                 })
                 .collect(),
             weight_n: robot.weight_n(),
+            steps_per_period: robot.physics_steps_per_period(),
             scene_period_us: (1e6 / scene_hz.max(1.0)) as u64,
-            next_scene_us: 0,
-            batch: TelemetryBatch::new(),
+            next_cmd_scene_us: None,
+            next_truth_scene_us: None,
+            telemetry: Batch::new(series::telemetry()),
+            truth: Batch::new(series::truth(robot)),
             last_tick: None,
             last_step: None,
-            last_truth: None,
+            support: None,
+            feet: None,
             best_fitness: f64::NEG_INFINITY,
+            grpc_warned: false,
             stats: BridgeStats::default(),
         };
-        bridge.log_static()?;
+        bridge.log_static(robot)?;
         bridge.send_layout()?;
         Ok(bridge)
     }
@@ -260,30 +362,42 @@ impl Bridge {
         self.stats
     }
 
-    /// The default layout: the 3-D view beside the attitude and force plots, the per-trial
-    /// fitness and the log below.
+    /// The default layout: the 3-D view beside the attitude, rope-force and CoG-height plots;
+    /// the front-left hip-pitch and knee angles (the paper's Fig. 3), the per-trial fitness
+    /// and the log below.
     fn send_layout(&self) -> Result<(), BridgeError> {
         use rerun::blueprint::{
             Blueprint, BlueprintActivation, Horizontal, Spatial3DView, TextLogView, TimeSeriesView,
             Vertical,
         };
+        // FL hip pitch and knee of the 12 joints (index 3 * leg + joint).
+        let fl_hip_knee = rerun::SeriesLines::new()
+            .with_visible_series((0..SERVO_COUNT).map(|j| j == 1 || j == 2));
         let top = Horizontal::new([
             Spatial3DView::new("robot and rig")
                 .with_contents(["/robot/**", "/rig/**", "/ground"])
                 .into(),
             Vertical::new([
-                TimeSeriesView::new("attitude")
+                TimeSeriesView::new("attitude (rad, rad/s)")
                     .with_origin("/telemetry/attitude")
                     .into(),
-                TimeSeriesView::new("rope force")
+                TimeSeriesView::new("rope force (N)")
                     .with_contents(["/telemetry/gauge_force_n", "/truth/rope_force_n"])
+                    .into(),
+                TimeSeriesView::new("CoG height (m)")
+                    .with_contents(["/truth/cog_height_m"])
                     .into(),
             ])
             .into(),
         ])
         .with_column_shares([0.6, 0.4]);
         let bottom = Horizontal::new([
-            TimeSeriesView::new("fitness per trial")
+            TimeSeriesView::new("front-left hip pitch and knee (rad)")
+                .with_contents(["/truth/joints_rad", "/telemetry/joints_cmd_rad"])
+                .with_override("/truth/joints_rad", &fl_hip_knee)
+                .with_override("/telemetry/joints_cmd_rad", &fl_hip_knee)
+                .into(),
+            TimeSeriesView::new("fitness per trial (%)")
                 .with_contents(["/trial/fitness_pct", "/trial/best_fitness_pct"])
                 .into(),
             TextLogView::new("log").with_origin("/log").into(),
@@ -300,53 +414,126 @@ impl Bridge {
             .map_err(rr)
     }
 
-    fn log_static(&self) -> Result<(), BridgeError> {
-        let p = self.platform_height as f32;
-        self.rec
-            .log_static(
-                "rig/platform",
-                &rerun::Boxes3D::from_centers_and_half_sizes(
-                    [[0.0, 0.0, p + 0.02]],
-                    [[0.3, 0.3, 0.02]],
-                )
-                .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
-            )
+    /// What never changes: the view's axes, the rig and the ground, the body's box, colours
+    /// and sizes, the series' names.
+    fn log_static(&self, robot: &RobotConfig) -> Result<(), BridgeError> {
+        let rec = &self.rec;
+        rec.log_static("/", &rerun::ViewCoordinates::FLU())
             .map_err(rr)?;
-        self.rec
-            .log_static(
-                "ground",
-                &rerun::Boxes3D::from_centers_and_half_sizes(
-                    [[0.0, 0.0, -0.005]],
-                    [[1.0, 1.0, 0.005]],
-                )
+        let p = robot.rig.platform_height_m as f32;
+        rec.log_static(
+            "rig/platform",
+            &rerun::Boxes3D::from_centers_and_half_sizes(
+                [[0.0, 0.0, p + 0.02]],
+                [[0.3, 0.3, 0.02]],
+            )
+            .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
+        )
+        .map_err(rr)?;
+        rec.log_static(
+            "ground",
+            &rerun::Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, -0.005]], [[1.0, 1.0, 0.005]])
                 .with_colors([rerun::Color::from_rgb(60, 90, 60)]),
-            )
-            .map_err(rr)?;
+        )
+        .map_err(rr)?;
+        let r = &robot.robot;
+        rec.log_static(
+            "robot/body/box",
+            &rerun::Boxes3D::from_half_sizes([[
+                (r.body_length_m / 2.0) as f32,
+                robot.geometry.hip_y_m as f32,
+                (r.body_thickness_m / 2.0) as f32,
+            ]])
+            .with_colors([rgb(BODY_RGB)]),
+        )
+        .map_err(rr)?;
+        rec.log_static(
+            "robot/body/legs/true",
+            &rerun::LineStrips3D::update_fields().with_colors([rgb(LEGS_TRUE_RGB)]),
+        )
+        .map_err(rr)?;
+        rec.log_static(
+            "robot/body/legs/commanded",
+            &rerun::LineStrips3D::update_fields().with_colors([rgb(LEGS_CMD_RGB)]),
+        )
+        .map_err(rr)?;
+        rec.log_static(
+            "robot/body/feet",
+            &rerun::Points3D::update_fields().with_radii([self.geometry.foot_radius as f32]),
+        )
+        .map_err(rr)?;
+        rec.log_static(
+            "rig/support_height",
+            &rerun::Boxes3D::update_fields()
+                .with_colors([rerun::Color::from_unmultiplied_rgba(200, 200, 80, 60)]),
+        )
+        .map_err(rr)?;
+        self.telemetry.log_names(rec)?;
+        self.truth.log_names(rec)?;
         Ok(())
     }
 
-    fn leg_strips(
-        &self,
-        position: [f64; 3],
-        q: [f64; 4],
-        joints: &[f64; SERVO_COUNT],
-    ) -> Vec<Vec<[f32; 3]>> {
+    /// Set the time of the next `log` calls to exactly these timelines.
+    fn at(&self, tick: Option<u64>, device_time_us: Option<u64>, trial: Option<i64>) {
+        self.rec.reset_time();
+        if let Some(t) = tick {
+            self.rec.set_time("tick", TimeCell::from_sequence(t as i64));
+        }
+        if let Some(us) = device_time_us {
+            self.rec.set_time(
+                "device_time",
+                TimeCell::from_duration_nanos(us as i64 * 1000),
+            );
+        }
+        if let Some(k) = trial {
+            self.rec.set_time("trial", TimeCell::from_sequence(k));
+        }
+    }
+
+    /// The legs as line strips in the body frame: hip, knee, ankle, foot.
+    fn leg_strips(&self, joints: &[f64; SERVO_COUNT]) -> Vec<Vec<[f32; 3]>> {
         (0..4)
             .map(|leg| {
                 let angles = [joints[3 * leg], joints[3 * leg + 1], joints[3 * leg + 2]];
-                let pts = self.geometry.leg_points(leg, angles);
                 std::iter::once(self.geometry.hip[leg])
-                    .chain(pts)
-                    .map(|p| {
-                        let w = rotate(q, p);
-                        f32x3([position[0] + w[0], position[1] + w[1], position[2] + w[2]])
-                    })
+                    .chain(self.geometry.leg_points(leg, angles))
+                    .map(f32x3)
                     .collect()
             })
             .collect()
     }
 
-    /// Log one telemetry sample (batched; the scene at the scene rate when no ground truth comes).
+    fn log_body(&self, pos: [f64; 3], q: [f64; 4]) -> Result<(), BridgeError> {
+        self.rec
+            .log(
+                "robot/body",
+                &rerun::Transform3D::from_translation_rotation(
+                    f32x3(pos),
+                    rerun::Quaternion::from_xyzw([
+                        q[0] as f32,
+                        q[1] as f32,
+                        q[2] as f32,
+                        q[3] as f32,
+                    ]),
+                ),
+            )
+            .map_err(rr)
+    }
+
+    /// Whether a scene frame is due at `now_us` on the clock `next` (and advance it).
+    fn due(next: &mut Option<u64>, now_us: u64, period_us: u64) -> bool {
+        match *next {
+            Some(n) if now_us < n && now_us + period_us >= n => false,
+            // The first sample, a frame due, or device time gone backwards (a new simulator).
+            _ => {
+                *next = Some(now_us + period_us);
+                true
+            }
+        }
+    }
+
+    /// Log one telemetry sample (batched; the commanded legs at the scene rate, and the body on
+    /// the estimated attitude when no ground truth comes).
     pub fn on_telemetry(&mut self, t: &Telemetry) -> Result<(), BridgeError> {
         self.stats.telemetry += 1;
         if let Some(last) = self.last_tick
@@ -355,121 +542,88 @@ impl Bridge {
             self.stats.telemetry_dropped += t.tick - last - 1;
         }
         self.last_tick = Some(t.tick);
-        self.batch.push(t);
-        if self.batch.len() >= 400 {
+        self.telemetry
+            .push(t, Some(t.tick as i64), t.device_time_us);
+        if self.telemetry.rows >= BATCH_ROWS {
             self.flush_batch()?;
         }
-        // Commanded legs on the true pose when there is one, else on the estimated attitude.
-        if t.device_time_us >= self.next_scene_us {
-            self.next_scene_us = t.device_time_us + self.scene_period_us;
-            self.rec.set_time_sequence("tick", t.tick as i64);
-            self.rec
-                .set_duration_secs("device_time", t.device_time_us as f64 / 1e6);
-            let joints: [f64; SERVO_COUNT] = t.joint_cmd_rad.map(f64::from);
-            let (pos, q) = match &self.last_truth {
-                Some(g) => (g.body_position_m, g.body_orientation_xyzw),
-                None => (
+        if Self::due(
+            &mut self.next_cmd_scene_us,
+            t.device_time_us,
+            self.scene_period_us,
+        ) {
+            self.at(Some(t.tick), Some(t.device_time_us), None);
+            if self.stats.truth == 0 {
+                self.log_body(
                     [0.0, 0.0, self.stance_height],
                     roll_pitch_quat(f64::from(t.roll_rad), f64::from(t.pitch_rad)),
-                ),
-            };
-            if self.last_truth.is_none() {
-                self.log_body(pos, q, [90, 140, 220])?;
+                )?;
             }
-            let strips = self.leg_strips(pos, q, &joints);
+            let joints: [f64; SERVO_COUNT] = t.joint_cmd_rad.map(f64::from);
             self.rec
                 .log(
-                    "robot/legs/commanded",
-                    &rerun::LineStrips3D::new(strips)
-                        .with_colors([rerun::Color::from_rgb(240, 160, 40)]),
+                    "robot/body/legs/commanded",
+                    &rerun::LineStrips3D::new(self.leg_strips(&joints)),
                 )
                 .map_err(rr)?;
         }
         Ok(())
     }
 
-    fn log_body(&self, pos: [f64; 3], q: [f64; 4], rgb: [u8; 3]) -> Result<(), BridgeError> {
-        self.rec
-            .log(
-                "robot/body",
-                &rerun::Boxes3D::from_centers_and_half_sizes([f32x3(pos)], [self.body_half])
-                    .with_quaternions([rerun::Quaternion::from_xyzw([
-                        q[0] as f32,
-                        q[1] as f32,
-                        q[2] as f32,
-                        q[3] as f32,
-                    ])])
-                    .with_colors([rerun::Color::from_rgb(rgb[0], rgb[1], rgb[2])]),
-            )
-            .map_err(rr)
-    }
-
-    /// Log one ground-truth sample (the scene at the scene rate; the series every sample).
-    pub fn on_truth(&mut self, g: &GroundTruth) -> Result<(), BridgeError> {
-        self.stats.truth += 1;
+    /// Count the control periods lost before `g` from the gap in the step sequence.
+    fn count_truth_gap(&mut self, g: &GroundTruth) {
         if let Some(last) = self.last_step
             && g.step > last
         {
-            // Samples come once per control period: count missing periods from the step gap.
-            let per = self.last_truth.map_or(0, |p| g.step.saturating_sub(p.step));
-            if per > 0 && g.step - last > per && self.stats.truth > 2 {
-                self.stats.truth_dropped += (g.step - last) / per - 1;
-            }
+            let periods = (g.step - last + self.steps_per_period / 2) / self.steps_per_period;
+            self.stats.truth_dropped += periods.saturating_sub(1);
         }
+        // A step going backwards is a new simulator (a resumed run): nothing is counted.
         self.last_step = Some(g.step);
-        self.last_truth = Some(*g);
-        let secs = g.device_time_us as f64 / 1e6;
-        self.rec.set_duration_secs("device_time", secs);
-        self.rec
-            .log("truth/cog_height_m", &rerun::Scalars::new([g.cog_height_m]))
-            .map_err(rr)?;
-        self.rec
-            .log("truth/rope_force_n", &rerun::Scalars::new([g.rope_force_n]))
-            .map_err(rr)?;
-        let lines = (g.rope_line_count as usize).min(g.rope_line_tension_n.len());
-        self.rec
-            .log(
-                "truth/rope_line_tension_n",
-                &rerun::Scalars::new(g.rope_line_tension_n[..lines].iter().map(|t| f64::from(*t))),
-            )
-            .map_err(rr)?;
-        if g.device_time_us + self.scene_period_us < self.next_scene_us {
+    }
+
+    /// Log one ground-truth sample (the series every sample; the scene at the scene rate).
+    pub fn on_truth(&mut self, g: &GroundTruth) -> Result<(), BridgeError> {
+        self.stats.truth += 1;
+        self.count_truth_gap(g);
+        self.truth.push(g, None, g.device_time_us);
+        if self.truth.rows >= BATCH_ROWS {
+            self.flush_batch()?;
+        }
+        if !Self::due(
+            &mut self.next_truth_scene_us,
+            g.device_time_us,
+            self.scene_period_us,
+        ) {
             return Ok(());
         }
-        self.log_body(g.body_position_m, g.body_orientation_xyzw, [90, 140, 220])?;
+        self.at(None, Some(g.device_time_us), None);
+        self.log_body(g.body_position_m, g.body_orientation_xyzw)?;
         let joints: [f64; SERVO_COUNT] = g.joint_angles_rad.map(f64::from);
-        let strips = self.leg_strips(g.body_position_m, g.body_orientation_xyzw, &joints);
-        let feet: Vec<[f32; 3]> = strips.iter().map(|s| s[s.len() - 1]).collect();
-        let colors: Vec<rerun::Color> = g
-            .foot_contact
-            .iter()
-            .map(|c| {
-                if *c == 1 {
-                    rerun::Color::from_rgb(40, 220, 80)
+        let strips = self.leg_strips(&joints);
+        let feet: Vec<[f32; 3]> = strips.iter().filter_map(|s| s.last().copied()).collect();
+        self.rec
+            .log("robot/body/legs/true", &rerun::LineStrips3D::new(strips))
+            .map_err(rr)?;
+        let mut feet_arch = rerun::Points3D::new(feet);
+        if self.feet != Some(g.foot_contact) {
+            self.feet = Some(g.foot_contact);
+            feet_arch = feet_arch.with_colors(g.foot_contact.map(|c| {
+                if c == 1 {
+                    rgb(FOOT_CONTACT_RGB)
                 } else {
-                    rerun::Color::from_rgb(160, 160, 160)
+                    rgb(FOOT_FREE_RGB)
                 }
-            })
-            .collect();
-        self.rec
-            .log(
-                "robot/legs/true",
-                &rerun::LineStrips3D::new(strips)
-                    .with_colors([rerun::Color::from_rgb(230, 230, 230)]),
-            )
-            .map_err(rr)?;
-        self.rec
-            .log(
-                "robot/feet",
-                &rerun::Points3D::new(feet)
-                    .with_colors(colors)
-                    .with_radii([0.02f32]),
-            )
-            .map_err(rr)?;
-        // The rope lines, each from its anchor to its attachment on the body, green when
-        // slack, red as it carries its share of the whole weight, labelled with its tension.
-        let n = (g.rope_line_count as usize).min(self.rope_lines.len());
+            }));
+        }
+        self.rec.log("robot/body/feet", &feet_arch).map_err(rr)?;
+        let support = (g.has_support, g.support_height_m);
+        let support_changed = self.support != Some(support);
+        self.support = Some(support);
         if g.has_support == 1 {
+            // The rope lines, each from its anchor to its attachment on the body, green when
+            // slack, red as it carries its share of the whole weight, labelled with its tension.
+            let n = (g.rope_line_count as usize).min(self.rope_lines.len());
             let mut strips = Vec::with_capacity(n);
             let mut colors = Vec::with_capacity(n);
             let mut labels = Vec::with_capacity(n);
@@ -496,21 +650,22 @@ impl Bridge {
                     )
                     .map_err(rr)?;
             }
-            let h = g.support_height_m as f32;
-            self.rec
-                .log(
-                    "rig/support_height",
-                    &rerun::Boxes3D::from_centers_and_half_sizes(
-                        [[0.0, 0.0, h]],
-                        [[0.35, 0.35, 0.001]],
+            if support_changed {
+                let h = g.support_height_m as f32;
+                self.rec
+                    .log(
+                        "rig/support_height",
+                        &rerun::Boxes3D::from_centers_and_half_sizes(
+                            [[0.0, 0.0, h]],
+                            [[0.35, 0.35, 0.001]],
+                        ),
                     )
-                    .with_colors([rerun::Color::from_unmultiplied_rgba(200, 200, 80, 60)]),
-                )
-                .map_err(rr)?;
-        } else {
-            self.rec
-                .log("rig/rope", &rerun::Clear::flat())
-                .map_err(rr)?;
+                    .map_err(rr)?;
+            }
+        } else if support_changed {
+            for entity in ["rig/rope", "rig/support_height"] {
+                self.rec.log(entity, &rerun::Clear::flat()).map_err(rr)?;
+            }
         }
         Ok(())
     }
@@ -518,7 +673,7 @@ impl Bridge {
     /// Log a plan: the trial's parameters on the `trial` timeline and a text entry.
     pub fn on_plan(&mut self, p: &TrialPlan) -> Result<(), BridgeError> {
         self.stats.plans += 1;
-        self.rec.set_time_sequence("trial", i64::from(p.trial));
+        self.at(None, None, Some(i64::from(p.trial)));
         let text = match PlanKind::from_code(p.kind) {
             Some(PlanKind::Done) => "experiment done".to_string(),
             kind => format!(
@@ -562,7 +717,7 @@ impl Bridge {
     /// Log a summary: fitness and best-so-far on the `trial` timeline, and a text entry.
     pub fn on_summary(&mut self, s: &EpisodeSummary) -> Result<(), BridgeError> {
         self.stats.summaries += 1;
-        self.rec.set_time_sequence("trial", i64::from(s.trial));
+        self.at(None, None, Some(i64::from(s.trial)));
         if s.completed == 1 && PlanKind::from_code(s.kind) == Some(PlanKind::Search) {
             self.best_fitness = self.best_fitness.max(s.fitness_pct);
         }
@@ -606,43 +761,49 @@ impl Bridge {
         Ok(())
     }
 
-    /// Send the batched telemetry as columns.
+    /// Send the batched series as columns.
     pub fn flush_batch(&mut self) -> Result<(), BridgeError> {
-        if self.batch.len() == 0 {
-            return Ok(());
+        if self.telemetry.rows > 0 {
+            self.telemetry.send(&self.rec)?;
+            self.stats.batches += 1;
         }
-        let batch = std::mem::replace(&mut self.batch, TelemetryBatch::new());
-        let times = || {
-            [
-                TimeColumn::new_sequence("tick", batch.ticks.clone()),
-                TimeColumn::new_duration_secs("device_time", batch.times.clone()),
-            ]
+        if self.truth.rows > 0 {
+            self.truth.send(&self.rec)?;
+            self.stats.batches += 1;
+        }
+        Ok(())
+    }
+
+    /// Flush everything written so far down to the sinks and check they took it: a file sink
+    /// whose writer stopped (a full disk, an I/O error) is [`BridgeError::RecordingLost`]. A
+    /// viewer that went away is only warned about, once.
+    pub fn check_sinks(&mut self) -> Result<(), BridgeError> {
+        let err = match self.rec.flush_with_timeout(Duration::from_secs(30)) {
+            Ok(()) => return Ok(()),
+            // A slow disk is not a lost recording.
+            Err(rerun::sink::SinkFlushError::Timeout) => return Ok(()),
+            Err(e) => e.to_string(),
         };
-        for (name, values) in SCALARS.iter().zip(&batch.values) {
-            self.rec
-                .send_columns(
-                    *name,
-                    times(),
-                    rerun::Scalars::update_fields()
-                        .with_scalars(values.clone())
-                        .columns_of_unit_batches()
-                        .map_err(rr)?,
-                )
-                .map_err(rr)?;
+        // Rerun's file sink says "File-writer thread shut down prematurely" once its writer
+        // stopped, "Failed to flush log stream to <path>" when the flush itself failed.
+        let file_failed = match self.sink {
+            SinkKind::File => true,
+            SinkKind::FileAndGrpc => err.contains("File-writer") || err.contains("log stream to"),
+            SinkKind::Grpc => false,
+        };
+        if file_failed {
+            return Err(BridgeError::RecordingLost {
+                path: self
+                    .rrd
+                    .as_ref()
+                    .map_or_else(String::new, |p| p.display().to_string()),
+                reason: err,
+            });
         }
-        for (j, values) in batch.joints.iter().enumerate() {
-            self.rec
-                .send_columns(
-                    format!("telemetry/joints_cmd_rad/{j:02}"),
-                    times(),
-                    rerun::Scalars::update_fields()
-                        .with_scalars(values.clone())
-                        .columns_of_unit_batches()
-                        .map_err(rr)?,
-                )
-                .map_err(rr)?;
+        if !self.grpc_warned {
+            self.grpc_warned = true;
+            tracing::warn!("viewer-bridge: the viewer does not take the stream: {err}");
         }
-        self.stats.batches += 1;
         Ok(())
     }
 
@@ -650,8 +811,9 @@ impl Bridge {
     pub fn finish(&mut self) -> Result<(), BridgeError> {
         self.flush_batch()?;
         let s = self.stats;
+        self.rec.reset_time();
         self.rec
-            .log(
+            .log_static(
                 "log/bridge",
                 &rerun::TextLog::new(format!(
                     "bridge: {} telemetry samples ({} lost), {} ground-truth samples ({} lost), {} plans, {} summaries",
@@ -659,7 +821,7 @@ impl Bridge {
                 )),
             )
             .map_err(rr)?;
-        self.rec.flush_blocking().map_err(rr)
+        self.check_sinks()
     }
 }
 
@@ -729,8 +891,12 @@ impl Subscriptions {
     }
 }
 
+/// How often (wall time) the bridge checks that its sinks still take the recording.
+pub const SINK_CHECK: Duration = Duration::from_secs(2);
+
 /// Run until SIGINT/SIGTERM (or `stop` says so), flushing telemetry batches at least every
-/// `flush` of wall time; returns the counts.
+/// `flush` of wall time and checking the sinks every [`SINK_CHECK`]; returns the counts, or
+/// [`BridgeError::RecordingLost`] as soon as the recording file cannot be written.
 pub fn run(
     subs: &Subscriptions,
     bridge: &mut Bridge,
@@ -738,11 +904,16 @@ pub fn run(
     stop: &dyn Fn() -> bool,
 ) -> Result<BridgeStats, BridgeError> {
     let mut last_flush = Instant::now();
+    let mut last_check = Instant::now();
     loop {
         let n = subs.drain(bridge)?;
         if last_flush.elapsed() >= flush {
             bridge.flush_batch()?;
             last_flush = Instant::now();
+        }
+        if last_check.elapsed() >= SINK_CHECK {
+            bridge.check_sinks()?;
+            last_check = Instant::now();
         }
         if SignalHandler::termination_requested() || stop() {
             // What arrived meanwhile goes in too.

@@ -2,8 +2,12 @@
 //!
 //! ```text
 //! viewer-bridge --instance NAME [--rrd runs/NAME/recording.rrd] [--connect [URL]] [--robot PATH]
+//!               [--recording-id ID] [--scene-hz HZ]
 //! viewer-bridge bench [--samples N]      # sustained samples/s and bytes per simulated minute
 //! ```
+//!
+//! Exit codes: 0 on SIGINT/SIGTERM after flushing; `slimdog_protocol::exit_code::RECORDING_LOST`
+//! when the recording file cannot be written (said on stderr); 1 on any other error.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -12,8 +16,9 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use iceoryx2::prelude::*;
 use slimdog_config::RobotConfig;
+use slimdog_protocol::exit_code::RECORDING_LOST;
 use slimdog_protocol::shm::{ServiceKind, Telemetry, open_service};
-use viewer_bridge::{Bridge, Sinks, Subscriptions, run};
+use viewer_bridge::{Bridge, BridgeError, RecordingIdentity, Sinks, Subscriptions, run};
 
 /// Forward a run's telemetry, plans, summaries and ground truth into a Rerun recording.
 #[derive(Debug, Parser)]
@@ -36,6 +41,10 @@ struct Cli {
     /// The robot description (default: the shipped config/slimdog.toml).
     #[arg(long)]
     robot: Option<PathBuf>,
+    /// Rerun's recording id (default: a random one). Give the same id to every recording of
+    /// one run (`slimdog run` gives its run's) and the viewer merges them into one.
+    #[arg(long)]
+    recording_id: Option<String>,
     /// Rate of the 3-D scene in device time, Hz (the time series get every sample).
     #[arg(long, default_value_t = 50.0)]
     scene_hz: f64,
@@ -54,6 +63,16 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     slimdog_config::logging::init();
     let cli = Cli::parse();
+    match bridge(cli) {
+        Err(e) if matches!(e.downcast_ref(), Some(BridgeError::RecordingLost { .. })) => {
+            eprintln!("{e}; the bridge stops (exit code {RECORDING_LOST})");
+            std::process::exit(RECORDING_LOST);
+        }
+        other => other,
+    }
+}
+
+fn bridge(cli: Cli) -> anyhow::Result<()> {
     let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
     match cli.command {
         Some(Command::Bench { samples }) => bench(&robot, samples),
@@ -66,7 +85,11 @@ fn main() -> anyhow::Result<()> {
                 connect: cli.connect,
             };
             let subs = Subscriptions::open(&instance)?;
-            let mut bridge = Bridge::new(&robot, &sinks, &instance, cli.scene_hz)?;
+            let identity = RecordingIdentity {
+                name: instance.clone(),
+                id: cli.recording_id,
+            };
+            let mut bridge = Bridge::new(&robot, &sinks, &identity, cli.scene_hz)?;
             tracing::info!("viewer-bridge: recording slimdog/{instance}/* to {sinks:?}");
             if let Some(path) = &cli.ready_file {
                 std::fs::write(path, "ready\n")
@@ -100,7 +123,10 @@ fn bench(robot: &RobotConfig, samples: u64) -> anyhow::Result<()> {
             rrd: Some(path.clone()),
             connect: None,
         },
-        &instance,
+        &RecordingIdentity {
+            name: instance.clone(),
+            id: None,
+        },
         50.0,
     )?;
     let publisher_instance = instance.clone();
@@ -115,6 +141,8 @@ fn bench(robot: &RobotConfig, samples: u64) -> anyhow::Result<()> {
                 device_time_us: k * 5000,
                 roll_rad: (k as f32 * 0.01).sin() * 0.05,
                 gauge_force_n: 5.0,
+                // The gauge's 80 Hz on the 200 Hz loop.
+                gauge_new: u8::from((k * 80) / 200 != (k.max(1) - 1) * 80 / 200),
                 ..Default::default()
             };
             p.loan_uninit()?.write_payload(t).send()?;

@@ -10,7 +10,7 @@ use std::io::BufReader;
 use iceoryx2::prelude::*;
 use slimdog_config::RobotConfig;
 use slimdog_protocol::shm::*;
-use viewer_bridge::{Bridge, Sinks, Subscriptions};
+use viewer_bridge::{Bridge, RecordingIdentity, Sinks, Subscriptions};
 
 /// Publish `items`; the publisher is returned because its samples live in its own segment and
 /// are gone for the subscriber once it is dropped.
@@ -35,27 +35,69 @@ fn publish<T: ZeroCopySend + Copy + std::fmt::Debug + 'static>(
     p
 }
 
-/// Entity path -> (timelines seen, scalar values in order).
-fn read_rrd(path: &std::path::Path) -> BTreeMap<String, (BTreeSet<String>, Vec<f64>)> {
+/// What the recording holds of one entity.
+#[derive(Debug, Default)]
+struct Entity {
+    /// Timelines of its temporal chunks.
+    timelines: BTreeSet<String>,
+    /// Rows logged statically.
+    static_rows: usize,
+    /// Rows on timelines.
+    temporal_rows: usize,
+    /// Scalar values of its temporal rows, in order, every instance.
+    scalars: Vec<f64>,
+    /// Components it has (`Archetype:field`).
+    components: BTreeSet<String>,
+}
+
+/// What a recording file holds.
+#[derive(Debug, Default)]
+struct Recording {
+    entities: BTreeMap<String, Entity>,
+    /// Every timeline of the recording store.
+    timelines: BTreeSet<String>,
+    /// Recording ids of the recording store's messages.
+    recording_ids: BTreeSet<String>,
+    /// Whether a blueprint came with it.
+    blueprint: bool,
+}
+
+fn read_rrd(path: &std::path::Path) -> Recording {
     let file = std::fs::File::open(path).unwrap();
-    let mut out: BTreeMap<String, (BTreeSet<String>, Vec<f64>)> = BTreeMap::new();
+    let mut out = Recording::default();
     let decoder =
         re_log_encoding::Decoder::<re_log_types::LogMsg>::decode_eager(BufReader::new(file))
             .unwrap();
     for msg in decoder {
         let msg = msg.unwrap();
-        let re_log_types::LogMsg::ArrowMsg(_, arrow) = msg else {
+        let re_log_types::LogMsg::ArrowMsg(store, arrow) = msg else {
             continue;
         };
+        if store.is_blueprint() {
+            out.blueprint = true;
+            continue;
+        }
+        out.recording_ids
+            .insert(store.recording_id().as_str().to_string());
         let chunk = re_chunk::Chunk::from_arrow_msg(&arrow).unwrap();
-        let entry = out.entry(chunk.entity_path().to_string()).or_default();
+        let entry = out
+            .entities
+            .entry(chunk.entity_path().to_string())
+            .or_default();
+        if chunk.is_static() {
+            entry.static_rows += chunk.num_rows();
+        } else {
+            entry.temporal_rows += chunk.num_rows();
+        }
         for name in chunk.timelines().keys() {
-            entry.0.insert(name.to_string());
+            entry.timelines.insert(name.to_string());
+            out.timelines.insert(name.to_string());
         }
         for d in chunk.component_descriptors() {
-            if d.component.as_str().ends_with("scalars") {
+            entry.components.insert(d.component.as_str().to_string());
+            if d.component.as_str().ends_with("scalars") && !chunk.is_static() {
                 for slice in chunk.iter_slices::<f64>(d.component) {
-                    entry.1.extend_from_slice(slice);
+                    entry.scalars.extend_from_slice(slice);
                 }
             }
         }
@@ -63,23 +105,31 @@ fn read_rrd(path: &std::path::Path) -> BTreeMap<String, (BTreeSet<String>, Vec<f
     out
 }
 
+fn bridge(robot: &RobotConfig, rrd: &std::path::Path, instance: &str, id: &str) -> Bridge {
+    Bridge::new(
+        robot,
+        &Sinks {
+            rrd: Some(rrd.to_path_buf()),
+            connect: None,
+        },
+        &RecordingIdentity {
+            name: instance.to_string(),
+            id: Some(id.to_string()),
+        },
+        50.0,
+    )
+    .unwrap()
+}
+
 #[test]
 fn the_recording_holds_the_entities_and_the_values() {
     let robot = RobotConfig::embedded_default().unwrap();
+    let per = robot.physics_steps_per_period();
     let instance = format!("test-{}-bridge", std::process::id());
     let dir = tempfile::tempdir().unwrap();
     let rrd = dir.path().join("recording.rrd");
     let subs = Subscriptions::open(&instance).unwrap();
-    let mut bridge = Bridge::new(
-        &robot,
-        &Sinks {
-            rrd: Some(rrd.clone()),
-            connect: None,
-        },
-        &instance,
-        50.0,
-    )
-    .unwrap();
+    let mut bridge = bridge(&robot, &rrd, &instance, "run-under-test");
 
     let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
     let plans = [
@@ -101,7 +151,8 @@ fn the_recording_holds_the_entities_and_the_values() {
         },
     ];
     let _p1 = publish(&node, &instance, ServiceKind::TrialPlan, &plans);
-    // 1000 ticks of telemetry; ticks 500..=509 are never published (a gap the bridge counts).
+    // 1000 ticks of telemetry; ticks 500..=509 are never published (a gap the bridge counts);
+    // the gauge is new on two ticks of five (80 Hz on the 200 Hz loop).
     let telemetry: Vec<Telemetry> = (0..1000u64)
         .filter(|k| !(500..510).contains(k))
         .map(|k| Telemetry {
@@ -109,14 +160,17 @@ fn the_recording_holds_the_entities_and_the_values() {
             device_time_us: 1_000_000 + k * 5000,
             trial: 0,
             roll_rad: (k as f32 * 0.01).sin(),
+            pitch_rad: 0.5,
             gauge_force_n: k as f32 * 0.25,
+            gauge_new: u8::from(k % 5 == 0 || k % 5 == 2),
             ..Default::default()
         })
         .collect();
     let _p2 = publish(&node, &instance, ServiceKind::Telemetry, &telemetry);
+    // 200 control periods of ground truth (1 s); one sample a period, on its own clock.
     let truth: Vec<GroundTruth> = (0..200u64)
         .map(|k| GroundTruth {
-            step: 2 * k,
+            step: k * per,
             device_time_us: 1_000_000 + k * 5000,
             body_position_m: [0.0, 0.0, 0.43],
             body_orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
@@ -160,49 +214,184 @@ fn the_recording_holds_the_entities_and_the_values() {
         stats.telemetry_dropped, 10,
         "the gap in the tick sequence is counted"
     );
+    assert_eq!(stats.truth_dropped, 0, "no ground truth was lost");
     assert_eq!((stats.truth, stats.plans, stats.summaries), (200, 2, 2));
     drop(bridge);
 
     let rec = read_rrd(&rrd);
+    let e = &rec.entities;
     for entity in [
+        "/",
         "/robot/body",
-        "/robot/legs/true",
-        "/robot/legs/commanded",
-        "/robot/feet",
+        "/robot/body/box",
+        "/robot/body/legs/true",
+        "/robot/body/legs/commanded",
+        "/robot/body/feet",
         "/rig/rope",
         "/rig/platform",
         "/rig/support_height",
-        "/telemetry/attitude/roll_rad",
+        "/ground",
+        "/telemetry/attitude",
         "/telemetry/gauge_force_n",
-        "/telemetry/joints_cmd_rad/11",
-        "/telemetry/timing/lateness_us",
+        "/telemetry/joints_cmd_rad",
+        "/telemetry/timing",
+        "/telemetry/counters",
+        "/telemetry/state",
         "/truth/cog_height_m",
+        "/truth/rope_force_n",
         "/truth/rope_line_tension_n",
+        "/truth/joints_rad",
         "/trial/fitness_pct",
         "/trial/best_fitness_pct",
         "/trial/params/h_mm",
         "/log/trials",
+        "/log/bridge",
     ] {
         assert!(
-            rec.contains_key(entity),
+            e.contains_key(entity),
             "{entity} missing; the recording has {:?}",
-            rec.keys().collect::<Vec<_>>()
+            e.keys().collect::<Vec<_>>()
         );
     }
-    let (timelines, gauge) = &rec["/telemetry/gauge_force_n"];
-    assert!(
-        timelines.contains("tick") && timelines.contains("device_time"),
-        "{timelines:?}"
+
+    // Source timelines only: no log_time, no log_tick.
+    let expected: BTreeSet<String> = ["tick", "device_time", "trial"].map(String::from).into();
+    assert_eq!(rec.timelines, expected);
+    assert_eq!(
+        rec.recording_ids,
+        BTreeSet::from(["run-under-test".to_string()]),
+        "one recording id, the one given"
     );
-    let expected: Vec<f64> = telemetry
+    assert!(rec.blueprint, "the layout comes with the recording");
+
+    // The gauge only when its sample is new, every such sample, in order, on tick and time.
+    let gauge = &e["/telemetry/gauge_force_n"];
+    assert_eq!(
+        gauge.timelines,
+        ["device_time", "tick"].map(String::from).into()
+    );
+    let new_gauge: Vec<f64> = telemetry
         .iter()
+        .filter(|t| t.gauge_new == 1)
         .map(|t| f64::from(t.gauge_force_n))
         .collect();
-    assert_eq!(gauge, &expected, "every gauge sample, in order");
-    assert_eq!(rec["/trial/fitness_pct"].1, vec![41.5, 37.25]);
-    assert_eq!(rec["/trial/best_fitness_pct"].1, vec![41.5, 41.5]);
-    assert!(rec["/trial/fitness_pct"].0.contains("trial"));
-    assert_eq!(rec["/trial/params/h_mm"].1, vec![78.0, 90.0]);
-    assert_eq!(rec["/truth/cog_height_m"].1.len(), 200);
-    assert!(rec["/robot/body"].0.contains("device_time"));
+    assert_eq!(gauge.scalars, new_gauge);
+    // Attitude: one row per tick, four instances (roll, pitch and their rates).
+    let att = &e["/telemetry/attitude"];
+    assert_eq!(att.temporal_rows, 990);
+    assert_eq!(att.scalars.len(), 4 * 990);
+    let roll: Vec<f64> = att.scalars.chunks(4).map(|r| r[0]).collect();
+    let sent: Vec<f64> = telemetry.iter().map(|t| f64::from(t.roll_rad)).collect();
+    assert_eq!(roll, sent);
+    assert!(att.scalars.chunks(4).all(|r| r[1] == 0.5));
+    assert_eq!(e["/telemetry/joints_cmd_rad"].scalars.len(), 12 * 990);
+    assert_eq!(e["/truth/joints_rad"].scalars.len(), 12 * 200);
+    assert_eq!(e["/truth/rope_line_tension_n"].scalars.len(), 4 * 200);
+    // The names of the series, once, statically.
+    for entity in [
+        "/telemetry/attitude",
+        "/truth/joints_rad",
+        "/telemetry/joints_cmd_rad",
+    ] {
+        assert!(e[entity].static_rows >= 1, "{entity}: no static names");
+        assert!(
+            e[entity].components.iter().any(|c| c.ends_with("names")),
+            "{entity}: {:?}",
+            e[entity].components
+        );
+    }
+
+    // Ground truth on its own time only, never a (stale) controller tick.
+    for entity in [
+        "/truth/cog_height_m",
+        "/truth/joints_rad",
+        "/robot/body/legs/true",
+        "/rig/rope",
+    ] {
+        assert_eq!(
+            e[entity].timelines,
+            BTreeSet::from(["device_time".to_string()]),
+            "{entity}"
+        );
+    }
+    assert_eq!(e["/truth/cog_height_m"].scalars.len(), 200);
+    // Per-trial data on `trial` only.
+    for entity in ["/trial/fitness_pct", "/trial/params/h_mm", "/log/trials"] {
+        assert_eq!(
+            e[entity].timelines,
+            BTreeSet::from(["trial".to_string()]),
+            "{entity}"
+        );
+    }
+    assert_eq!(e["/trial/fitness_pct"].scalars, vec![41.5, 37.25]);
+    assert_eq!(e["/trial/best_fitness_pct"].scalars, vec![41.5, 41.5]);
+    assert_eq!(e["/trial/params/h_mm"].scalars, vec![78.0, 90.0]);
+
+    // The scene at 50 Hz of device time, for truth and telemetry alike: 1 s of truth is 50
+    // frames, 5 s of telemetry (less the gap) about 250.
+    assert_eq!(e["/robot/body/legs/true"].temporal_rows, 50);
+    assert_eq!(e["/rig/rope"].temporal_rows, 50);
+    let cmd = e["/robot/body/legs/commanded"].temporal_rows;
+    assert!((245..=250).contains(&cmd), "{cmd} commanded frames");
+    // The body: a Transform3D per truth frame, its box once, statically, in its own frame.
+    assert_eq!(e["/robot/body"].temporal_rows, 50);
+    assert!(
+        e["/robot/body"]
+            .components
+            .iter()
+            .any(|c| c.starts_with("Transform3D:")),
+        "{:?}",
+        e["/robot/body"].components
+    );
+    assert_eq!(
+        (
+            e["/robot/body/box"].static_rows,
+            e["/robot/body/box"].temporal_rows
+        ),
+        (1, 0)
+    );
+    assert_eq!(e["/"].static_rows, 1, "ViewCoordinates, statically");
+    assert_eq!(e["/rig/platform"].temporal_rows, 0);
+    // The support height only when it changes (it did not here), its colour statically.
+    assert_eq!(e["/rig/support_height"].temporal_rows, 1);
+    assert_eq!(e["/rig/support_height"].static_rows, 1);
+}
+
+/// Ground-truth samples from a config whose steps per period is `per`, with the samples of
+/// `lost` periods missing.
+fn truth_with_gaps(per: u64, count: u64, lost: &[u64]) -> Vec<GroundTruth> {
+    (0..count)
+        .filter(|k| !lost.contains(k))
+        .map(|k| GroundTruth {
+            step: k * per,
+            device_time_us: k * 5000,
+            body_orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            ..Default::default()
+        })
+        .collect()
+}
+
+#[test]
+fn lost_ground_truth_is_counted_in_control_periods() {
+    let dir = tempfile::tempdir().unwrap();
+    // One physics step per period (the shipped config) and four (a finer physics step).
+    let mut robot = RobotConfig::embedded_default().unwrap();
+    for dt in [robot.sim.physics_dt_s, robot.sim.physics_dt_s / 4.0] {
+        robot.sim.physics_dt_s = dt;
+        let per = robot.physics_steps_per_period();
+        let rrd = dir.path().join(format!("truth-{per}.rrd"));
+        let mut b = bridge(&robot, &rrd, "truth-gaps", "truth-gaps");
+        // Periods 10, 11, 12 and 50 never arrive: 4 lost.
+        for g in truth_with_gaps(per, 100, &[10, 11, 12, 50]) {
+            b.on_truth(&g).unwrap();
+        }
+        assert_eq!(b.stats().truth, 96);
+        assert_eq!(b.stats().truth_dropped, 4, "{per} steps per period");
+        // A new simulator (a resumed run) starts its steps again: nothing is lost there.
+        for g in truth_with_gaps(per, 20, &[]) {
+            b.on_truth(&g).unwrap();
+        }
+        assert_eq!(b.stats().truth_dropped, 4);
+        b.finish().unwrap();
+    }
 }
