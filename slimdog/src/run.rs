@@ -195,9 +195,10 @@ impl Proc {
         lines[lines.len().saturating_sub(15)..].join("\n")
     }
 
-    pub(crate) fn terminate(&mut self) {
-        if self.child.try_wait().ok().flatten().is_some() {
-            return;
+    /// Stop the child (SIGTERM, then SIGKILL after 5 s); its exit status when it could be read.
+    pub(crate) fn terminate(&mut self) -> Option<std::process::ExitStatus> {
+        if let Some(status) = self.child.try_wait().ok().flatten() {
+            return Some(status);
         }
         // SAFETY: kill with a pid we spawned and a standard signal.
         unsafe {
@@ -205,13 +206,13 @@ impl Proc {
         }
         let start = Instant::now();
         while start.elapsed() < Duration::from_secs(5) {
-            if self.child.try_wait().ok().flatten().is_some() {
-                return;
+            if let Some(status) = self.child.try_wait().ok().flatten() {
+                return Some(status);
             }
             std::thread::sleep(Duration::from_millis(20));
         }
         let _ = self.child.kill();
-        let _ = self.child.wait();
+        self.child.wait().ok()
     }
 }
 
@@ -593,6 +594,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             instance.clone(),
             "--rrd".into(),
             recording.display().to_string(),
+            // One Rerun recording id for the run: the viewer merges the recordings of its
+            // resumptions into one.
+            "--recording-id".into(),
+            instance.clone(),
         ];
         let ready = logs.join("bridge.ready");
         let _ = std::fs::remove_file(&ready);
@@ -832,7 +837,20 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         }
     }
     for p in procs.iter_mut().rev() {
-        p.terminate();
+        let status = p.terminate();
+        // The bridge's last flush (on SIGTERM) may find the recording unwritable too.
+        if p.name == "bridge"
+            && let Some(status) = status
+            && status.code() == Some(slimdog_protocol::exit_code::RECORDING_LOST)
+        {
+            progress.suspend(|| {
+                eprintln!(
+                    "slimdog: viewer-bridge could not write the recording ({status}). Its last lines:\n{}",
+                    p.tail()
+                )
+            });
+            bridge_lost = Some(status.to_string());
+        }
     }
     // A child killed hard leaves its iceoryx2 node behind; clear what dead processes left.
     // (After the children, as iceoryx2's node may install its own signal handling; quietly, as

@@ -867,29 +867,36 @@ impl Subscriptions {
         })
     }
 
-    /// Drain every subscription into `bridge` once; returns the samples handled.
+    /// Take what waits on every subscription into `bridge`, at most [`DRAIN_MAX`] samples of
+    /// each (so that a publisher faster than the bridge cannot keep it from its flushes, its
+    /// sink checks and its signals); returns the samples handled.
     pub fn drain(&self, bridge: &mut Bridge) -> Result<usize, BridgeError> {
-        let mut n = 0;
-        let ipc = |e: &dyn std::fmt::Debug| BridgeError::Ipc(format!("receive: {e:?}"));
-        while let Some(s) = self.plans.receive().map_err(|e| ipc(&e))? {
-            bridge.on_plan(s.payload())?;
-            n += 1;
+        fn take<T: ZeroCopySend + std::fmt::Debug + 'static>(
+            sub: &Subscriber<ipc::Service, T, ()>,
+            mut handle: impl FnMut(&T) -> Result<(), BridgeError>,
+        ) -> Result<usize, BridgeError> {
+            let mut n = 0;
+            while n < DRAIN_MAX {
+                let Some(s) = sub
+                    .receive()
+                    .map_err(|e| BridgeError::Ipc(format!("receive: {e:?}")))?
+                else {
+                    break;
+                };
+                handle(s.payload())?;
+                n += 1;
+            }
+            Ok(n)
         }
-        while let Some(s) = self.truth.receive().map_err(|e| ipc(&e))? {
-            bridge.on_truth(s.payload())?;
-            n += 1;
-        }
-        while let Some(s) = self.telemetry.receive().map_err(|e| ipc(&e))? {
-            bridge.on_telemetry(s.payload())?;
-            n += 1;
-        }
-        while let Some(s) = self.summaries.receive().map_err(|e| ipc(&e))? {
-            bridge.on_summary(s.payload())?;
-            n += 1;
-        }
-        Ok(n)
+        Ok(take(&self.plans, |p| bridge.on_plan(p))?
+            + take(&self.truth, |g| bridge.on_truth(g))?
+            + take(&self.telemetry, |t| bridge.on_telemetry(t))?
+            + take(&self.summaries, |s| bridge.on_summary(s))?)
     }
 }
+
+/// Most samples of one service [`Subscriptions::drain`] takes at a time.
+pub const DRAIN_MAX: usize = 1024;
 
 /// How often (wall time) the bridge checks that its sinks still take the recording.
 pub const SINK_CHECK: Duration = Duration::from_secs(2);
