@@ -231,6 +231,10 @@ fn rgb(c: [u8; 3]) -> rerun::Color {
     rerun::Color::from_rgb(c[0], c[1], c[2])
 }
 
+/// Telemetry samples without any ground truth after which the body is shown on the estimated
+/// attitude (1 s of the 200 Hz loop).
+const ESTIMATED_BODY_AFTER: u64 = 200;
+
 /// Telemetry rows a batch holds before it is sent (2 s of a 200 Hz loop).
 const BATCH_ROWS: usize = 400;
 
@@ -367,8 +371,8 @@ impl Bridge {
     /// and the log below.
     fn send_layout(&self) -> Result<(), BridgeError> {
         use rerun::blueprint::{
-            Blueprint, BlueprintActivation, Horizontal, Spatial3DView, TextLogView, TimeSeriesView,
-            Vertical,
+            Blueprint, BlueprintActivation, Horizontal, Spatial3DView, TextLogView, TimePanel,
+            TimeSeriesView, Vertical,
         };
         // FL hip pitch and knee of the 12 joints (index 3 * leg + joint).
         let fl_hip_knee = rerun::SeriesLines::new()
@@ -403,7 +407,9 @@ impl Bridge {
             TextLogView::new("log").with_origin("/log").into(),
         ]);
         let root = Vertical::new([top.into(), bottom.into()]).with_row_shares([0.65, 0.35]);
+        // Every source is on `device_time` (the ground truth only there).
         Blueprint::new(root)
+            .with_time_panel(TimePanel::new().with_timeline("device_time"))
             .send(
                 &self.rec,
                 BlueprintActivation {
@@ -553,7 +559,9 @@ impl Bridge {
             self.scene_period_us,
         ) {
             self.at(Some(t.tick), Some(t.device_time_us), None);
-            if self.stats.truth == 0 {
+            // The estimated body only when no ground truth has come for a while (a real robot):
+            // the first telemetry may come before the simulator's first truth sample.
+            if self.stats.truth == 0 && self.stats.telemetry > ESTIMATED_BODY_AFTER {
                 self.log_body(
                     [0.0, 0.0, self.stance_height],
                     roll_pitch_quat(f64::from(t.roll_rad), f64::from(t.pitch_rad)),

@@ -395,3 +395,36 @@ fn lost_ground_truth_is_counted_in_control_periods() {
         b.finish().unwrap();
     }
 }
+
+#[test]
+fn without_ground_truth_the_body_follows_the_estimated_attitude() {
+    let robot = RobotConfig::embedded_default().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("robot.rrd");
+    let mut b = bridge(&robot, &rrd, "real-robot", "real-robot");
+    // 2 s of a real robot's telemetry, no simulator.
+    for k in 0..400u64 {
+        b.on_telemetry(&Telemetry {
+            tick: k,
+            device_time_us: k * 5000,
+            roll_rad: 0.1,
+            ..Default::default()
+        })
+        .unwrap();
+    }
+    b.finish().unwrap();
+    drop(b);
+    let rec = read_rrd(&rrd);
+    let body = &rec.entities["/robot/body"];
+    // The scene at 50 Hz: 100 frames of commanded legs, the body in the second second only
+    // (the first waits for a simulator's ground truth that may be late).
+    assert_eq!(
+        rec.entities["/robot/body/legs/commanded"].temporal_rows,
+        100
+    );
+    assert_eq!(body.temporal_rows, 50);
+    assert_eq!(
+        body.timelines,
+        ["device_time", "tick"].map(String::from).into()
+    );
+}
