@@ -235,8 +235,9 @@ fn rgb(c: [u8; 3]) -> rerun::Color {
 /// attitude (1 s of the 200 Hz loop).
 const ESTIMATED_BODY_AFTER: u64 = 200;
 
-/// Telemetry rows a batch holds before it is sent (2 s of a 200 Hz loop).
-const BATCH_ROWS: usize = 400;
+/// Rows a batch holds before it is sent (10 s of a 200 Hz loop): every chunk carries its own
+/// schema (about 1 kB), so bigger chunks make a smaller file.
+const BATCH_ROWS: usize = 2000;
 
 /// How a failed flush is read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -385,7 +386,7 @@ impl Bridge {
                 TimeSeriesView::new("attitude (rad, rad/s)")
                     .with_origin("/telemetry/attitude")
                     .into(),
-                TimeSeriesView::new("rope force (N)")
+                TimeSeriesView::new("rope force and line tensions (N)")
                     .with_contents(["/telemetry/gauge_force_n", "/truth/rope_force_n"])
                     .into(),
                 TimeSeriesView::new("CoG height (m)")

@@ -57,6 +57,9 @@ enum Command {
         /// Telemetry samples to publish.
         #[arg(long, default_value_t = 120_000)]
         samples: u64,
+        /// Keep the recording at this path (default: a temporary file, removed).
+        #[arg(long)]
+        keep: Option<PathBuf>,
     },
 }
 
@@ -75,7 +78,7 @@ fn main() -> anyhow::Result<()> {
 fn bridge(cli: Cli) -> anyhow::Result<()> {
     let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
     match cli.command {
-        Some(Command::Bench { samples }) => bench(&robot, samples),
+        Some(Command::Bench { samples, keep }) => bench(&robot, samples, keep),
         None => {
             let instance = cli
                 .instance
@@ -95,7 +98,7 @@ fn bridge(cli: Cli) -> anyhow::Result<()> {
                 std::fs::write(path, "ready\n")
                     .with_context(|| format!("viewer-bridge: writing {}", path.display()))?;
             }
-            let stats = run(&subs, &mut bridge, Duration::from_millis(200), &|| false)?;
+            let stats = run(&subs, &mut bridge, Duration::from_secs(1), &|| false)?;
             tracing::info!("viewer-bridge: done: {stats:?}");
             println!(
                 "{{\"telemetry\":{},\"telemetry_dropped\":{},\"truth\":{},\"truth_dropped\":{},\"plans\":{},\"summaries\":{}}}",
@@ -111,11 +114,11 @@ fn bridge(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-fn bench(robot: &RobotConfig, samples: u64) -> anyhow::Result<()> {
+fn bench(robot: &RobotConfig, samples: u64, keep: Option<PathBuf>) -> anyhow::Result<()> {
     let instance = format!("bench-{}-bridge", std::process::id());
     let dir = std::env::temp_dir().join(&instance);
     std::fs::create_dir_all(&dir)?;
-    let path = dir.join("bench.rrd");
+    let path = keep.clone().unwrap_or_else(|| dir.join("bench.rrd"));
     let subs = Subscriptions::open(&instance)?;
     let mut bridge = Bridge::new(
         robot,

@@ -153,8 +153,6 @@ pub fn telemetry() -> Table<Telemetry> {
         .add("gauge_force_n", "gauge_force_n", |s| {
             f64::from(s.gauge_force_n)
         });
-    t.group("telemetry/gait_phase", None)
-        .add("gait_phase", "gait_phase", |s| f64::from(s.gait_phase));
     let joints = t.group("telemetry/joints_cmd_rad", None);
     for j in 0..SERVO_COUNT {
         joints.add(
@@ -163,25 +161,14 @@ pub fn telemetry() -> Table<Telemetry> {
             move |s| f64::from(s.joint_cmd_rad[j]),
         );
     }
-    t.group("telemetry/timing", None)
+    // Each entity costs its own time and row-id columns on every tick: what is read together
+    // (the loop's health; what the controller is doing) shares one.
+    t.group("telemetry/health", None)
         .add("lateness_us", "lateness_us", |s| f64::from(s.lateness_us))
         .add("compute_us", "compute_us", |s| f64::from(s.compute_us))
         .add("round_trip_us", "round_trip_us", |s| {
             f64::from(s.round_trip_us)
-        });
-    t.group("telemetry/state", None)
-        .add("trial", "trial", |s| f64::from(s.trial))
-        .add("trial_phase", "trial_phase", |s| f64::from(s.trial_phase))
-        .add("control_state", "control_state", |s| {
-            f64::from(s.control_state)
         })
-        .add("stall_cause", "stall_cause", |s| f64::from(s.stall_cause))
-        .add("servos_enabled", "servos_enabled", |s| {
-            f64::from(s.servos_enabled)
-        })
-        .add("stance_mask", "stance_mask", |s| f64::from(s.stance_mask))
-        .add("stale", "stale", |s| f64::from(s.stale));
-    t.group("telemetry/counters", None)
         .add("stale_total", "stale_total", |s| f64::from(s.stale_total))
         .add("overruns_total", "overruns_total", |s| {
             f64::from(s.overruns_total)
@@ -199,6 +186,19 @@ pub fn telemetry() -> Table<Telemetry> {
         .add("device_clamps_total", "device_clamps_total", |s| {
             f64::from(s.device_clamps_total)
         });
+    t.group("telemetry/state", None)
+        .add("gait_phase", "gait_phase", |s| f64::from(s.gait_phase))
+        .add("trial", "trial", |s| f64::from(s.trial))
+        .add("trial_phase", "trial_phase", |s| f64::from(s.trial_phase))
+        .add("control_state", "control_state", |s| {
+            f64::from(s.control_state)
+        })
+        .add("stall_cause", "stall_cause", |s| f64::from(s.stall_cause))
+        .add("servos_enabled", "servos_enabled", |s| {
+            f64::from(s.servos_enabled)
+        })
+        .add("stance_mask", "stance_mask", |s| f64::from(s.stance_mask))
+        .add("stale", "stale", |s| f64::from(s.stale));
     t
 }
 
@@ -233,14 +233,14 @@ pub fn truth(robot: &RobotConfig) -> Table<GroundTruth> {
     };
     t.group("truth/cog_height_m", None)
         .add("cog_height_m", "cog_height_m", |g| g.cog_height_m);
-    t.group("truth/rope_force_n", None)
+    // The force the gauge feels, then each line's tension: one entity, one time column.
+    let lines = t
+        .group("truth/rope_force_n", None)
         .add("rope_force_n", "rope_force_n", |g| g.rope_force_n);
-    let lines = t.group("truth/rope_line_tension_n", None);
-    let names = robot
-        .rig
-        .ropes
-        .iter()
-        .flat_map(|rope| (0..rope.lines.len()).map(move |k| format!("{} {k}", rope.name)));
+    let names =
+        robot.rig.ropes.iter().flat_map(|rope| {
+            (0..rope.lines.len()).map(move |k| format!("{} {k} tension", rope.name))
+        });
     for (k, name) in names.enumerate().take(slimdog_protocol::MAX_ROPE_LINES) {
         lines.add("rope_line_tension_n", name, move |g| {
             f64::from(g.rope_line_tension_n[k])

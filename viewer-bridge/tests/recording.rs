@@ -234,12 +234,10 @@ fn the_recording_holds_the_entities_and_the_values() {
         "/telemetry/attitude",
         "/telemetry/gauge_force_n",
         "/telemetry/joints_cmd_rad",
-        "/telemetry/timing",
-        "/telemetry/counters",
+        "/telemetry/health",
         "/telemetry/state",
         "/truth/cog_height_m",
         "/truth/rope_force_n",
-        "/truth/rope_line_tension_n",
         "/truth/joints_rad",
         "/trial/fitness_pct",
         "/trial/best_fitness_pct",
@@ -286,7 +284,10 @@ fn the_recording_holds_the_entities_and_the_values() {
     assert!(att.scalars.chunks(4).all(|r| r[1] == 0.5));
     assert_eq!(e["/telemetry/joints_cmd_rad"].scalars.len(), 12 * 990);
     assert_eq!(e["/truth/joints_rad"].scalars.len(), 12 * 200);
-    assert_eq!(e["/truth/rope_line_tension_n"].scalars.len(), 4 * 200);
+    // The gauge's axis, then the four lines.
+    let rope = &e["/truth/rope_force_n"].scalars;
+    assert_eq!(rope.len(), 5 * 200);
+    assert_eq!(rope[..5], [3.0, 0.75, 0.75, 0.75, 0.75]);
     // The names of the series, once, statically.
     for entity in [
         "/telemetry/attitude",
