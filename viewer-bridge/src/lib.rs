@@ -787,9 +787,11 @@ impl Bridge {
     /// whose writer stopped (a full disk, an I/O error) is [`BridgeError::RecordingLost`]. A
     /// viewer that went away is only warned about, once.
     pub fn check_sinks(&mut self) -> Result<(), BridgeError> {
-        let err = match self.rec.flush_with_timeout(Duration::from_secs(30)) {
+        // A short wait: a stopped writer fails the flush at once, and a long blocking flush would
+        // leave the subscriptions undrained (their buffers hold about 1 s of a lockstep run).
+        let err = match self.rec.flush_with_timeout(Duration::from_millis(100)) {
             Ok(()) => return Ok(()),
-            // A slow disk is not a lost recording.
+            // A slow disk is not a lost recording (the next check looks again).
             Err(rerun::sink::SinkFlushError::Timeout) => return Ok(()),
             Err(e) => e.to_string(),
         };
@@ -830,6 +832,8 @@ impl Bridge {
                 )),
             )
             .map_err(rr)?;
+        // Everything down to the file before the last check.
+        let _ = self.rec.flush_with_timeout(Duration::from_secs(60));
         self.check_sinks()
     }
 }

@@ -499,10 +499,10 @@ fn the_recording_of_a_simulated_minute_stays_small() {
     drop(b);
     let bytes = std::fs::metadata(&rrd).unwrap().len();
     eprintln!("one simulated minute: {bytes} bytes");
-    // The target is 2 MB per simulated minute; this stream measured 3.76 MB
-    // (the old bridge wrote 12.2 MB a minute). The floor is Rerun's own: every entity's row
-    // carries a row id and its time columns (about 15-20 bytes after LZ4 whatever the values),
-    // and LZ4 leaves 5-6 of the 8 bytes of a changing f64: 200 Hz of 24 joint angles alone is
-    // about 1.5 MB a minute. Asserted: what was measured, with 10% for the row ids' clock bits.
+    // The target is 2 MB per simulated minute; not reached: this synthetic stream
+    // measured 3.76 MB, the full reducing-support run 5.1 MB (the old bridge 12.2 MB). The floor
+    // is Rerun's own: every entity's row carries a row id and its time columns (15-20 bytes
+    // after LZ4 whatever the values), and LZ4 leaves 5-6 of the 8 bytes of a changing f64.
+    // Asserted: what was measured, with 10% for the row ids' clock bits (docs/ARCHITECTURE.md).
     assert!(bytes <= 4_150_000, "{bytes} bytes for one simulated minute");
 }
