@@ -4,7 +4,8 @@
 //!   simulator standing in for it), specified in `docs/PROTOCOL.md`;
 //! - [`files`]: how the files between processes are written (atomically);
 //! - [`link`]: whether a baud rate can carry the control loop;
-//! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names.
+//! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names;
+//! - [`exit`]: the exit codes a parent reads from its children.
 
 pub mod files;
 pub mod link;
@@ -28,8 +29,9 @@ pub mod exit {
     /// starting it again with the same arguments would only refuse again. 78 is sysexits'
     /// `EX_CONFIG`. `slimdog run` does not restart an optimizer that exits with it.
     pub const DO_NOT_RETRY: i32 = 78;
-    /// The Rerun recording could not be written (the disk is full, the file sink failed):
-    /// `viewer-bridge` exits with it so that `slimdog run` marks the recording lost.
+    /// `viewer-bridge`: the recording could not be written (a full disk, the file sink's
+    /// writer gone); the bridge said so on stderr and stopped, and `slimdog run` marks the
+    /// recording lost and goes on without it. 74 is sysexits' `EX_IOERR`.
     pub const RECORDING_LOST: i32 = 74;
 }
 

@@ -180,9 +180,10 @@ impl Proc {
         lines[lines.len().saturating_sub(15)..].join("\n")
     }
 
-    pub(crate) fn terminate(&mut self) {
-        if self.child.try_wait().ok().flatten().is_some() {
-            return;
+    /// Stop the child (SIGTERM, then SIGKILL after 5 s); its exit status when it could be read.
+    pub(crate) fn terminate(&mut self) -> Option<std::process::ExitStatus> {
+        if let Some(status) = self.child.try_wait().ok().flatten() {
+            return Some(status);
         }
         // SAFETY: kill with a pid we spawned and a standard signal.
         unsafe {
@@ -190,13 +191,13 @@ impl Proc {
         }
         let start = Instant::now();
         while start.elapsed() < Duration::from_secs(5) {
-            if self.child.try_wait().ok().flatten().is_some() {
-                return;
+            if let Some(status) = self.child.try_wait().ok().flatten() {
+                return Some(status);
             }
             std::thread::sleep(Duration::from_millis(20));
         }
         let _ = self.child.kill();
-        let _ = self.child.wait();
+        self.child.wait().ok()
     }
 }
 
@@ -499,6 +500,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     let mode = args.mode.as_arg().to_string();
 
     let mut procs: Vec<Proc> = Vec::new();
+    // Why the recording was lost, if it was (the bridge's exit).
+    let mut bridge_lost: Option<String> = None;
     if args.serial.is_none() {
         let mut sim_args = vec![
             "--mode".into(),
@@ -548,6 +551,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             instance.clone(),
             "--rrd".into(),
             recording.display().to_string(),
+            // One Rerun recording id for the run: the viewer merges the recordings of its
+            // resumptions into one.
+            "--recording-id".into(),
+            instance.clone(),
         ];
         let ready = logs.join("bridge.ready");
         let _ = std::fs::remove_file(&ready);
@@ -567,6 +574,17 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             if let Some(p) = procs.last_mut()
                 && let Some(status) = p.child.try_wait()?
             {
+                if status.code() == Some(slimdog_protocol::exit::RECORDING_LOST) {
+                    // The recording cannot be written (a full disk, an unwritable path): the
+                    // experiment does not need it.
+                    eprintln!(
+                        "slimdog: viewer-bridge cannot write the recording ({status}); the run goes on without one. Its last lines:\n{}",
+                        p.tail()
+                    );
+                    bridge_lost = Some(format!("the recording could not be written ({status})"));
+                    procs.pop();
+                    break;
+                }
                 bail!(
                     "slimdog: viewer-bridge exited ({status}) before it was ready (--no-viewer runs without it):\n{}",
                     p.tail()
@@ -662,7 +680,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     let mut failure: Option<String> = None;
     let mut optimizer_done = false;
     let mut optimizer_restarts = 0u32;
-    let mut bridge_lost: Option<String> = None;
     // The optimizer refused the directory ("do not retry"): nothing of it is rewritten.
     let mut refused = false;
     loop {
@@ -798,7 +815,20 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         }
     }
     for p in procs.iter_mut().rev() {
-        p.terminate();
+        let status = p.terminate();
+        // The bridge's last flush (on SIGTERM) may find the recording unwritable too.
+        if p.name == "bridge"
+            && let Some(status) = status
+            && status.code() == Some(slimdog_protocol::exit::RECORDING_LOST)
+        {
+            progress.suspend(|| {
+                eprintln!(
+                    "slimdog: viewer-bridge could not write the recording ({status}). Its last lines:\n{}",
+                    p.tail()
+                )
+            });
+            bridge_lost = Some(status.to_string());
+        }
     }
     // A child killed hard leaves its iceoryx2 node behind; clear what dead processes left.
     // (After the children, as iceoryx2's node may install its own signal handling; quietly, as
