@@ -16,6 +16,7 @@ mod experiment;
 #[cfg(feature = "logging")]
 pub mod logging;
 mod robot;
+mod sweep;
 mod validate;
 
 use std::path::{Path, PathBuf};
@@ -32,6 +33,11 @@ pub use robot::{
     ControllerConfig, GRAVITY_M_S2, GaugeConfig, HX711_MAX_COUNTS, ImuConfig, Joint, Leg,
     LegGeometry, MAX_ROPE_LINES, RigConfig, RobotBody, RobotConfig, RopeConfig, RopeLine,
     SERVO_COUNT, SerialConfig, ServoCalibration, ServoModel, SimConfig,
+};
+
+pub use sweep::{
+    OverrideOp, RobotOverride, RobotVariant, RunOptions, SchedulerSettings, Sweep, SweepEntry,
+    SweepExperiment,
 };
 
 use validate::Check;
