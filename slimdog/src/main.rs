@@ -4,6 +4,7 @@ mod bench;
 mod drive;
 mod report;
 mod run;
+mod sweep;
 
 use std::path::PathBuf;
 
@@ -126,6 +127,36 @@ enum Command {
         /// The robot description (default: the shipped config/slimdog.toml).
         #[arg(long)]
         robot: Option<PathBuf>,
+    },
+    /// Run a sweep file's entries (experiments x robot variants x seeds, each a `slimdog run`
+    /// and its P1 replay) on a local pool, resumably, then `slimdog report` over them; or one
+    /// entry (`--entry I`, what a cluster's task runs); or write a Slurm job array or a
+    /// Kubernetes Indexed Job that runs them (`--emit`).
+    Sweep {
+        /// The sweep file (e.g. config/sweeps/paper.toml).
+        file: PathBuf,
+        /// The sweep's directory: runs/, work/, report/.
+        #[arg(long, required_unless_present = "list")]
+        out: Option<PathBuf>,
+        /// Entries at once (default: the number of cores).
+        #[arg(long, conflicts_with_all = ["entry", "emit", "report_only"])]
+        jobs: Option<usize>,
+        /// Run (or resume) this entry only, 0-based (a Slurm array task's or a Kubernetes
+        /// Indexed Job's index).
+        #[arg(long, conflicts_with_all = ["emit", "report_only"])]
+        entry: Option<usize>,
+        /// Write a scheduler's job for the sweep into --out instead of running it.
+        #[arg(long, value_enum, conflicts_with = "report_only")]
+        emit: Option<sweep::Emit>,
+        /// Only the report over the entries (all must be finished).
+        #[arg(long)]
+        report_only: bool,
+        /// Print the entries (index, directory, experiment, variant, seed) and stop.
+        #[arg(long)]
+        list: bool,
+        /// No report at the end.
+        #[arg(long, conflicts_with = "report_only")]
+        no_report: bool,
     },
     /// Benchmarks of the whole chain.
     Bench {
@@ -334,6 +365,28 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Report { runs, out } => {
             report::report(&runs, &out)?;
+        }
+        Command::Sweep {
+            file,
+            out,
+            jobs,
+            entry,
+            emit,
+            report_only,
+            list,
+            no_report,
+        } => {
+            let code = sweep::sweep(&sweep::SweepRequest {
+                file,
+                out: out.unwrap_or_else(|| PathBuf::from(".")),
+                jobs,
+                entry,
+                emit,
+                report_only,
+                list,
+                no_report,
+            })?;
+            std::process::exit(code);
         }
         Command::Bench { which } => {
             bench::run(&which)?;

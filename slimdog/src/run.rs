@@ -28,7 +28,7 @@ extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
 }
 
-fn install_signal_handlers() {
+pub(crate) fn install_signal_handlers() {
     // SAFETY: the handler only stores to an atomic, which is async-signal-safe; sigaction with
     // a zeroed struct, an empty mask and no SA_RESTART (a blocked read returns EINTR, so a
     // prompt stops at once).
@@ -40,6 +40,11 @@ fn install_signal_handlers() {
             libc::sigaction(sig, &action, std::ptr::null_mut());
         }
     }
+}
+
+/// Whether SIGINT, SIGTERM or SIGHUP came (after [`install_signal_handlers`]).
+pub(crate) fn stop_requested() -> bool {
+    STOP.load(Ordering::SeqCst)
 }
 
 /// Write `bytes` to `path` so that a reader (or a resume after a crash) sees the old file or
