@@ -291,3 +291,105 @@ fn a_stop_reaches_every_child_and_leaves_the_entries_resumable() {
 fn read_or_empty(p: &Path) -> String {
     std::fs::read_to_string(p).unwrap_or_default()
 }
+
+/// `kubernetes-validate` (PyPI), which ships the Kubernetes API's JSON schemas and checks
+/// manifests offline.
+fn kubernetes_validate() -> Option<PathBuf> {
+    let path = std::env::var_os("PATH")?;
+    std::env::split_paths(&path)
+        .map(|d| d.join("kubernetes-validate"))
+        .find(|p| p.exists())
+}
+
+/// The Kubernetes API version the manifests are checked against (Indexed Jobs with a backoff
+/// limit per index are GA from 1.33).
+const K8S_VERSION: &str = "1.33.0";
+
+fn validate_k8s(tool: &Path, file: &Path) -> Output {
+    Command::new(tool)
+        .args(["--strict", "-k", K8S_VERSION])
+        .arg(file)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn the_kubernetes_indexed_job_passes_the_job_schema() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_sweep(
+        dir.path(),
+        &format!(
+            "{SMALL}\n[scheduler]\ncpus_per_task = 2\nmemory_mb = 1024\nwall_s_per_simulated_s = 1.0\ntime_margin = 3.0\noverhead_s = 120.0\nimage = \"registry.example/slimdog:1\"\nresults_claim = \"slimdog-results\"\n"
+        ),
+    );
+    let out = dir.path().join("out");
+    ok(&sweep(&["--emit", "k8s"], &file, &out));
+    let yaml = read(&out.join("sweep-k8s.yaml"));
+    let docs: Vec<serde_json::Value> = yaml
+        .split("---\n")
+        .filter(|d| !d.trim().is_empty())
+        .map(|d| serde_json::from_str(d).unwrap())
+        .collect();
+    assert_eq!(docs.len(), 2, "{yaml}");
+    assert_eq!(docs[0]["kind"], "ConfigMap");
+    assert_eq!(
+        docs[0]["data"]["sweep.toml"],
+        read(&file),
+        "the pods' sweep file"
+    );
+    let job = &docs[1];
+    assert_eq!(job["kind"], "Job");
+    assert_eq!(job["spec"]["completionMode"], "Indexed");
+    assert_eq!(job["spec"]["completions"], 2);
+    let c = &job["spec"]["template"]["spec"]["containers"][0];
+    let args: Vec<&str> = c["args"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap())
+        .collect();
+    assert_eq!(
+        args,
+        [
+            "sweep",
+            "/sweep/sweep.toml",
+            "--entry",
+            "$(JOB_COMPLETION_INDEX)",
+            "--out",
+            "/results/small"
+        ]
+    );
+    assert_eq!(c["env"][0]["name"], "JOB_COMPLETION_INDEX");
+    assert_eq!(c["resources"]["requests"]["cpu"], "2");
+    assert_eq!(c["image"], "registry.example/slimdog:1");
+    // 3 trials of 5 s and the 18 s replay: 33 s x 1 x 3 + 120 s.
+    assert_eq!(
+        job["spec"]["template"]["spec"]["activeDeadlineSeconds"],
+        219
+    );
+
+    let Some(tool) = kubernetes_validate() else {
+        eprintln!(
+            "SKIPPED the schema check: kubernetes-validate is not installed (pip install kubernetes-validate; .ci/run installs it)"
+        );
+        return;
+    };
+    for f in ["sweep-k8s.yaml", "sweep-k8s-report.yaml"] {
+        let o = validate_k8s(&tool, &out.join(f));
+        let text =
+            String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{f}: {text}");
+        assert!(text.contains("passed"), "{f}: {text}");
+    }
+    // The check can fail: a misspelt field and a wrong type are refused.
+    for (from, to) in [
+        ("\"completionMode\"", "\"completionMod\""),
+        ("\"completions\": 2", "\"completions\": \"two\""),
+    ] {
+        assert_eq!(yaml.matches(from).count(), 1, "{from}");
+        let bad = out.join("bad.yaml");
+        std::fs::write(&bad, yaml.replace(from, to)).unwrap();
+        let o = validate_k8s(&tool, &bad);
+        assert!(!o.status.success(), "{to} must be refused");
+    }
+}
