@@ -106,3 +106,41 @@ fn replay_refuses_a_parameter_set_it_does_not_know() {
         stderr(&o)
     );
 }
+
+#[test]
+fn sweep_lists_the_shipped_sweeps_entries_and_refuses_a_malformed_file_in_one_line() {
+    let o = slimdog(&["sweep", "config/sweeps/paper.toml", "--list"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let lines: Vec<&str> = out.lines().collect();
+    assert_eq!(lines.len(), 240, "{out}");
+    assert_eq!(
+        lines[0],
+        "0\t000-minimum-support-shipped-seed1\tminimum-support\tshipped\tseed 1"
+    );
+    assert_eq!(
+        lines[21],
+        "21\t021-reducing-support-shipped-seed2\treducing-support\tshipped\tseed 2"
+    );
+    assert_eq!(
+        lines[61],
+        "61\t061-minimum-support-mass-x1.2-seed2\tminimum-support\tmass-x1.2\tseed 2"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[sweep]\nname = \"x\"\nexperiments = [\"no-support\"]\nseeds = [1]\n[[variants]]\nname = \"v\"\nset = { \"robot.total_mass_kg\" = 3.0, \"robot.body_mass_kg\" = 1.0 }\n",
+    )
+    .unwrap();
+    let o = slimdog(&["sweep", bad.to_str().unwrap(), "--list"]);
+    assert!(!o.status.success());
+    let e = stderr(&o);
+    // One line (a backtrace may follow where RUST_BACKTRACE is set).
+    let first = e.lines().next().unwrap_or_default();
+    assert!(
+        first.contains("bad.toml variants[0] (v): robot.total_mass_kg = 3: must equal the body and the four legs")
+            && first.ends_with("(they add up to 1.8000 kg)"),
+        "{e}"
+    );
+}
