@@ -209,6 +209,26 @@ fn run_entry(sweep: &Sweep, file: &Path, e: &SweepEntry, layout: &Layout) -> any
     let run_dir = layout.run_dir(e);
     let work = layout.work_dir(e);
     std::fs::create_dir_all(&work).with_context(|| format!("creating {}", work.display()))?;
+    // One process at a time on an entry (two pools on one --out, a scheduler's duplicate task):
+    // the lock goes with the process, however it ends.
+    let lock_path = work.join("entry.lock");
+    let lock = std::fs::File::create(&lock_path)
+        .with_context(|| format!("creating {}", lock_path.display()))?;
+    // SAFETY: flock on a descriptor we own; it stays open (and locked) until `lock` drops.
+    if unsafe {
+        libc::flock(
+            std::os::fd::AsRawFd::as_raw_fd(&lock),
+            libc::LOCK_EX | libc::LOCK_NB,
+        )
+    } != 0
+    {
+        bail!(
+            "slimdog sweep: entry {} ({}) is being run by another process (it holds {})",
+            e.index,
+            e.dir_name,
+            lock_path.display()
+        );
+    }
     let record = record_of(sweep, e);
     if let Some(found) = SweepEntryRecord::load(&run_dir)
         && found != record

@@ -393,3 +393,30 @@ fn the_kubernetes_indexed_job_passes_the_job_schema() {
         assert!(!o.status.success(), "{to} must be refused");
     }
 }
+
+#[test]
+fn an_entry_being_run_by_another_process_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write_sweep(dir.path(), SMALL);
+    let out = dir.path().join("out");
+    let work = out.join("work").join(E0);
+    std::fs::create_dir_all(&work).unwrap();
+    let lock = std::fs::File::create(work.join("entry.lock")).unwrap();
+    // SAFETY: flock on a descriptor this test owns.
+    let held = unsafe {
+        libc::flock(
+            std::os::fd::AsRawFd::as_raw_fd(&lock),
+            libc::LOCK_EX | libc::LOCK_NB,
+        )
+    };
+    assert_eq!(held, 0);
+    let o = sweep(&["--entry", "0"], &file, &out);
+    assert!(!o.status.success());
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stderr.contains("is being run by another process"),
+        "{stderr}"
+    );
+    assert!(!out.join("runs").join(E0).exists(), "nothing was started");
+    drop(lock);
+}
