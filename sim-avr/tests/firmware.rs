@@ -1,0 +1,508 @@
+//! The firmware in the emulator: framing against PROTOCOL.md's test vectors and the Rust
+//! encoder, servo pulses, the command watchdog, bad frames, the sensors, the answer latency.
+//! Each test skips (with a message) where the build had no avr-gcc or simavr.
+
+use slimdog_protocol::wire::{
+    Command, Decoder, EnableServos, Frame, Hello, MAX_WIRE_LEN, SENSOR_FLAG_GAUGE_NEW,
+    SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_PULSE_CLAMPED, SENSOR_FLAG_SERVOS_ENABLED,
+    SENSOR_FLAG_WATCHDOG, Sensor, SetSupport, encode,
+};
+use slimdog_sim_avr::{Avr, CYCLES_PER_US, Pulse, TimedByte};
+
+/// The firmware in a fresh emulator, or `None` (skip) where this build has none.
+fn board(test: &str) -> Option<Bench> {
+    let Some(elf) = slimdog_sim_avr::firmware_elf() else {
+        eprintln!(
+            "{test}: skipped: {}",
+            slimdog_sim_avr::missing().unwrap_or("no firmware")
+        );
+        return None;
+    };
+    if !slimdog_sim_avr::emulator_built() {
+        eprintln!(
+            "{test}: skipped: {}",
+            slimdog_sim_avr::missing().unwrap_or("no simavr")
+        );
+        return None;
+    }
+    let avr = match Avr::load(elf) {
+        Ok(a) => a,
+        Err(e) => panic!("{test}: {e}"),
+    };
+    let mut b = Bench {
+        avr,
+        decoder: Decoder::new(),
+        out: Vec::new(),
+        pulses: Vec::new(),
+        rx: Vec::new(),
+    };
+    // Start-up: the MPU6050's set-up writes and the timers.
+    b.run_us(2000);
+    Some(b)
+}
+
+struct Bench {
+    avr: Avr,
+    decoder: Decoder,
+    out: Vec<TimedByte>,
+    pulses: Vec<Pulse>,
+    rx: Vec<u64>,
+}
+
+impl Bench {
+    fn run_us(&mut self, us: u64) {
+        let until = self.avr.cycle() + us * CYCLES_PER_US;
+        self.avr.run_until(until).expect("the emulated core runs");
+        self.avr.take_uart(&mut self.out);
+        self.avr.take_pulses(&mut self.pulses);
+        self.avr.take_rx_cycles(&mut self.rx);
+    }
+
+    fn send_bytes(&mut self, bytes: &[u8]) {
+        assert_eq!(self.avr.uart_write(bytes), bytes.len());
+    }
+
+    fn send(&mut self, frame: &Frame) {
+        let mut buf = [0u8; MAX_WIRE_LEN];
+        let n = encode(frame, &mut buf).expect("encodes");
+        self.send_bytes(&buf[..n]);
+    }
+
+    /// Frames the firmware answered since the last call, with the cycle of each first byte.
+    fn answers(&mut self) -> Vec<(Frame, u64)> {
+        let mut frames = Vec::new();
+        let mut first = None;
+        for b in self.out.drain(..) {
+            first.get_or_insert(b.cycle);
+            if let Some(r) = self.decoder.push(b.byte) {
+                let f = r.expect("the firmware's frames decode");
+                frames.push((f, first.take().unwrap_or(b.cycle)));
+            }
+        }
+        frames
+    }
+
+    /// Send `frame`, run `us`, return the single answer.
+    fn ask(&mut self, frame: &Frame, us: u64) -> Frame {
+        self.send(frame);
+        self.run_us(us);
+        let a = self.answers();
+        assert_eq!(a.len(), 1, "one answer to {frame:?}, got {a:?}");
+        a[0].0
+    }
+
+    fn sensor(&mut self, c: &Command, us: u64) -> Sensor {
+        match self.ask(&Frame::Command(*c), us) {
+            Frame::Sensor(s) => s,
+            other => panic!("a sensor frame, got {other:?}"),
+        }
+    }
+}
+
+fn hello(seq: u16) -> Frame {
+    Frame::Hello(Hello {
+        seq,
+        protocol_version: 1,
+    })
+}
+
+fn command(seq: u16, pulses_us: [u16; 12]) -> Command {
+    Command {
+        seq,
+        flags: 0,
+        pulses_us,
+    }
+}
+
+fn enable(seq: u16, on: bool) -> Frame {
+    Frame::EnableServos(EnableServos {
+        seq,
+        enable: u8::from(on),
+    })
+}
+
+fn hex(s: &str) -> Vec<u8> {
+    s.split_whitespace()
+        .map(|h| u8::from_str_radix(h, 16).expect("hex"))
+        .collect()
+}
+
+#[test]
+fn hello_answered() {
+    let Some(mut b) = board("hello_answered") else {
+        return;
+    };
+    match b.ask(&hello(7), 2000) {
+        Frame::HelloAck(h) => {
+            assert_eq!(h.seq, 7);
+            assert_eq!(h.protocol_version, 1);
+            assert_eq!(h.servo_count, 12);
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn protocol_test_vectors_and_rust_frames() {
+    let Some(mut b) = board("protocol_test_vectors_and_rust_frames") else {
+        return;
+    };
+    // PROTOCOL.md's Hello vector.
+    b.send_bytes(&hex("03 01 01 02 01 03 d8 fe 00"));
+    b.run_us(2000);
+    let a = b.answers();
+    assert!(
+        matches!(a.as_slice(), [(Frame::HelloAck(h), _)] if h.seq == 1 && h.protocol_version == 1),
+        "{a:?}"
+    );
+    // The device-to-host vector (a Sensor frame) is well formed but not for the device:
+    // ignored, and not a receive error.
+    b.send_bytes(&hex(
+        "06 82 02 01 88 13 01 01 01 01 01 01 03 20 01 03 ff ff 01 03 50 c3 01 02 07 03 09 27 00",
+    ));
+    b.run_us(2000);
+    assert!(b.answers().is_empty());
+    // Enable, then PROTOCOL.md's Command vector.
+    assert!(
+        matches!(b.ask(&enable(2, true), 2000), Frame::Ack(a) if a.seq == 2 && a.of_type == 4 && a.status == 0)
+    );
+    b.send_bytes(&hex(
+        "04 02 02 01 1b dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 e8 9d 00",
+    ));
+    b.run_us(2000);
+    let a = b.answers();
+    let [(Frame::Sensor(s), _)] = a.as_slice() else {
+        panic!("{a:?}")
+    };
+    assert_eq!(s.seq, 0x0102);
+    assert_eq!(s.rx_errors, 0);
+    assert_ne!(s.flags & SENSOR_FLAG_SERVOS_ENABLED, 0);
+    // Every host frame the Rust encoder makes, with fields that put zeros and 0xFF in the COBS
+    // stream, is answered as PROTOCOL.md says.
+    for (i, seq) in [0u16, 1, 0x00FF, 0xFF00, 0xFFFF, 0x0100]
+        .into_iter()
+        .enumerate()
+    {
+        let p = 500 + 250 * i as u16;
+        let s = b.sensor(&command(seq, [p; 12]), 2000);
+        assert_eq!(s.seq, seq);
+        assert_eq!(s.flags & SENSOR_FLAG_PULSE_CLAMPED, 0);
+        match b.ask(
+            &Frame::SetSupport(SetSupport {
+                seq,
+                height_mm: 1200,
+            }),
+            2000,
+        ) {
+            Frame::Ack(a) => assert_eq!((a.seq, a.of_type, a.status), (seq, 3, 0)),
+            other => panic!("{other:?}"),
+        }
+        // At or above the platform (1.5 m): refused; 0xFFFF (no rope): accepted.
+        match b.ask(
+            &Frame::SetSupport(SetSupport {
+                seq,
+                height_mm: 1500,
+            }),
+            2000,
+        ) {
+            Frame::Ack(a) => assert_eq!(a.status, 1),
+            other => panic!("{other:?}"),
+        }
+        match b.ask(
+            &Frame::SetSupport(SetSupport {
+                seq,
+                height_mm: 0xFFFF,
+            }),
+            2000,
+        ) {
+            Frame::Ack(a) => assert_eq!(a.status, 0),
+            other => panic!("{other:?}"),
+        }
+        match b.ask(&hello(seq), 2000) {
+            Frame::HelloAck(h) => assert_eq!(h.seq, seq),
+            other => panic!("{other:?}"),
+        }
+        b.ask(&enable(seq, true), 2000);
+    }
+    // Out of range: clamped and flagged.
+    let s = b.sensor(&command(9, [100; 12]), 2000);
+    assert_ne!(s.flags & SENSOR_FLAG_PULSE_CLAMPED, 0);
+    let s = b.sensor(&command(10, [1500; 12]), 2000);
+    assert_eq!(s.flags & SENSOR_FLAG_PULSE_CLAMPED, 0);
+    assert_eq!(s.rx_errors, 0);
+}
+
+#[test]
+fn bad_frames_counted_and_survived() {
+    let Some(mut b) = board("bad_frames_counted_and_survived") else {
+        return;
+    };
+    b.ask(&hello(1), 2000);
+    let mut good = [0u8; MAX_WIRE_LEN];
+    let n = encode(&Frame::Command(command(5, [1500; 12])), &mut good).expect("encodes");
+    let good = &good[..n];
+    let mut stream: Vec<Vec<u8>> = Vec::new();
+    // Garbage with a delimiter.
+    stream.push(vec![0x13, 0x37, 0xAA, 0x55, 0xFF, 0x00]);
+    // Truncated: a command's first half, then its delimiter.
+    stream.push([&good[..12], &[0u8][..]].concat());
+    // Oversized: 200 non-zero bytes, more than any frame.
+    stream.push([vec![0x42; 200], vec![0]].concat());
+    // A flipped bit (bad CRC).
+    let mut flipped = good.to_vec();
+    flipped[10] ^= 0x04;
+    stream.push(flipped);
+    // Valid COBS and CRC but an unknown type, and a known type with the wrong length.
+    for raw in [vec![0x55u8, 1, 2, 3], vec![0x01u8, 1, 2]] {
+        let crc = slimdog_protocol::wire::CRC16.checksum(&raw).to_le_bytes();
+        let raw = [raw, crc.to_vec()].concat();
+        stream.push(cobs_encode(&raw));
+    }
+    // Lone delimiters are not errors.
+    stream.push(vec![0, 0, 0]);
+    let mut rust = Decoder::new();
+    for chunk in &stream {
+        for &byte in chunk {
+            let _ = rust.push(byte);
+        }
+        b.send_bytes(chunk);
+        b.run_us(3000);
+    }
+    assert!(b.answers().is_empty(), "bad frames are never answered");
+    let expected = rust.stats().errors();
+    assert_eq!(expected, 6);
+    let s = b.sensor(&command(5, [1500; 12]), 2000);
+    assert_eq!(
+        u64::from(s.rx_errors),
+        expected,
+        "counted like the Rust decoder: {:?}",
+        rust.stats()
+    );
+    assert_eq!(s.seq, 5);
+    // Hello clears the count.
+    b.ask(&hello(2), 2000);
+    assert_eq!(b.sensor(&command(6, [1500; 12]), 2000).rx_errors, 0);
+}
+
+fn cobs_encode(raw: &[u8]) -> Vec<u8> {
+    let mut out = vec![0u8];
+    let mut code_at = 0;
+    let mut code = 1u8;
+    for &b in raw {
+        if b == 0 {
+            out[code_at] = code;
+            code_at = out.len();
+            out.push(0);
+            code = 1;
+        } else {
+            out.push(b);
+            code += 1;
+        }
+    }
+    out[code_at] = code;
+    out.push(0);
+    out
+}
+
+/// 200 Hz commands with changing pulses: every pulse on every pin is within 1 µs of the last
+/// command the firmware had before the pulse began; none before EnableServos.
+#[test]
+fn pulses_within_one_microsecond() {
+    let Some(mut b) = board("pulses_within_one_microsecond") else {
+        return;
+    };
+    b.ask(&hello(1), 2000);
+    // Commands before enabling: limp, no pulses.
+    for k in 0..10u16 {
+        b.sensor(&command(k, [1500; 12]), 5000);
+    }
+    assert!(
+        b.pulses.is_empty(),
+        "no pulses before EnableServos: {:?}",
+        b.pulses.first()
+    );
+    b.ask(&enable(2, true), 2000);
+    // For each command: the cycle its last byte was in (the firmware writes the compare registers
+    // after it), the cycle of its answer's first byte (they are written by then), its pulses.
+    let mut sent: Vec<(u64, u64, [u16; 12])> = Vec::new();
+    for k in 0..100u16 {
+        let pulses: [u16; 12] = std::array::from_fn(|c| {
+            let v = 600 + ((u32::from(k) * 37 + c as u32 * 151) % 1900) as u16;
+            if k % 17 == 3 && c == 4 { 2900 } else { v }
+        });
+        b.rx.clear();
+        b.send(&Frame::Command(command(k, pulses)));
+        b.run_us(5000);
+        let rx_last = *b.rx.last().expect("received");
+        let a = b.answers();
+        let [(Frame::Sensor(s), first)] = a.as_slice() else {
+            panic!("{a:?}")
+        };
+        assert_eq!(s.seq, k);
+        let clamped = pulses.map(|p| p.clamp(500, 2500));
+        sent.push((rx_last, *first, clamped));
+    }
+    assert!(b.pulses.len() > 200, "pulses: {}", b.pulses.len());
+    let mut checked = 0;
+    for p in &b.pulses {
+        // The firmware writes a timer's compare values in its window between the pulses: a
+        // pulse has the last command that arrived before it, or (a command that came in the
+        // last 128 us of a period waits for the next window) the one before.
+        let Some(last) = sent.iter().rposition(|(rx, _, _)| *rx < p.rise_cycle) else {
+            continue;
+        };
+        let c = p.channel as usize;
+        let mut allowed = vec![f64::from(sent[last].2[c])];
+        if last > 0 {
+            allowed.push(f64::from(sent[last - 1].2[c]));
+        }
+        assert!(
+            allowed.iter().any(|w| (p.width_us() - w).abs() <= 1.0),
+            "channel {c} at cycle {}: {} us, commanded {allowed:?} us",
+            p.rise_cycle,
+            p.width_us()
+        );
+        checked += 1;
+    }
+    assert!(checked > 200, "checked {checked}");
+    // 50 Hz on each pin.
+    let ch0: Vec<_> = b.pulses.iter().filter(|p| p.channel == 0).collect();
+    for w in ch0.windows(2) {
+        let period = w[1].rise_cycle - w[0].rise_cycle;
+        assert!(
+            period.abs_diff(320_000) <= CYCLES_PER_US,
+            "a 20 ms period: {period} cycles"
+        );
+    }
+}
+
+#[test]
+fn command_watchdog_goes_limp_and_flags() {
+    let Some(mut b) = board("command_watchdog_goes_limp_and_flags") else {
+        return;
+    };
+    b.ask(&hello(1), 2000);
+    b.ask(&enable(2, true), 2000);
+    for k in 0..20u16 {
+        let s = b.sensor(&command(k, [1500; 12]), 5000);
+        assert_eq!(s.flags & SENSOR_FLAG_WATCHDOG, 0);
+    }
+    let last_command = b.out.last().map(|_| 0);
+    assert!(last_command.is_none());
+    let silence_from = b.avr.cycle();
+    b.pulses.clear();
+    // 99 ms of silence: still enabled, still pulsing.
+    b.run_us(95_000);
+    assert!(
+        b.pulses.iter().any(|p| p.channel == 0),
+        "pulses go on within the 100 ms"
+    );
+    b.pulses.clear();
+    // Past 100 ms (and one servo period for the outputs' safe window): no more pulses.
+    b.run_us(30_000);
+    let after = silence_from + 125_000 * CYCLES_PER_US;
+    b.pulses.clear();
+    b.run_us(100_000);
+    assert!(
+        b.pulses.is_empty(),
+        "limp after the watchdog: {:?}",
+        b.pulses.first()
+    );
+    assert!(b.avr.cycle() > after);
+    let s = b.sensor(&command(100, [1500; 12]), 2000);
+    assert_ne!(s.flags & SENSOR_FLAG_WATCHDOG, 0);
+    assert_eq!(s.flags & SENSOR_FLAG_SERVOS_ENABLED, 0);
+    // The flag stays until a Hello.
+    b.ask(&enable(3, true), 2000);
+    let s = b.sensor(&command(101, [1500; 12]), 2000);
+    assert_ne!(s.flags & SENSOR_FLAG_WATCHDOG, 0);
+    b.ask(&hello(4), 2000);
+    let s = b.sensor(&command(102, [1500; 12]), 2000);
+    assert_eq!(
+        s.flags & (SENSOR_FLAG_WATCHDOG | SENSOR_FLAG_SERVOS_ENABLED),
+        0
+    );
+}
+
+#[test]
+fn sensors_read_and_flagged_new_once() {
+    let Some(mut b) = board("sensors_read_and_flagged_new_once") else {
+        return;
+    };
+    b.ask(&hello(1), 2000);
+    // The MPU6050 set-up from config/slimdog.toml: DLPF_CFG 3 (44 Hz), +-500 dps, +-4 g,
+    // 1 kHz, awake on the gyro's PLL.
+    let r = b.avr.mpu_registers();
+    assert_eq!(r[0x1A] & 0x07, 3);
+    assert_eq!((r[0x1B] >> 3) & 3, 1);
+    assert_eq!((r[0x1C] >> 3) & 3, 1);
+    assert_eq!(r[0x19], 0);
+    assert_eq!(r[0x6B], 0x01);
+    b.avr.imu_sample([100, -200, 8192], [-3, 4, -5]);
+    b.avr.gauge_sample(-1234);
+    b.run_us(2000);
+    let s = b.sensor(&command(2, [1500; 12]), 2000);
+    assert_eq!(s.accel_raw, [100, -200, 8192]);
+    assert_eq!(s.gyro_raw, [-3, 4, -5]);
+    assert_eq!(s.gauge_raw, -1234);
+    assert_eq!(
+        s.flags & (SENSOR_FLAG_IMU_NEW | SENSOR_FLAG_GAUGE_NEW),
+        SENSOR_FLAG_IMU_NEW | SENSOR_FLAG_GAUGE_NEW
+    );
+    // No new samples: the same values, not flagged new.
+    b.run_us(2000);
+    let s = b.sensor(&command(3, [1500; 12]), 2000);
+    assert_eq!(s.gauge_raw, -1234);
+    assert_eq!(s.flags & (SENSOR_FLAG_IMU_NEW | SENSOR_FLAG_GAUGE_NEW), 0);
+    // The gauge's full 24-bit range, sign-extended.
+    b.avr.gauge_sample(0x7F_FFFF);
+    b.run_us(2000);
+    assert_eq!(b.sensor(&command(4, [1500; 12]), 2000).gauge_raw, 0x7F_FFFF);
+    b.avr.gauge_sample(-0x80_0000);
+    b.run_us(2000);
+    assert_eq!(
+        b.sensor(&command(5, [1500; 12]), 2000).gauge_raw,
+        -0x80_0000
+    );
+    // PD_SCK never stays high long enough to power the HX711 down (60 us).
+    assert!(b.avr.gauge_max_sck_high_cycles() < 60 * CYCLES_PER_US);
+}
+
+/// The time from a command's last byte (its delimiter complete in the receiver) to the answer's
+/// first byte written to the UART, over 200 commands with the IMU and gauge being read. Printed
+/// for docs/ARCHITECTURE.md; bounded here by a tenth of the 5 ms period.
+#[test]
+fn answer_latency_in_cycles() {
+    let Some(mut b) = board("answer_latency_in_cycles") else {
+        return;
+    };
+    b.ask(&hello(1), 2000);
+    b.ask(&enable(2, true), 2000);
+    let mut lat = Vec::new();
+    for k in 0..200u16 {
+        if k % 5 == 0 {
+            b.avr.imu_sample([k as i16, 0, 8192], [0, 0, 0]);
+        }
+        if k % 3 == 0 {
+            b.avr.gauge_sample(i32::from(k) * 100);
+        }
+        b.rx.clear();
+        b.send(&Frame::Command(command(k, [1500; 12])));
+        b.run_us(5000);
+        let last_rx = *b.rx.last().expect("bytes received");
+        let a = b.answers();
+        let [(Frame::Sensor(_), first)] = a.as_slice() else {
+            panic!("{a:?}")
+        };
+        lat.push(first - last_rx);
+    }
+    lat.sort_unstable();
+    let (min, med, max) = (lat[0], lat[lat.len() / 2], lat[lat.len() - 1]);
+    eprintln!(
+        "answer latency, cycles: min {min} median {med} max {max} ({:.1} / {:.1} / {:.1} us)",
+        min as f64 / 16.0,
+        med as f64 / 16.0,
+        max as f64 / 16.0
+    );
+    assert!(max < 5000 * CYCLES_PER_US / 10, "max {max} cycles");
+}
