@@ -41,6 +41,10 @@ pub enum DeviceError {
     /// The physics world could not be built.
     #[error(transparent)]
     Model(#[from] crate::model::ModelError),
+    /// The emulated board (device-in-the-loop) failed.
+    #[cfg(feature = "firmware")]
+    #[error("slimdog-sim: {0}")]
+    Avr(#[from] slimdog_sim_avr::AvrError),
 }
 
 /// Counts of what the device has seen.
@@ -429,7 +433,13 @@ impl Device {
 
     /// The ground truth now.
     pub fn ground_truth(&self) -> GroundTruth {
-        let w = &self.world;
+        ground_truth(&self.world, self.enabled)
+    }
+}
+
+/// The ground truth of `world`, whose servos are `enabled` or not.
+pub(crate) fn ground_truth(w: &World, enabled: bool) -> GroundTruth {
+    {
         let b = w.body_state();
         let (angles, _) = w.joint_states();
         let mut joint_angles_rad = [0.0f32; SERVO_COUNT];
@@ -444,7 +454,7 @@ impl Device {
         }
         GroundTruth {
             step: w.steps(),
-            device_time_us: self.device_time_us(),
+            device_time_us: (w.time_s() * 1e6).round() as u64,
             body_position_m: b.position,
             body_orientation_xyzw: b.orientation_xyzw,
             body_velocity_m_s: b.velocity,
@@ -456,7 +466,7 @@ impl Device {
             support_height_m: rope.support_height_m.unwrap_or(0.0),
             foot_contact: contacts.map(u8::from),
             has_support: u8::from(rope.support_height_m.is_some()),
-            servos_enabled: u8::from(self.enabled),
+            servos_enabled: u8::from(enabled),
             rope_line_count: rope.line_count as u8,
             reserved: [0; 1],
         }

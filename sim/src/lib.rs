@@ -4,6 +4,8 @@
 //! ([`selftest`]).
 
 pub mod device;
+#[cfg(feature = "firmware")]
+pub mod firmware;
 pub mod link;
 pub mod model;
 pub mod selftest;

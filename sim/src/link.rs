@@ -193,34 +193,153 @@ impl Truth {
     }
 }
 
-/// Act on received bytes; in lockstep, record the ground truth of every period they stepped.
-fn answer_bytes(
-    device: &mut Device,
-    bytes: &[u8],
-    out: &mut Vec<u8>,
-    clocking: Clocking,
-    truth: Option<&mut Truth>,
-) -> Result<(), LinkError> {
-    match (clocking, truth) {
-        (Clocking::Lockstep, Some(t)) => {
-            let mut failed = None;
-            device.on_bytes_with(bytes, out, &mut |d| {
-                if failed.is_none()
-                    && let Err(e) = t.publish(d.ground_truth())
-                {
-                    failed = Some(e);
-                }
-            })?;
-            failed.map_or(Ok(()), Err)
+/// What the serve loop serves: the Rust device model or the emulated firmware.
+trait Served {
+    /// Act on received bytes; in lockstep, record the ground truth of every period they stepped.
+    fn answer_bytes(
+        &mut self,
+        bytes: &[u8],
+        out: &mut Vec<u8>,
+        clocking: Clocking,
+        truth: Option<&mut Truth>,
+    ) -> Result<(), LinkError>;
+    /// Real time: advance to `now_s`, recording the ground truth once a period; answers the
+    /// device sends meanwhile go to `out`.
+    fn advance_realtime(
+        &mut self,
+        now_s: f64,
+        out: &mut Vec<u8>,
+        next_truth_s: &mut f64,
+        period_s: f64,
+        truth: Option<&mut Truth>,
+    ) -> Result<(), LinkError>;
+    fn stats(&self) -> DeviceStats;
+    fn decoder_stats(&self) -> slimdog_protocol::wire::DecoderStats;
+    fn simulated_s(&self) -> f64;
+}
+
+impl Served for Device {
+    fn answer_bytes(
+        &mut self,
+        bytes: &[u8],
+        out: &mut Vec<u8>,
+        clocking: Clocking,
+        truth: Option<&mut Truth>,
+    ) -> Result<(), LinkError> {
+        match (clocking, truth) {
+            (Clocking::Lockstep, Some(t)) => {
+                let mut failed = None;
+                self.on_bytes_with(bytes, out, &mut |d| {
+                    if failed.is_none()
+                        && let Err(e) = t.publish(d.ground_truth())
+                    {
+                        failed = Some(e);
+                    }
+                })?;
+                failed.map_or(Ok(()), Err)
+            }
+            _ => self.on_bytes(bytes, out).map(|_| ()).map_err(Into::into),
         }
-        _ => device.on_bytes(bytes, out).map(|_| ()).map_err(Into::into),
+    }
+
+    fn advance_realtime(
+        &mut self,
+        now_s: f64,
+        _out: &mut Vec<u8>,
+        next_truth_s: &mut f64,
+        period_s: f64,
+        mut truth: Option<&mut Truth>,
+    ) -> Result<(), LinkError> {
+        while self.world().time_s() + self.world().dt() <= now_s {
+            self.physics_step();
+            if self.world().time_s() + 1e-9 >= *next_truth_s {
+                *next_truth_s += period_s;
+                if let Some(t) = truth.as_deref_mut() {
+                    t.publish(self.ground_truth())?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn stats(&self) -> DeviceStats {
+        Device::stats(self)
+    }
+
+    fn decoder_stats(&self) -> slimdog_protocol::wire::DecoderStats {
+        Device::decoder_stats(self)
+    }
+
+    fn simulated_s(&self) -> f64 {
+        self.world().time_s()
+    }
+}
+
+#[cfg(feature = "firmware")]
+impl Served for crate::firmware::FirmwareDevice {
+    fn answer_bytes(
+        &mut self,
+        bytes: &[u8],
+        out: &mut Vec<u8>,
+        clocking: Clocking,
+        truth: Option<&mut Truth>,
+    ) -> Result<(), LinkError> {
+        match clocking {
+            Clocking::Realtime => self.push_bytes(bytes).map_err(Into::into),
+            Clocking::Lockstep => {
+                let mut failed = None;
+                let mut truth = truth;
+                self.on_bytes_with(bytes, out, &mut |g| {
+                    if failed.is_none()
+                        && let Some(t) = truth.as_deref_mut()
+                        && let Err(e) = t.publish(g)
+                    {
+                        failed = Some(e);
+                    }
+                })?;
+                failed.map_or(Ok(()), Err)
+            }
+        }
+    }
+
+    fn advance_realtime(
+        &mut self,
+        now_s: f64,
+        out: &mut Vec<u8>,
+        _next_truth_s: &mut f64,
+        _period_s: f64,
+        truth: Option<&mut Truth>,
+    ) -> Result<(), LinkError> {
+        let mut failed = None;
+        let mut truth = truth;
+        self.advance_to(now_s, out, &mut |g| {
+            if failed.is_none()
+                && let Some(t) = truth.as_deref_mut()
+                && let Err(e) = t.publish(g)
+            {
+                failed = Some(e);
+            }
+        })?;
+        failed.map_or(Ok(()), Err)
+    }
+
+    fn stats(&self) -> DeviceStats {
+        crate::firmware::FirmwareDevice::stats(self)
+    }
+
+    fn decoder_stats(&self) -> slimdog_protocol::wire::DecoderStats {
+        crate::firmware::FirmwareDevice::decoder_stats(self)
+    }
+
+    fn simulated_s(&self) -> f64 {
+        self.world().time_s()
     }
 }
 
 /// Read and answer what is left in the pty until a read times out (at most 64 reads).
 fn drain_on_stop(
     master: &mut TTYPort,
-    device: &mut Device,
+    device: &mut dyn Served,
     buf: &mut [u8],
     out: &mut Vec<u8>,
     clocking: Clocking,
@@ -230,7 +349,10 @@ fn drain_on_stop(
         match master.read(buf) {
             Ok(n) if n > 0 => {
                 out.clear();
-                if answer_bytes(device, &buf[..n], out, clocking, truth.as_deref_mut()).is_err() {
+                if device
+                    .answer_bytes(&buf[..n], out, clocking, truth.as_deref_mut())
+                    .is_err()
+                {
                     return;
                 }
                 // The controller may be gone; an answer it never reads is harmless.
@@ -246,6 +368,27 @@ fn drain_on_stop(
 pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport, LinkError> {
     let mut device = Device::new(robot, options.clocking, options.seed)?;
     device.set_re_stand_each_trial(options.re_stand_each_trial);
+    serve_with(&mut device, robot, options)
+}
+
+/// [`serve`] with the firmware `elf` in the emulated ATmega2560 instead of the Rust device
+/// model (device-in-the-loop, [`crate::firmware`]).
+#[cfg(feature = "firmware")]
+pub fn serve_firmware(
+    robot: &RobotConfig,
+    options: &ServeOptions,
+    elf: &std::path::Path,
+) -> Result<ServeReport, LinkError> {
+    let mut device = crate::firmware::FirmwareDevice::new(robot, elf, options.seed)?;
+    device.set_re_stand_each_trial(options.re_stand_each_trial);
+    serve_with(&mut device, robot, options)
+}
+
+fn serve_with(
+    device: &mut dyn Served,
+    robot: &RobotConfig,
+    options: &ServeOptions,
+) -> Result<ServeReport, LinkError> {
     let (mut master, slave) = TTYPort::pair().map_err(LinkError::Pty)?;
     let pty = slave.name().unwrap_or_default();
     // The slave end stays open here as well, so the master never reads EIO while no controller
@@ -324,7 +467,7 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
             // request) are still in the pty's buffer: act on them, so the servos end as told.
             drain_on_stop(
                 &mut master,
-                &mut device,
+                device,
                 &mut buf,
                 &mut out,
                 options.clocking,
@@ -336,13 +479,7 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
             Ok(0) => {}
             Ok(n) => {
                 out.clear();
-                answer_bytes(
-                    &mut device,
-                    &buf[..n],
-                    &mut out,
-                    options.clocking,
-                    truth.as_mut(),
-                )?;
+                device.answer_bytes(&buf[..n], &mut out, options.clocking, truth.as_mut())?;
                 if !out.is_empty() {
                     master.write_all(&out).map_err(|source| LinkError::Write {
                         path: pty.clone(),
@@ -359,14 +496,13 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
         }
         if options.clocking == Clocking::Realtime {
             let now = start.elapsed().as_secs_f64();
-            while device.world().time_s() + device.world().dt() <= now {
-                device.physics_step();
-                if device.world().time_s() + 1e-9 >= next_truth_s {
-                    next_truth_s += period_s;
-                    if let Some(t) = truth.as_mut() {
-                        t.publish(device.ground_truth())?;
-                    }
-                }
+            out.clear();
+            device.advance_realtime(now, &mut out, &mut next_truth_s, period_s, truth.as_mut())?;
+            if !out.is_empty() {
+                master.write_all(&out).map_err(|source| LinkError::Write {
+                    path: pty.clone(),
+                    source,
+                })?;
             }
         }
         let bad = device.stats().bad_frames;
@@ -394,7 +530,7 @@ pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport,
     }
     Ok(ServeReport {
         stats: device.stats(),
-        simulated_s: device.world().time_s(),
+        simulated_s: device.simulated_s(),
         wall_s: start.elapsed().as_secs_f64(),
         truth_published: truth.map_or(0, |t| t.published),
     })

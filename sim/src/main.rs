@@ -43,6 +43,10 @@ struct Cli {
     /// did: the experiment's `timing.re_stand = false`.
     #[arg(long)]
     carry_over: bool,
+    /// Run this firmware ELF (firmware/, built by `cargo build -p slimdog-sim-avr`) in an
+    /// emulated ATmega2560 instead of the Rust device model (needs the `firmware` feature).
+    #[arg(long)]
+    firmware: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -71,6 +75,29 @@ enum Command {
         #[arg(long, default_value_t = 2000)]
         periods: u32,
     },
+}
+
+#[cfg(feature = "firmware")]
+fn serve_firmware(
+    robot: &RobotConfig,
+    options: &ServeOptions,
+    elf: &std::path::Path,
+) -> anyhow::Result<slimdog_sim::link::ServeReport> {
+    Ok(slimdog_sim::link::serve_firmware(robot, options, elf)?)
+}
+
+#[cfg(not(feature = "firmware"))]
+fn serve_firmware(
+    _robot: &RobotConfig,
+    _options: &ServeOptions,
+    elf: &std::path::Path,
+) -> anyhow::Result<slimdog_sim::link::ServeReport> {
+    anyhow::bail!(
+        "slimdog-sim: --firmware {}: this slimdog-sim was built without the `firmware` feature; \
+         install gcc-avr avr-libc libsimavr-dev and build it with \
+         `cargo build -p slimdog-sim --features firmware`",
+        elf.display()
+    )
 }
 
 fn main() -> anyhow::Result<()> {
@@ -107,7 +134,10 @@ fn main() -> anyhow::Result<()> {
                 instance: cli.instance,
                 stop: None,
             };
-            let report = serve(&robot, &options)?;
+            let report = match &cli.firmware {
+                None => serve(&robot, &options)?,
+                Some(elf) => serve_firmware(&robot, &options, elf)?,
+            };
             tracing::info!(
                 "slimdog-sim: done: {:.1} s simulated in {:.1} s, {} commands, {} bad frames, {} ground-truth samples, {} re-stands",
                 report.simulated_s,

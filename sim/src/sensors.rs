@@ -35,6 +35,27 @@ pub struct Readings {
     pub gauge_new: bool,
 }
 
+/// One sample as taken, with its device time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Sample {
+    /// An IMU sample (raw counts).
+    Imu {
+        /// Device time, s.
+        t_s: f64,
+        /// Accelerometer counts.
+        accel_raw: [i16; 3],
+        /// Gyroscope counts.
+        gyro_raw: [i16; 3],
+    },
+    /// A gauge conversion (raw counts).
+    Gauge {
+        /// Device time, s.
+        t_s: f64,
+        /// HX711 counts.
+        gauge_raw: i32,
+    },
+}
+
 /// Both sensors.
 #[derive(Debug, Clone)]
 pub struct Sensors {
@@ -114,11 +135,22 @@ impl Sensors {
 
     /// Take the samples that fell due during the world's last physics step.
     pub fn sample(&mut self, world: &World) {
+        self.sample_with(world, &mut |_| {});
+    }
+
+    /// [`Sensors::sample`], calling `each` with every sample taken and its device time (for a
+    /// device that hands them to emulated chips at those times).
+    pub fn sample_with(&mut self, world: &World, each: &mut dyn FnMut(Sample)) {
         let t = world.time_s();
         let t0 = t - world.dt();
         while self.next_imu_s <= t + 1e-12 {
             let frac = ((self.next_imu_s - t0) / world.dt()).clamp(0.0, 1.0);
             self.sample_imu(world, frac);
+            each(Sample::Imu {
+                t_s: self.next_imu_s,
+                accel_raw: self.readings.accel_raw,
+                gyro_raw: self.readings.gyro_raw,
+            });
             self.next_imu_s += self.imu_period_s;
         }
         self.gauge_sum_n += world.rope().tension_n;
@@ -126,6 +158,10 @@ impl Sensors {
         if t + 1e-12 >= self.next_gauge_s {
             let mean = self.gauge_sum_n / f64::from(self.gauge_steps.max(1));
             self.sample_gauge(mean);
+            each(Sample::Gauge {
+                t_s: t,
+                gauge_raw: self.readings.gauge_raw,
+            });
             self.gauge_sum_n = 0.0;
             self.gauge_steps = 0;
             while self.next_gauge_s <= t + 1e-12 {

@@ -61,6 +61,10 @@ enum Command {
         /// cheaper than across cores).
         #[arg(long)]
         pin: bool,
+        /// Run the simulator with this firmware ELF in an emulated ATmega2560 instead of its
+        /// Rust device model (`slimdog-sim --firmware`; not remembered by --resume).
+        #[arg(long, conflicts_with = "serial")]
+        firmware: Option<PathBuf>,
     },
     /// Run one parameter set of a run's best.toml once (the paper's P3 evaluation, and the runs
     /// behind Fig. 3 and 4), with the simulator's ground truth in ground_truth.csv.
@@ -221,7 +225,9 @@ fn main() -> anyhow::Result<()> {
             mode,
             serial,
             pin,
+            firmware,
         } => {
+            let firmware = firmware.map(absolute);
             let args = match resume {
                 Some(dir) => {
                     if run::finished(&dir) {
@@ -286,7 +292,7 @@ fn main() -> anyhow::Result<()> {
                     }
                 }
             };
-            std::process::exit(run::run(&args)?);
+            std::process::exit(run::run_with_firmware(&args, firmware.as_deref())?);
         }
         Command::Drive {
             serial,

@@ -494,6 +494,13 @@ pub fn finished(dir: &Path) -> bool {
 
 /// Run the experiment; returns the process exit code.
 pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
+    run_with_firmware(args, None)
+}
+
+/// [`run`] with the simulator running this firmware ELF in an emulated ATmega2560
+/// (`slimdog-sim --firmware`) instead of its Rust device model. Not kept in `run.json`: a
+/// `--resume` gives it again.
+pub fn run_with_firmware(args: &RunArgs, firmware: Option<&Path>) -> anyhow::Result<i32> {
     install_signal_handlers();
     let robot = RobotConfig::load_or_default(args.robot.as_deref())?;
     let experiment = ExperimentConfig::load(&args.experiment, &robot)?;
@@ -565,6 +572,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             ]);
         }
         sim_args.extend(robot_args.clone());
+        if let Some(elf) = firmware {
+            sim_args.extend(["--firmware".into(), elf.display().to_string()]);
+        }
         procs.push(spawn(
             "sim",
             "slimdog-sim",
