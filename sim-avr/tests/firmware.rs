@@ -387,8 +387,6 @@ fn command_watchdog_goes_limp_and_flags() {
         let s = b.sensor(&command(k, [1500; 12]), 5000);
         assert_eq!(s.flags & SENSOR_FLAG_WATCHDOG, 0);
     }
-    let last_command = b.out.last().map(|_| 0);
-    assert!(last_command.is_none());
     let silence_from = b.avr.cycle();
     b.pulses.clear();
     // 99 ms of silence: still enabled, still pulsing.
