@@ -64,6 +64,11 @@ enum Command {
         /// cheaper than across cores).
         #[arg(long)]
         pin: bool,
+        /// Run the simulator with this firmware ELF in an emulated ATmega2560 instead of its
+        /// Rust device model (`slimdog-sim --firmware`; kept in run.json for --resume, and
+        /// given again with --resume it replaces the kept one).
+        #[arg(long, conflicts_with = "serial")]
+        firmware: Option<PathBuf>,
     },
     /// Run one parameter set of a run's best.toml once (the paper's P3 evaluation, and the runs
     /// behind Fig. 3 and 4), with the simulator's ground truth in ground_truth.csv.
@@ -259,7 +264,9 @@ fn main() -> anyhow::Result<()> {
             mode,
             serial,
             pin,
+            firmware,
         } => {
+            let firmware = firmware.map(absolute);
             let args = match resume {
                 Some(dir) => {
                     if run::finished(&dir) {
@@ -277,6 +284,9 @@ fn main() -> anyhow::Result<()> {
                         args.robot = Some(absolute(dir.join("robot.toml")));
                     }
                     args.out = dir;
+                    if firmware.is_some() {
+                        args.firmware = firmware;
+                    }
                     args
                 }
                 None => {
@@ -321,6 +331,7 @@ fn main() -> anyhow::Result<()> {
                         fixed: None,
                         truth_csv: false,
                         pin,
+                        firmware,
                     }
                 }
             };

@@ -126,6 +126,8 @@ pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
         }),
         truth_csv: true,
         pin: false,
+        // Replays run on the Rust device model (the fast default).
+        firmware: None,
     })
 }
 

@@ -137,6 +137,10 @@ pub struct RunArgs {
     /// Pin the simulator and the controller to CPU 0, the optimizer and the bridge to CPU 1.
     #[serde(default)]
     pub pin: bool,
+    /// The simulator runs this firmware ELF in an emulated ATmega2560 instead of its Rust
+    /// device model (`slimdog-sim --firmware`); kept, so a resume runs it too.
+    #[serde(default)]
+    pub firmware: Option<PathBuf>,
 }
 
 impl RunArgs {
@@ -528,6 +532,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             ]);
         }
         sim_args.extend(robot_args.clone());
+        if let Some(elf) = &args.firmware {
+            sim_args.extend(["--firmware".into(), elf.display().to_string()]);
+        }
         procs.push(spawn(
             "sim",
             "slimdog-sim",
