@@ -515,8 +515,9 @@ impl Sweep {
                         timing.insert("re_stand".into(), toml::Value::Boolean(re_stand));
                     }
                     if let Some(replays) = replays {
-                        let Some(evaluation) =
-                            table.get_mut("evaluation").and_then(toml::Value::as_table_mut)
+                        let Some(evaluation) = table
+                            .get_mut("evaluation")
+                            .and_then(toml::Value::as_table_mut)
                         else {
                             return Err(check.fail(
                                 &key,
@@ -524,7 +525,8 @@ impl Sweep {
                                 "has no [evaluation] table for run.replays to change",
                             ));
                         };
-                        evaluation.insert("replays".into(), toml::Value::Integer(i64::from(replays)));
+                        evaluation
+                            .insert("replays".into(), toml::Value::Integer(i64::from(replays)));
                     }
                     toml::to_string(&table).map_err(|e| {
                         check.fail(
@@ -627,7 +629,8 @@ impl Sweep {
         // The replays of P1 (and P3) the report compares on trot for the experiment's own
         // trot time, `evaluation.replays` times each.
         let replay = e.timing.settle_s + e.timing.trot_s + e.timing.rest_s;
-        let replays = f64::from(e.evaluation.replays) * (1.0 + f64::from(u8::from(e.evaluation.p3)));
+        let replays =
+            f64::from(e.evaluation.replays) * (1.0 + f64::from(u8::from(e.evaluation.p3)));
         f64::from(trials) * per_trial + replays * replay
     }
 }

@@ -17,6 +17,7 @@ use slimdog_sim::truth::read_truth_csv;
 use crate::files::{Summary, TrialRow};
 use crate::run::{FixedRun, Mode, RunArgs, read_journal};
 use crate::stats::{self, median, spread};
+use crate::sweep::SweepEntryRecord;
 
 /// What `slimdog replay` was asked.
 #[derive(Debug)]
@@ -281,6 +282,8 @@ impl Replayed {
 struct RunData {
     dir: PathBuf,
     name: String,
+    /// The robot variant of a sweep's entry (its sweep-entry.json), None outside a sweep.
+    variant: Option<String>,
     seed: u64,
     /// The run's trials (its trials.csv).
     records: Vec<TrialRow>,
@@ -494,6 +497,7 @@ fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
     Ok(RunData {
         dir: dir.to_path_buf(),
         name: best.experiment.clone(),
+        variant: SweepEntryRecord::load(dir).map(|e| e.variant),
         seed,
         records,
         bounds: b.as_array(),
@@ -756,6 +760,187 @@ fn time_panel<DB: DrawingBackend>(
     Ok(())
 }
 
+/// The paper's claims for the runs of one robot, each a comparison between two schedules
+/// (`groups` keyed by experiment name).
+fn write_claims(
+    md: &mut String,
+    groups: &BTreeMap<String, Vec<&RunData>>,
+    title: &str,
+) -> anyhow::Result<()> {
+    // The paper's claims, each a comparison between two schedules.
+    let values = |name: &str, f: &dyn Fn(&RunData) -> f64| -> Vec<f64> {
+        groups
+            .get(name)
+            .map(|runs| runs.iter().map(|r| f(r)).collect())
+            .unwrap_or_default()
+    };
+    let (min, red, no) = ("minimum-support", "reducing-support", "no-support");
+    let comparisons = [
+        Comparison {
+            claim: "Minimum support scores above reducing support over trials 1-50".into(),
+            metric: "mean search fitness, trials 1-50, %",
+            a: ("Min".into(), values(min, &RunData::early_mean)),
+            b: ("Red".into(), values(red, &RunData::early_mean)),
+            direction: 1.0,
+        },
+        Comparison {
+            claim: "Reducing support scores above minimum support over trials 51-60".into(),
+            metric: "mean search fitness, trials 51-60, %",
+            a: ("Red".into(), values(red, &RunData::late_mean)),
+            b: ("Min".into(), values(min, &RunData::late_mean)),
+            direction: 1.0,
+        },
+        Comparison {
+            claim: "Red_P1 scores above Min_P1".into(),
+            metric: "replayed P1 fitness, %",
+            a: ("Red".into(), values(red, &|r| r.p1.fitness())),
+            b: ("Min".into(), values(min, &|r| r.p1.fitness())),
+            direction: 1.0,
+        },
+        Comparison {
+            claim:
+                "Reducing support learns a more stable gait than minimum support (Delta Red < Min)"
+                    .into(),
+            metric: "Delta of replayed P1, mm (upright replays)",
+            a: ("Red".into(), values(red, &|r| r.p1.delta_mm())),
+            b: ("Min".into(), values(min, &|r| r.p1.delta_mm())),
+            direction: -1.0,
+        },
+        Comparison {
+            claim: "Minimum support learns a more stable gait than no support (Delta Min < No)"
+                .into(),
+            metric: "Delta of replayed P1, mm (upright replays)",
+            a: ("Min".into(), values(min, &|r| r.p1.delta_mm())),
+            b: ("No".into(), values(no, &|r| r.p1.delta_mm())),
+            direction: -1.0,
+        },
+    ];
+    writeln!(md, "\n## The paper's claims{title}\n")?;
+    writeln!(
+        md,
+        "| claim | compared | n | medians | effect [95 % interval] | p | verdict |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|")?;
+    for c in &comparisons {
+        let na = c.a.1.iter().filter(|v| v.is_finite()).count();
+        let nb = c.b.1.iter().filter(|v| v.is_finite()).count();
+        match judge(&c.a.1, &c.b.1, c.direction) {
+            Some(v) => writeln!(
+                md,
+                "| {} | {}: {} - {} | {na}, {nb} | {}, {} | {} [{}, {}] | {:.3} | {} |",
+                c.claim,
+                c.metric,
+                c.a.0,
+                c.b.0,
+                num(median(&c.a.1), 2),
+                num(median(&c.b.1), 2),
+                num(v.effect, 2),
+                num(v.low, 2),
+                num(v.high, 2),
+                v.p,
+                v.text
+            )?,
+            None => writeln!(
+                md,
+                "| {} | {}: {} - {} | {na}, {nb} | - | - | - | not tested: {} has no value (no runs, or every replay fell) |",
+                c.claim,
+                c.metric,
+                c.a.0,
+                c.b.0,
+                if na == 0 { &c.a.0 } else { &c.b.0 }
+            )?,
+        }
+    }
+    // The period of Red_P1's joint angles.
+    let periods = values(red, &|r| r.p1.period_s());
+    let finite_periods: Vec<f64> = periods.iter().copied().filter(|p| p.is_finite()).collect();
+    if finite_periods.is_empty() {
+        writeln!(
+            md,
+            "\n- Red_P1's joint angles have a period of about {PAPER_PERIOD_S} s: not tested (no upright replay of a reducing-support run)."
+        )?;
+    } else {
+        let m = median(&finite_periods);
+        writeln!(
+            md,
+            "\n- Red_P1's joint angles have a period of about {PAPER_PERIOD_S} s (the dominant period of the spectrum of the front-left hip and knee angles, median over upright replays, then over runs): {} s (over runs, median [min, max]: {}) at n = {}: {}.",
+            num(m, 2),
+            cell(&finite_periods, 2),
+            finite_periods.len(),
+            if (m - PAPER_PERIOD_S).abs() <= PERIOD_TOLERANCE_S {
+                format!("holds (within {PERIOD_TOLERANCE_S} s)")
+            } else {
+                format!("does not hold (more than {PERIOD_TOLERANCE_S} s away)")
+            }
+        )?;
+    }
+    // Red_P1 = Min_P1: distances in the unit cube, pairs of the same seed where there are.
+    let reds = groups.get(red).cloned().unwrap_or_default();
+    let mins = groups.get(min).cloned().unwrap_or_default();
+    let dist = |a: &RunData, b: &RunData| -> f64 {
+        let (x, y) = (a.p1_unit(), b.p1_unit());
+        x.iter()
+            .zip(&y)
+            .map(|(p, q)| (p - q).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let mut pairs: Vec<f64> = Vec::new();
+    for a in &reds {
+        for b in mins.iter().filter(|b| b.seed == a.seed) {
+            pairs.push(dist(a, b));
+        }
+    }
+    let paired = !pairs.is_empty();
+    if !paired {
+        for a in &reds {
+            for b in &mins {
+                pairs.push(dist(a, b));
+            }
+        }
+    }
+    if pairs.is_empty() {
+        writeln!(
+            md,
+            "- Red_P1 and Min_P1 are the same parameters (Table 2): not tested (give runs of both schedules)."
+        )?;
+    } else {
+        let mut within: Vec<f64> = Vec::new();
+        for (i, a) in reds.iter().enumerate() {
+            for b in reds.iter().skip(i + 1) {
+                within.push(dist(a, b));
+            }
+        }
+        let m = median(&pairs);
+        writeln!(
+            md,
+            "- Red_P1 and Min_P1 are the same parameters (Table 2): their distance in the unit cube of the bounds is {} (median [min, max]: {}) over {} {} (between reducing-support runs of different seeds: {}): {}.",
+            num(m, 3),
+            cell(&pairs, 3),
+            pairs.len(),
+            if paired {
+                "pairs of the same seed"
+            } else {
+                "pairs (no seed in common)"
+            },
+            if within.is_empty() {
+                "-".to_string()
+            } else {
+                num(median(&within), 3)
+            },
+            if m < SAME_PARAMS_DISTANCE {
+                format!("the same within {SAME_PARAMS_DISTANCE}")
+            } else {
+                format!(
+                    "not the same (the paper's equality is not reproduced; {SAME_PARAMS_DISTANCE} would count as the same)"
+                )
+            }
+        )?;
+    }
+
+    Ok(())
+}
+
 /// Format a number or "-" when it is not finite.
 fn num(v: f64, digits: usize) -> String {
     if v.is_finite() {
@@ -802,9 +987,25 @@ pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Res
             runs.len()
         );
     }
+    // Runs of a sweep carry their robot variant (sweep-entry.json): the claims are checked per
+    // robot, and the tables and Fig. 2 show each schedule of each robot.
+    let mut by_variant: BTreeMap<Option<String>, BTreeMap<String, Vec<&RunData>>> = BTreeMap::new();
+    for r in &data {
+        by_variant
+            .entry(r.variant.clone())
+            .or_default()
+            .entry(r.name.clone())
+            .or_default()
+            .push(r);
+    }
+    let several_robots = by_variant.len() > 1;
     let mut groups: BTreeMap<String, Vec<&RunData>> = BTreeMap::new();
     for r in &data {
-        groups.entry(r.name.clone()).or_default().push(r);
+        let key = match &r.variant {
+            Some(v) if several_robots => format!("{} ({v})", r.name),
+            _ => r.name.clone(),
+        };
+        groups.entry(key).or_default().push(r);
     }
     // Fig. 3 and 4 show each schedule's median run (by replayed P1 fitness), its first upright
     // replay, as the paper shows one run each.
@@ -1025,177 +1226,13 @@ pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Res
         )?;
     }
 
-    // The paper's claims, each a comparison between two schedules.
-    let values = |name: &str, f: &dyn Fn(&RunData) -> f64| -> Vec<f64> {
-        groups
-            .get(name)
-            .map(|runs| runs.iter().map(|r| f(r)).collect())
-            .unwrap_or_default()
-    };
-    let (min, red, no) = ("minimum-support", "reducing-support", "no-support");
-    let comparisons = [
-        Comparison {
-            claim: "Minimum support scores above reducing support over trials 1-50".into(),
-            metric: "mean search fitness, trials 1-50, %",
-            a: ("Min".into(), values(min, &RunData::early_mean)),
-            b: ("Red".into(), values(red, &RunData::early_mean)),
-            direction: 1.0,
-        },
-        Comparison {
-            claim: "Reducing support scores above minimum support over trials 51-60".into(),
-            metric: "mean search fitness, trials 51-60, %",
-            a: ("Red".into(), values(red, &RunData::late_mean)),
-            b: ("Min".into(), values(min, &RunData::late_mean)),
-            direction: 1.0,
-        },
-        Comparison {
-            claim: "Red_P1 scores above Min_P1".into(),
-            metric: "replayed P1 fitness, %",
-            a: ("Red".into(), values(red, &|r| r.p1.fitness())),
-            b: ("Min".into(), values(min, &|r| r.p1.fitness())),
-            direction: 1.0,
-        },
-        Comparison {
-            claim:
-                "Reducing support learns a more stable gait than minimum support (Delta Red < Min)"
-                    .into(),
-            metric: "Delta of replayed P1, mm (upright replays)",
-            a: ("Red".into(), values(red, &|r| r.p1.delta_mm())),
-            b: ("Min".into(), values(min, &|r| r.p1.delta_mm())),
-            direction: -1.0,
-        },
-        Comparison {
-            claim: "Minimum support learns a more stable gait than no support (Delta Min < No)"
-                .into(),
-            metric: "Delta of replayed P1, mm (upright replays)",
-            a: ("Min".into(), values(min, &|r| r.p1.delta_mm())),
-            b: ("No".into(), values(no, &|r| r.p1.delta_mm())),
-            direction: -1.0,
-        },
-    ];
-    writeln!(md, "\n## The paper's claims\n")?;
-    writeln!(
-        md,
-        "| claim | compared | n | medians | effect [95 % interval] | p | verdict |"
-    )?;
-    writeln!(md, "|---|---|---|---|---|---|---|")?;
-    for c in &comparisons {
-        let na = c.a.1.iter().filter(|v| v.is_finite()).count();
-        let nb = c.b.1.iter().filter(|v| v.is_finite()).count();
-        match judge(&c.a.1, &c.b.1, c.direction) {
-            Some(v) => writeln!(
-                md,
-                "| {} | {}: {} - {} | {na}, {nb} | {}, {} | {} [{}, {}] | {:.3} | {} |",
-                c.claim,
-                c.metric,
-                c.a.0,
-                c.b.0,
-                num(median(&c.a.1), 2),
-                num(median(&c.b.1), 2),
-                num(v.effect, 2),
-                num(v.low, 2),
-                num(v.high, 2),
-                v.p,
-                v.text
-            )?,
-            None => writeln!(
-                md,
-                "| {} | {}: {} - {} | {na}, {nb} | - | - | - | not tested: {} has no value (no runs, or every replay fell) |",
-                c.claim,
-                c.metric,
-                c.a.0,
-                c.b.0,
-                if na == 0 { &c.a.0 } else { &c.b.0 }
-            )?,
-        }
+    for (variant, by_experiment) in &by_variant {
+        let title = match variant {
+            Some(v) if by_variant.len() > 1 => format!(" (robot: {v})"),
+            _ => String::new(),
+        };
+        write_claims(&mut md, by_experiment, &title)?;
     }
-    // The period of Red_P1's joint angles.
-    let periods = values(red, &|r| r.p1.period_s());
-    let finite_periods: Vec<f64> = periods.iter().copied().filter(|p| p.is_finite()).collect();
-    if finite_periods.is_empty() {
-        writeln!(
-            md,
-            "\n- Red_P1's joint angles have a period of about {PAPER_PERIOD_S} s: not tested (no upright replay of a reducing-support run)."
-        )?;
-    } else {
-        let m = median(&finite_periods);
-        writeln!(
-            md,
-            "\n- Red_P1's joint angles have a period of about {PAPER_PERIOD_S} s (the dominant period of the spectrum of the front-left hip and knee angles, median over upright replays, then over runs): {} s (over runs, median [min, max]: {}) at n = {}: {}.",
-            num(m, 2),
-            cell(&finite_periods, 2),
-            finite_periods.len(),
-            if (m - PAPER_PERIOD_S).abs() <= PERIOD_TOLERANCE_S {
-                format!("holds (within {PERIOD_TOLERANCE_S} s)")
-            } else {
-                format!("does not hold (more than {PERIOD_TOLERANCE_S} s away)")
-            }
-        )?;
-    }
-    // Red_P1 = Min_P1: distances in the unit cube, pairs of the same seed where there are.
-    let reds = groups.get(red).cloned().unwrap_or_default();
-    let mins = groups.get(min).cloned().unwrap_or_default();
-    let dist = |a: &RunData, b: &RunData| -> f64 {
-        let (x, y) = (a.p1_unit(), b.p1_unit());
-        x.iter()
-            .zip(&y)
-            .map(|(p, q)| (p - q).powi(2))
-            .sum::<f64>()
-            .sqrt()
-    };
-    let mut pairs: Vec<f64> = Vec::new();
-    for a in &reds {
-        for b in mins.iter().filter(|b| b.seed == a.seed) {
-            pairs.push(dist(a, b));
-        }
-    }
-    let paired = !pairs.is_empty();
-    if !paired {
-        for a in &reds {
-            for b in &mins {
-                pairs.push(dist(a, b));
-            }
-        }
-    }
-    if pairs.is_empty() {
-        writeln!(
-            md,
-            "- Red_P1 and Min_P1 are the same parameters (Table 2): not tested (give runs of both schedules)."
-        )?;
-    } else {
-        let mut within: Vec<f64> = Vec::new();
-        for (i, a) in reds.iter().enumerate() {
-            for b in reds.iter().skip(i + 1) {
-                within.push(dist(a, b));
-            }
-        }
-        let m = median(&pairs);
-        writeln!(
-            md,
-            "- Red_P1 and Min_P1 are the same parameters (Table 2): their distance in the unit cube of the bounds is {} (median [min, max]: {}) over {} {} (between reducing-support runs of different seeds: {}): {}.",
-            num(m, 3),
-            cell(&pairs, 3),
-            pairs.len(),
-            if paired {
-                "pairs of the same seed"
-            } else {
-                "pairs (no seed in common)"
-            },
-            if within.is_empty() {
-                "-".to_string()
-            } else {
-                num(median(&within), 3)
-            },
-            if m < SAME_PARAMS_DISTANCE {
-                format!("the same within {SAME_PARAMS_DISTANCE}")
-            } else {
-                format!(
-                    "not the same (the paper's equality is not reproduced; {SAME_PARAMS_DISTANCE} would count as the same)"
-                )
-            }
-        )?;
-    }
-
     writeln!(md, "\n## Table 2: the best parameters (P1)\n")?;
     writeln!(
         md,
