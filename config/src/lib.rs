@@ -13,6 +13,7 @@
 
 mod error;
 mod experiment;
+mod mode;
 #[cfg(feature = "logging")]
 pub mod logging;
 mod robot;
@@ -23,6 +24,7 @@ use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
 
+pub use mode::Mode;
 pub use error::ConfigError;
 pub use experiment::{
     Acquisition, Evaluation, ExperimentConfig, InitialDesign, KappaSchedule, Kernel,

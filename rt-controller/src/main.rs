@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::bail;
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use rt_controller::clock::{LockstepClock, MonotonicClock};
 use rt_controller::device::{FramedDevice, SerialLink};
 use rt_controller::ipc::{BusCounts, WorkerBus};
@@ -23,7 +23,7 @@ use rt_controller::runtime::{
     Pacing, RunStats, Runtime, RuntimeConfig, RuntimeError, Stop, latency_timer_fix,
     latency_timer_ms,
 };
-use slimdog_config::{ExperimentConfig, RobotConfig};
+use slimdog_config::{ExperimentConfig, Mode, RobotConfig};
 
 /// The 200 Hz controller: Raibert in-place trot through the serial link.
 #[derive(Debug, Parser)]
@@ -56,11 +56,6 @@ struct Cli {
     report: Option<PathBuf>,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum, PartialEq, Eq)]
-enum Mode {
-    Realtime,
-    Lockstep,
-}
 
 fn read_link_file(path: &Path) -> anyhow::Result<String> {
     for _ in 0..3000 {

@@ -8,8 +8,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use clap::{Parser, Subcommand, ValueEnum};
-use slimdog_config::RobotConfig;
+use clap::{Parser, Subcommand};
+use slimdog_config::{Mode, RobotConfig};
 use slimdog_sim::device::Clocking;
 use slimdog_sim::link::{ServeOptions, serve};
 
@@ -49,11 +49,6 @@ struct Cli {
     firmware: Option<PathBuf>,
 }
 
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum Mode {
-    Lockstep,
-    Realtime,
-}
 
 #[derive(Debug, Subcommand)]
 enum Command {

@@ -23,6 +23,8 @@
 //! depend only on the physics steps, not on the sampling instants) the same sequence within the
 //! noise; the IMU flagged new in every frame of
 //! both but the firmware's first; the firmware's clock 5000 µs a frame.
+
+#![allow(clippy::unwrap_used)] // test helpers panic on failure by design
 #![cfg(feature = "firmware")]
 
 use slimdog_config::RobotConfig;

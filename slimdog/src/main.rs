@@ -447,10 +447,11 @@ fn main() -> anyhow::Result<()> {
             };
             for b in bauds {
                 let budget = slimdog_protocol::LinkBudget::new(b, robot_cfg.controller.rate_hz);
-                let verdict = if budget.fits(0.5) {
-                    "fits"
+                let share = robot_cfg.controller.link_share;
+                let verdict = if budget.fits(share) {
+                    "fits".to_string()
                 } else {
-                    "does NOT fit half the period"
+                    format!("does NOT fit {:.0} % of the period (controller.link_share)", share * 100.0)
                 };
                 println!("{budget}: {verdict}");
             }

@@ -81,24 +81,7 @@ fn read_answer() -> Option<String> {
     }
 }
 
-/// How the controller and the device share time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Mode {
-    /// The simulator steps once per command: as fast as the processes go, repeatable.
-    Lockstep,
-    /// The 200 Hz wall clock (the only mode of a real robot).
-    Realtime,
-}
-
-impl Mode {
-    fn as_arg(self) -> &'static str {
-        match self {
-            Mode::Lockstep => "lockstep",
-            Mode::Realtime => "realtime",
-        }
-    }
-}
+pub use slimdog_config::Mode;
 
 /// One parameter set run once (`slimdog replay`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -506,7 +489,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         .map(|p| vec!["--robot".to_string(), p.display().to_string()])
         .unwrap_or_default();
     let start = Instant::now();
-    let mode = args.mode.as_arg().to_string();
+    let mode = args.mode.name().to_string();
 
     let mut procs: Vec<Proc> = Vec::new();
     // Why the recording was lost, if it was (the bridge's exit).
