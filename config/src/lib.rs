@@ -13,9 +13,9 @@
 
 mod error;
 mod experiment;
-mod mode;
 #[cfg(feature = "logging")]
 pub mod logging;
+mod mode;
 mod robot;
 mod sweep;
 mod validate;
@@ -24,13 +24,13 @@ use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
 
-pub use mode::Mode;
 pub use error::ConfigError;
 pub use experiment::{
     Acquisition, Evaluation, ExperimentConfig, InitialDesign, KappaSchedule, Kernel,
     OptimizerSettings, OutputWarping, PARAM_COUNT, PARAM_NAMES, ParameterBounds, ScheduleBlock,
     Support, SupportWord, TrialTiming,
 };
+pub use mode::Mode;
 pub use robot::{
     ControllerConfig, GRAVITY_M_S2, GaugeConfig, HX711_MAX_COUNTS, ImuConfig, Joint, Leg,
     LegGeometry, MAX_ROPE_LINES, RigConfig, RobotBody, RobotConfig, RopeConfig, RopeLine,

@@ -56,7 +56,6 @@ struct Cli {
     report: Option<PathBuf>,
 }
 
-
 fn read_link_file(path: &Path) -> anyhow::Result<String> {
     for _ in 0..3000 {
         if let Ok(text) = std::fs::read_to_string(path) {

@@ -49,7 +49,6 @@ struct Cli {
     firmware: Option<PathBuf>,
 }
 
-
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Run the physical self-checks of the model and print the measured figures.

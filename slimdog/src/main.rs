@@ -451,7 +451,10 @@ fn main() -> anyhow::Result<()> {
                 let verdict = if budget.fits(share) {
                     "fits".to_string()
                 } else {
-                    format!("does NOT fit {:.0} % of the period (controller.link_share)", share * 100.0)
+                    format!(
+                        "does NOT fit {:.0} % of the period (controller.link_share)",
+                        share * 100.0
+                    )
                 };
                 println!("{budget}: {verdict}");
             }
