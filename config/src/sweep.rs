@@ -615,8 +615,8 @@ impl Sweep {
         out
     }
 
-    /// Simulated time of one entry's run and its 15 s P1 replay, s: each trial's settle, trot
-    /// and rest, and the P3 evaluation.
+    /// Simulated time of one entry's run and its replays, s: each trial's settle, trot and
+    /// rest, the P3 evaluation, and `evaluation.replays` replays each of P1 and P3.
     pub fn simulated_s(&self, entry: &SweepEntry) -> f64 {
         let e = &self.experiments[entry.experiment].config;
         let trials = self

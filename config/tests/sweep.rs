@@ -128,15 +128,18 @@ fn run_options_reach_the_experiments() {
     let s = load(&edit(
         BASE,
         "trot_seconds = 2.0",
-        "trot_seconds = 2.0\nre_stand = false",
+        "trot_seconds = 2.0\nre_stand = false\nreplays = 2",
     ));
     for e in &s.experiments {
         assert!(!e.config.timing.re_stand, "{}", e.name);
         assert!(e.text.contains("re_stand = false"));
+        assert_eq!(e.config.evaluation.replays, 2, "{}", e.name);
     }
-    // 2 trials and P3 of 2 s + 2 s settle + 1 s rest, and the 15 s replay.
+    // 2 trials and P3 of 2 s + 2 s settle + 1 s rest, and 2 replays each of P1 and P3 of the
+    // experiment's 15 s trot (+ 2 s settle + 1 s rest).
     let entry = &s.entries()[0];
-    assert!((s.simulated_s(entry) - (3.0 * 5.0 + 18.0)).abs() < 1e-9);
+    assert!(s.experiments[entry.experiment].config.evaluation.p3);
+    assert!((s.simulated_s(entry) - (3.0 * 5.0 + 4.0 * 18.0)).abs() < 1e-9);
     assert_eq!(s.variants[1].overrides[0].key, "robot.total_mass_kg");
     assert_eq!(s.variants[1].overrides[0].op, OverrideOp::Scale(1.2));
 }

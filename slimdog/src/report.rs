@@ -107,10 +107,20 @@ pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
         .out
         .clone()
         .unwrap_or_else(|| run_dir.join(format!("replay-{params}")));
+    // A replay goes into a new or empty directory: it would overwrite another replay's ground
+    // truth, or turn a run directory into a replay.
+    if let Ok(mut entries) = std::fs::read_dir(&out)
+        && let Some(Ok(first)) = entries.next()
+    {
+        bail!(
+            "slimdog replay: --out {} is not empty (it holds {}, ...): choose another directory",
+            out.display(),
+            first.file_name().to_string_lossy()
+        );
+    }
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let experiment = out.join("experiment.toml");
-    std::fs::write(&experiment, text)
-        .with_context(|| format!("writing {}", experiment.display()))?;
+    crate::run::write_atomic(&experiment, text.as_bytes())?;
     Ok(RunArgs {
         experiment,
         robot: r.robot.clone(),
@@ -375,7 +385,7 @@ fn replay_matches(out: &Path, merit: &Merit, seconds: f64, seed: u64) -> bool {
     let Ok(args) = RunArgs::load(out) else {
         return false;
     };
-    Summary::load(out).is_ok_and(|s| s.complete)
+    crate::run::finished(out)
         && out.join("ground_truth.csv").exists()
         && args.fixed.as_ref().is_some_and(|f| f.x == merit.x())
         && args.trot_seconds == Some(seconds)
@@ -409,6 +419,12 @@ fn ensure_replay(
             return Ok(p);
         }
     }
+    // A replay directory of this request that did not finish (interrupted) is a cache entry:
+    // it is made again from the start, not resumed (its ground truth would be cut).
+    if out.exists() {
+        std::fs::remove_dir_all(&out)
+            .with_context(|| format!("removing the unfinished replay {}", out.display()))?;
+    }
     eprintln!(
         "slimdog report: replaying {} of {} ({seconds} s trot, sensor seed {seed})",
         which.to_uppercase(),
@@ -428,6 +444,8 @@ fn ensure_replay(
         // The robot the run was made with.
         cmd.arg("--robot").arg(robot);
     }
+    // The replay (and its simulator and controller) stops when the report is stopped.
+    crate::run::die_with_parent(&mut cmd);
     let status = cmd
         .status()
         .context("slimdog report: cannot start slimdog replay")?;
@@ -451,8 +469,14 @@ fn replay_seeds(run_seed: u64, replays: u32) -> Vec<u64> {
 }
 
 fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
-    // The robot the run was made with (its copy, named in run.json), else the shipped one.
-    let robot_path = RunArgs::load(dir).ok().and_then(|a| a.robot);
+    // The robot the run was made with: its copy in the directory (wherever the directory was
+    // moved), else the path run.json names, else the shipped one.
+    let copy = dir.join("robot.toml");
+    let robot_path = if copy.exists() {
+        Some(std::path::absolute(&copy).unwrap_or(copy))
+    } else {
+        RunArgs::load(dir).ok().and_then(|a| a.robot)
+    };
     let robot = &RobotConfig::load_or_default(robot_path.as_deref())?;
     let best = BestFile::load(&dir.join(BestFile::NAME))
         .with_context(|| format!("{} is not a finished run", dir.display()))?;
@@ -532,19 +556,22 @@ struct Verdict {
     text: String,
 }
 
-fn judge(a: &[f64], b: &[f64], direction: f64) -> Option<Verdict> {
+/// The comparison of `a` and `b` with its raw p-value; `p_adjusted` decides the verdict
+/// (the Holm-adjusted p among the claims tested together, or the raw p on its own).
+fn judge_at(a: &[f64], b: &[f64], direction: f64, p_adjusted: Option<f64>) -> Option<Verdict> {
     let a: Vec<f64> = a.iter().copied().filter(|v| v.is_finite()).collect();
     let b: Vec<f64> = b.iter().copied().filter(|v| v.is_finite()).collect();
     let (effect, low, high) = stats::median_difference(&a, &b)?;
     let p = stats::mann_whitney_p(&a, &b)?;
+    let decide = p_adjusted.unwrap_or(p);
     let (lo_dir, hi_dir) = if direction > 0.0 {
         (low, high)
     } else {
         (-high, -low)
     };
-    let text = if p < ALPHA && lo_dir > 0.0 {
+    let text = if decide < ALPHA && lo_dir > 0.0 {
         "shown".to_string()
-    } else if p < ALPHA && hi_dir < 0.0 {
+    } else if decide < ALPHA && hi_dir < 0.0 {
         "contradicted (the opposite is shown)".to_string()
     } else {
         format!("not shown at n = {}, {}", a.len(), b.len())
@@ -557,6 +584,29 @@ fn judge(a: &[f64], b: &[f64], direction: f64) -> Option<Verdict> {
         text,
     })
 }
+
+fn judge(a: &[f64], b: &[f64], direction: f64) -> Option<Verdict> {
+    judge_at(a, b, direction, None)
+}
+
+/// Holm's step-down adjustment of `p` (None: not tested, left out of the family).
+fn holm(p: &[Option<f64>]) -> Vec<Option<f64>> {
+    let mut order: Vec<(usize, f64)> = p
+        .iter()
+        .enumerate()
+        .filter_map(|(i, v)| v.map(|v| (i, v)))
+        .collect();
+    order.sort_by(|x, y| x.1.total_cmp(&y.1));
+    let m = order.len();
+    let mut out = vec![None; p.len()];
+    let mut running: f64 = 0.0;
+    for (rank, (i, v)) in order.iter().enumerate() {
+        running = running.max(((m - rank) as f64 * v).min(1.0));
+        out[*i] = Some(running);
+    }
+    out
+}
+
 const COLOURS: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
@@ -818,16 +868,23 @@ fn write_claims(
     writeln!(md, "\n## The paper's claims{title}\n")?;
     writeln!(
         md,
-        "| claim | compared | n | medians | effect [95 % interval] | p | verdict |"
+        "| claim | compared | n | medians | effect [95 % interval] | p | p (Holm) | verdict |"
     )?;
-    writeln!(md, "|---|---|---|---|---|---|---|")?;
-    for c in &comparisons {
+    writeln!(md, "|---|---|---|---|---|---|---|---|")?;
+    // The claims are a family: their p-values are Holm-adjusted before the verdict (five tests
+    // at 5 % each would give a false "shown" one time in five).
+    let raw: Vec<Option<f64>> = comparisons
+        .iter()
+        .map(|c| judge(&c.a.1, &c.b.1, c.direction).map(|v| v.p))
+        .collect();
+    let adjusted = holm(&raw);
+    for (c, adj) in comparisons.iter().zip(&adjusted) {
         let na = c.a.1.iter().filter(|v| v.is_finite()).count();
         let nb = c.b.1.iter().filter(|v| v.is_finite()).count();
-        match judge(&c.a.1, &c.b.1, c.direction) {
-            Some(v) => writeln!(
+        match (judge_at(&c.a.1, &c.b.1, c.direction, *adj), adj) {
+            (Some(v), Some(adj)) => writeln!(
                 md,
-                "| {} | {}: {} - {} | {na}, {nb} | {}, {} | {} [{}, {}] | {:.3} | {} |",
+                "| {} | {}: {} - {} | {na}, {nb} | {}, {} | {} [{}, {}] | {:.3} | {:.3} | {} |",
                 c.claim,
                 c.metric,
                 c.a.0,
@@ -838,11 +895,12 @@ fn write_claims(
                 num(v.low, 2),
                 num(v.high, 2),
                 v.p,
+                adj,
                 v.text
             )?,
-            None => writeln!(
+            _ => writeln!(
                 md,
-                "| {} | {}: {} - {} | {na}, {nb} | - | - | - | not tested: {} has no value (no runs, or every replay fell) |",
+                "| {} | {}: {} - {} | {na}, {nb} | - | - | - | - | not tested: {} has no value (no runs, or every replay fell) |",
                 c.claim,
                 c.metric,
                 c.a.0,
@@ -1095,7 +1153,7 @@ pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Res
     )?;
     writeln!(
         md,
-        "How to read the comparisons: *n* is the number of runs (seeds) of each schedule; the effect is the difference of their medians with a 95 % percentile-bootstrap interval ({} resamples, fixed seed); *p* is the two-sided Mann-Whitney rank test (exact without ties up to 20 runs a side). A claim is **shown** when p < {ALPHA} and the interval excludes zero on the claimed side, **contradicted** when the same holds on the other side, and otherwise **not shown at n = a, b**: with 3 runs a side no rank test can reach p < 0.05 (the smallest possible is 0.1); 4 a side can (0.029).\n",
+        "How to read the comparisons: *n* is the number of runs (seeds) of each schedule; the effect is the difference of their medians with a 95 % percentile-bootstrap interval ({} resamples, fixed seed); *p* is the two-sided Mann-Whitney rank test (exact without ties up to 20 runs a side; with ties the normal approximation), and *p (Holm)* the same adjusted by Holm's method over the claims of the table, which are tested together. A claim is **shown** when p (Holm) < {ALPHA} and the interval excludes zero on the claimed side, **contradicted** when the same holds on the other side, and otherwise **not shown at n = a, b**: with 3 runs a side no rank test can reach p < 0.05 (the smallest possible is 0.1); 4 a side can (0.029).\n",
         stats::BOOTSTRAP_RESAMPLES
     )?;
     writeln!(md, "## Runs\n")?;
@@ -1336,5 +1394,23 @@ mod tests {
         let v = judge(&[1.0, f64::NAN, 2.0], &[1.5, 2.5], 1.0).unwrap();
         assert_eq!(v.text, "not shown at n = 2, 2");
         assert_eq!(judge(&[], &b, 1.0), None);
+    }
+
+    #[test]
+    fn holm_adjusts_a_family_step_down() {
+        // p = 0.01, 0.04, 0.03 of three tests (one not tested): 0.03, 0.06, 0.06.
+        let adj = holm(&[Some(0.01), Some(0.04), None, Some(0.03)]);
+        let round = |v: Option<f64>| v.map(|x| (x * 1e9).round() / 1e9);
+        assert_eq!(
+            adj.into_iter().map(round).collect::<Vec<_>>(),
+            vec![Some(0.03), Some(0.06), None, Some(0.06)]
+        );
+        // A shown claim needs its adjusted p: 0.03 alone shows, adjusted to 0.06 it does not.
+        let a = [60.0, 61.0, 62.0, 63.0, 64.0, 65.0];
+        let b = [40.0, 41.0, 42.0, 43.0, 44.0, 45.0];
+        assert_eq!(
+            judge_at(&a, &b, 1.0, Some(0.06)).unwrap().text,
+            "not shown at n = 6, 6"
+        );
     }
 }

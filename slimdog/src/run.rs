@@ -258,6 +258,10 @@ pub(crate) fn spawn(
             {
                 return Err(std::io::Error::last_os_error());
             }
+            // A closed terminal's SIGHUP reaches the whole process group: the children ignore it
+            // (an ignored signal stays ignored across exec) and `slimdog`, which takes it as a
+            // stop, stops them in order.
+            libc::signal(libc::SIGHUP, libc::SIG_IGN);
             // The parent died before the prctl: do not start an orphan.
             if libc::getppid() != parent {
                 // (No allocation after the fork: a plain errno.)
@@ -437,7 +441,40 @@ fn invocation_number(dir: &Path) -> u32 {
 
 /// Whether `dir` holds a finished run (its summary says complete).
 pub fn finished(dir: &Path) -> bool {
-    Summary::load(dir).is_ok_and(|s| s.complete)
+    // Only `complete` is read: a summary of an older slimdog (other fields, nulls) still says
+    // whether its run finished.
+    #[derive(Deserialize)]
+    struct Complete {
+        #[serde(default)]
+        complete: bool,
+    }
+    std::fs::read_to_string(dir.join(Summary::NAME))
+        .ok()
+        .and_then(|t| serde_json::from_str::<Complete>(&t).ok())
+        .is_some_and(|c| c.complete)
+}
+
+/// Have `cmd`'s process get SIGTERM when this process dies, however it dies
+/// (`PR_SET_PDEATHSIG`), and ignore a closed terminal's SIGHUP (this process stops it).
+pub(crate) fn die_with_parent(cmd: &mut Command) {
+    // SAFETY: between fork and exec the closure only makes async-signal-safe system calls
+    // (prctl, signal) with no allocation.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(cmd, || {
+            libc::signal(libc::SIGHUP, libc::SIG_IGN);
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
 }
 
 /// Run the experiment; returns the process exit code.
@@ -464,8 +501,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         bail!("slimdog: a real robot runs in real time: --serial needs --mode realtime");
     }
     args.save()?;
-    // The controller of this invocation writes its own report.
-    let _ = std::fs::remove_file(dir.join("controller-report.json"));
+    // Each invocation's controller writes its own report: the first into the run directory,
+    // a resumption N into logs/N/ (nothing of an earlier invocation is removed).
+    let report_path = if invocation == 1 {
+        dir.join(ControllerReport::NAME)
+    } else {
+        logs.join(ControllerReport::NAME)
+    };
     // One instance name per run directory, kept for a resume.
     let instance_file = dir.join("instance");
     let instance = match std::fs::read_to_string(&instance_file) {
@@ -647,7 +689,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         "--mode".into(),
         mode.clone(),
         "--report".into(),
-        dir.join("controller-report.json").display().to_string(),
+        report_path.display().to_string(),
     ];
     match &args.serial {
         Some(port) => ctl_args.extend(["--port".into(), port.clone()]),
@@ -734,7 +776,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
             if name == "optimizer" && do_not_retry {
                 refused = true;
                 failure = Some(format!(
-                    "the optimizer refused the run directory (not restarted: it would refuse again); nothing in it was changed. Its last lines:\n{tail}"
+                    "the optimizer refused the run directory (not restarted: it would refuse again); its results (journal, summary, trials, best.toml) were not changed. Its last lines:\n{tail}"
                 ));
                 break;
             }
@@ -783,7 +825,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                     }
                     std::thread::sleep(Duration::from_millis(20));
                 }
-                if let Ok(r) = ControllerReport::load(&dir.join(ControllerReport::NAME))
+                if let Ok(r) = ControllerReport::load(&report_path)
                     && r.stop == StopKind::SafeStop
                 {
                     text.push_str(&format!(
@@ -851,7 +893,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     }
     let wall_s = start.elapsed().as_secs_f64();
     write_trials_csv(dir, &records)?;
-    let report = ControllerReport::load(&dir.join(ControllerReport::NAME));
+    let report = ControllerReport::load(&report_path);
     if let Err(e) = &report
         && args.serial.is_none()
     {

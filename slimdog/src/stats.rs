@@ -170,21 +170,39 @@ fn normal_cdf(z: f64) -> f64 {
 }
 
 /// The period of the strongest oscillation of `y` sampled every `dt_s`, s: the peak of the
-/// periodogram of the mean-removed signal on a fine grid of frequencies between
+/// periodogram of the signal less its mean and linear trend, on a fine grid of frequencies between
 /// 2 / (the signal's length) and `max_hz`. None for a signal too short or without variation.
 pub fn dominant_period_s(y: &[f64], dt_s: f64, max_hz: f64) -> Option<f64> {
     let n = y.len();
     if n < 8 || dt_s.is_nan() || dt_s <= 0.0 {
         return None;
     }
-    let mean = y.iter().sum::<f64>() / n as f64;
-    let centred: Vec<f64> = y.iter().map(|v| v - mean).collect();
+    // Remove the mean and a linear trend (a slow sag over the trot would otherwise put the
+    // peak at the lowest frequency).
+    let nf = n as f64;
+    let t_mean = (nf - 1.0) / 2.0;
+    let mean = y.iter().sum::<f64>() / nf;
+    let (mut sty, mut stt) = (0.0, 0.0);
+    for (i, v) in y.iter().enumerate() {
+        let t = i as f64 - t_mean;
+        sty += t * (v - mean);
+        stt += t * t;
+    }
+    let slope = if stt > 0.0 { sty / stt } else { 0.0 };
+    let centred: Vec<f64> = y
+        .iter()
+        .enumerate()
+        .map(|(i, v)| v - mean - slope * (i as f64 - t_mean))
+        .collect();
     if centred.iter().all(|v| v.abs() < 1e-12) {
         return None;
     }
     let length_s = n as f64 * dt_s;
     let f_min = 2.0 / length_s;
     let f_max = max_hz.min(0.5 / dt_s);
+    if f_max <= f_min {
+        return None;
+    }
     let power = |f: f64| -> f64 {
         let w = std::f64::consts::TAU * f * dt_s;
         let (mut re, mut im) = (0.0, 0.0);
@@ -277,6 +295,16 @@ mod tests {
         let p = dominant_period_s(&y, dt, 10.0).unwrap();
         assert!((p - 3.0).abs() < 0.05, "{p}");
         assert_eq!(dominant_period_s(&[1.0; 100], dt, 10.0), None);
+        // A sag (a linear drift of 6 over the signal, six times the swing) does not hide it.
+        let sagging: Vec<f64> = y
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v - 0.002 * i as f64)
+            .collect();
+        let p = dominant_period_s(&sagging, dt, 10.0).unwrap();
+        assert!((p - 3.0).abs() < 0.05, "{p}");
+        // No frequency to look at: None.
+        assert_eq!(dominant_period_s(&y, dt, 0.1), None);
     }
 
     #[test]

@@ -85,7 +85,9 @@ fn replay_refuses_a_parameter_set_it_does_not_know() {
     let best = dir.path().join("best.toml");
     std::fs::write(
         &best,
-        "experiment = \"reducing-support\"\nseed = 1\nrun_id = \"x\"\ntrials = 1\n[p1]\ntrial = 0\nfitness_pct = 10.0\nh_mm = 80.0\nkp1 = 0.0\nkv1 = 0.0\nkp2 = 0.0\nkv2 = 0.0\n",
+        // best.toml as the optimizer writes it (BestFile: P1 and P2 always, P3 only with the
+        // experiment's evaluation.p3).
+        "experiment = \"reducing-support\"\nseed = 1\nrun_id = \"x\"\ntrials = 1\n[p1]\ntrial = 0\nfitness_pct = 10.0\nh_mm = 80.0\nkp1 = 0.0\nkv1 = 0.0\nkp2 = 0.0\nkv2 = 0.0\n[p2]\ntrial = 0\nfitness_pct = 10.0\nh_mm = 80.0\nkp1 = 0.0\nkv1 = 0.0\nkp2 = 0.0\nkv2 = 0.0\n",
     )
     .unwrap();
     let o = slimdog(&["replay", best.to_str().unwrap(), "--params", "p7"]);

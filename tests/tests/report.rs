@@ -37,28 +37,9 @@ fn merit_toml(trial: u32, fitness: f64, x: [f64; 5]) -> String {
     )
 }
 
-/// The columns of ground_truth.csv (the sim's header, asked of the binary's own test through
-/// the file: the test writes the same header the simulator writes).
+/// The columns of ground_truth.csv: the simulator's own header.
 fn truth_header() -> String {
-    let mut c: Vec<String> = [
-        "device_time_us",
-        "cog_height_m",
-        "body_z_m",
-        "rope_force_n",
-        "support_height_m",
-        "has_support",
-        "servos_enabled",
-        "contact_fl",
-        "contact_fr",
-        "contact_rl",
-        "contact_rr",
-    ]
-    .map(String::from)
-    .to_vec();
-    c.extend((0..12).map(|i| format!("q{i}")));
-    c.extend(["body_x_m", "body_y_m", "up_z"].map(String::from));
-    c.extend((0..8).map(|k| format!("line{k}_n")));
-    c.join(",")
+    slimdog_sim::truth::header()
 }
 
 /// A finished replay of `x` with `fitness`, a CoG that swings by `delta_mm` and an up axis at

@@ -102,6 +102,24 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
         "P1's parameters"
     );
     let truth = std::fs::read_to_string(r.join("ground_truth.csv")).unwrap();
+    // A second replay into the same directory is refused and leaves the first one's truth.
+    let again = Command::new(slimdog_tests::bin("slimdog"))
+        .arg("replay")
+        .arg(a.join("best.toml"))
+        .args(["--seconds", "1", "--no-viewer", "--out"])
+        .arg(&r)
+        .output()
+        .unwrap();
+    assert!(!again.status.success());
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("is not empty"),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    assert_eq!(
+        std::fs::read_to_string(r.join("ground_truth.csv")).unwrap(),
+        truth
+    );
     // settle 2 s + trot 2 s + rest 1 s at 200 Hz, one row a period, then the stop (1 s of ramp
     // and 0.5 s of hold to standing, controller.stop_*, and the standing command sent with the
     // disable), and the header.

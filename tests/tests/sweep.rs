@@ -366,10 +366,11 @@ fn the_kubernetes_indexed_job_passes_the_job_schema() {
     assert_eq!(c["env"][0]["name"], "JOB_COMPLETION_INDEX");
     assert_eq!(c["resources"]["requests"]["cpu"], "2");
     assert_eq!(c["image"], "registry.example/slimdog:1");
-    // 3 trials of 5 s and the 18 s replay: 33 s x 1 x 3 + 120 s.
+    // 3 trials of 5 s and one 18 s replay each of P1 and P3 (run.replays = 1): 51 s x 1 x 3
+    // + 120 s.
     assert_eq!(
         job["spec"]["template"]["spec"]["activeDeadlineSeconds"],
-        219
+        273
     );
 
     let Some(tool) = kubernetes_validate() else {
