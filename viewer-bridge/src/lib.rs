@@ -531,7 +531,14 @@ impl Bridge {
     fn due(next: &mut Option<u64>, now_us: u64, period_us: u64) -> bool {
         match *next {
             Some(n) if now_us < n && now_us + period_us >= n => false,
-            // The first sample, a frame due, or device time gone backwards (a new simulator).
+            // A frame due on schedule: the next one a period after this one was due, so a
+            // period that is not a multiple of the samples' spacing keeps its mean rate.
+            Some(n) if now_us >= n && now_us < n + period_us => {
+                *next = Some(n + period_us);
+                true
+            }
+            // The first sample, a gap of more than a period, or device time gone backwards (a
+            // new simulator): start again from now.
             _ => {
                 *next = Some(now_us + period_us);
                 true
@@ -944,5 +951,24 @@ pub fn run(
         if n == 0 {
             std::thread::sleep(Duration::from_millis(2));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Bridge;
+
+    #[test]
+    fn the_scene_keeps_its_rate_when_its_period_is_not_a_multiple_of_the_samples() {
+        // Samples every 5 ms for 10 s; a 60 Hz scene (16 667 µs) gets 600 frames, not the 500
+        // a reschedule from each sample's time would give.
+        let period_us = 1_000_000 / 60;
+        let mut next = None;
+        let frames = (0..2000u64)
+            .filter(|i| Bridge::due(&mut next, i * 5000, period_us))
+            .count();
+        assert!((599..=601).contains(&frames), "{frames}");
+        // Device time going back (a new simulator) starts the clock again at once.
+        assert!(Bridge::due(&mut next, 0, period_us));
     }
 }
