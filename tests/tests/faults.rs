@@ -248,10 +248,8 @@ fn a_run_on_a_used_directory_is_refused_and_changes_nothing() {
     assert_eq!(snapshot(&out), before, "nothing written");
 }
 
-#[test]
-fn resuming_a_finished_run_changes_nothing() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("finished");
+/// A finished two-trial run of 1 s trots into `out`, without a recording.
+fn finished_short_run(out: &Path) {
     let first = Command::new(slimdog_tests::bin("slimdog"))
         .args([
             "run",
@@ -263,7 +261,7 @@ fn resuming_a_finished_run_changes_nothing() {
             "--no-viewer",
             "--out",
         ])
-        .arg(&out)
+        .arg(out)
         .output()
         .unwrap();
     assert!(
@@ -271,6 +269,13 @@ fn resuming_a_finished_run_changes_nothing() {
         "{}",
         String::from_utf8_lossy(&first.stderr)
     );
+}
+
+#[test]
+fn resuming_a_finished_run_changes_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("finished");
+    finished_short_run(&out);
     let before = snapshot(&out);
     let output = Command::new(slimdog_tests::bin("slimdog"))
         .args(["run", "--resume"])
@@ -287,25 +292,7 @@ fn resuming_a_finished_run_changes_nothing() {
 fn a_resume_the_optimizer_refuses_is_not_retried_and_rewrites_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("edited");
-    let first = Command::new(slimdog_tests::bin("slimdog"))
-        .args([
-            "run",
-            "reducing-support",
-            "--trials",
-            "2",
-            "--trot-seconds",
-            "1",
-            "--no-viewer",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(
-        first.status.success(),
-        "{}",
-        String::from_utf8_lossy(&first.stderr)
-    );
+    finished_short_run(&out);
     // As if it had been interrupted, and then its experiment edited: another run's journal.
     let summary_text = std::fs::read_to_string(out.join("summary.json"))
         .unwrap()
