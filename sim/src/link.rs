@@ -181,6 +181,36 @@ trait Served {
     fn simulated_s(&self) -> f64;
 }
 
+/// Where the ground truth of the periods a device steps goes while it steps (its callbacks
+/// cannot return an error): the first failure is kept and the rest of the step is not
+/// published.
+struct TruthSink<'a> {
+    truth: Option<&'a mut Truth>,
+    failed: Option<LinkError>,
+}
+
+impl<'a> TruthSink<'a> {
+    fn new(truth: Option<&'a mut Truth>) -> Self {
+        Self {
+            truth,
+            failed: None,
+        }
+    }
+
+    fn take(&mut self, sample: GroundTruth) {
+        if self.failed.is_none()
+            && let Some(t) = self.truth.as_deref_mut()
+            && let Err(e) = t.publish(sample)
+        {
+            self.failed = Some(e);
+        }
+    }
+
+    fn finish(self) -> Result<(), LinkError> {
+        self.failed.map_or(Ok(()), Err)
+    }
+}
+
 impl Served for Device {
     fn answer_bytes(
         &mut self,
@@ -191,15 +221,9 @@ impl Served for Device {
     ) -> Result<(), LinkError> {
         match (clocking, truth) {
             (Clocking::Lockstep, Some(t)) => {
-                let mut failed = None;
-                self.on_bytes_with(bytes, out, &mut |d| {
-                    if failed.is_none()
-                        && let Err(e) = t.publish(d.ground_truth())
-                    {
-                        failed = Some(e);
-                    }
-                })?;
-                failed.map_or(Ok(()), Err)
+                let mut sink = TruthSink::new(Some(t));
+                self.on_bytes_with(bytes, out, &mut |d| sink.take(d.ground_truth()))?;
+                sink.finish()
             }
             _ => self.on_bytes(bytes, out).map(|_| ()).map_err(Into::into),
         }
@@ -250,17 +274,9 @@ impl Served for crate::firmware::FirmwareDevice {
         match clocking {
             Clocking::Realtime => self.push_bytes(bytes).map_err(Into::into),
             Clocking::Lockstep => {
-                let mut failed = None;
-                let mut truth = truth;
-                self.on_bytes_with(bytes, out, &mut |g| {
-                    if failed.is_none()
-                        && let Some(t) = truth.as_deref_mut()
-                        && let Err(e) = t.publish(g)
-                    {
-                        failed = Some(e);
-                    }
-                })?;
-                failed.map_or(Ok(()), Err)
+                let mut sink = TruthSink::new(truth);
+                self.on_bytes_with(bytes, out, &mut |g| sink.take(g))?;
+                sink.finish()
             }
         }
     }
@@ -273,17 +289,9 @@ impl Served for crate::firmware::FirmwareDevice {
         _period_s: f64,
         truth: Option<&mut Truth>,
     ) -> Result<(), LinkError> {
-        let mut failed = None;
-        let mut truth = truth;
-        self.advance_to(now_s, out, &mut |g| {
-            if failed.is_none()
-                && let Some(t) = truth.as_deref_mut()
-                && let Err(e) = t.publish(g)
-            {
-                failed = Some(e);
-            }
-        })?;
-        failed.map_or(Ok(()), Err)
+        let mut sink = TruthSink::new(truth);
+        self.advance_to(now_s, out, &mut |g| sink.take(g))?;
+        sink.finish()
     }
 
     fn stats(&self) -> DeviceStats {
