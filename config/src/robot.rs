@@ -35,6 +35,55 @@ pub struct RobotConfig {
     pub controller: ControllerConfig,
     /// The physics simulation of the robot.
     pub sim: SimConfig,
+    /// The wear ledger's thresholds (a description written before the ledger, such as a run
+    /// directory's copy, gets the shipped ones).
+    #[serde(default = "WearConfig::shipped")]
+    pub wear: WearConfig,
+}
+
+/// The thresholds of the wear ledger (what counts as a fall, an impact, a joint-limit hit).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WearConfig {
+    /// The body counts as fallen when its up axis is tilted more than this from the vertical,
+    /// degrees (or when any part but the feet touches the ground).
+    pub fall_tilt_deg: f64,
+    /// A fall is over once the robot has not been fallen for this long, s (a robot rocking on
+    /// its side is one fall).
+    pub fall_recovery_s: f64,
+    /// A foot impact: the ground's vertical force on the feet above the quasi-static load
+    /// (weight minus the rope's pull) by more than this, N.
+    pub impact_threshold_n: f64,
+    /// A joint-limit hit: a joint entering this band of a mechanical stop, rad.
+    pub joint_limit_band_rad: f64,
+}
+
+impl WearConfig {
+    /// The shipped thresholds: the `[wear]` table of the embedded `config/slimdog.toml` (NaN,
+    /// refused by the validation, if that table could not be read: a broken build).
+    pub fn shipped() -> Self {
+        /// The shipped file's `[wear]` table, the other tables ignored.
+        #[derive(Deserialize)]
+        struct Shipped {
+            wear: WearConfig,
+        }
+        toml::from_str::<Shipped>(crate::DEFAULT_ROBOT_TOML)
+            .ok()
+            .map_or(
+                Self {
+                    fall_tilt_deg: f64::NAN,
+                    fall_recovery_s: f64::NAN,
+                    impact_threshold_n: f64::NAN,
+                    joint_limit_band_rad: f64::NAN,
+                },
+                |s| s.wear,
+            )
+    }
+
+    /// The world z of the up axis below which the body counts as fallen: cos(fall_tilt_deg).
+    pub fn fall_up_z(&self) -> f64 {
+        self.fall_tilt_deg.to_radians().cos()
+    }
 }
 
 /// Masses and outer dimensions of the robot.
@@ -594,6 +643,17 @@ impl RobotConfig {
                 "offset plus twice the rated capacity (a fall) must fit the HX711's 24-bit signed range",
             ));
         }
+
+        let w = &self.wear;
+        check.within("wear.fall_tilt_deg", w.fall_tilt_deg, 1.0, 179.0)?;
+        check.within("wear.fall_recovery_s", w.fall_recovery_s, 0.0, 60.0)?;
+        check.positive("wear.impact_threshold_n", w.impact_threshold_n)?;
+        check.within(
+            "wear.joint_limit_band_rad",
+            w.joint_limit_band_rad,
+            1e-4,
+            0.5,
+        )?;
 
         let rig = &self.rig;
         check.positive("rig.platform_height_m", rig.platform_height_m)?;

@@ -450,3 +450,19 @@ fn a_rope_line_point_needs_exactly_three_numbers() {
     let msg = robot_error(&text);
     assert_has(&msg, &["attach_m", "a point of three numbers [x, y, z]"]);
 }
+
+#[test]
+fn a_robot_without_a_wear_table_gets_the_shipped_thresholds_and_a_bad_one_is_named() {
+    // A run directory's robot.toml written before the wear ledger has no [wear] table.
+    let start = DEFAULT_ROBOT_TOML.find("\n[wear]").unwrap();
+    let old = &DEFAULT_ROBOT_TOML[..start];
+    let r = RobotConfig::from_toml_str(Path::new(ROBOT_FILE), old).unwrap();
+    assert_eq!(r.wear, robot().wear);
+    assert!((r.wear.fall_up_z() - 0.5).abs() < 1e-12, "60 degrees");
+    let e = robot_error(&edit(
+        DEFAULT_ROBOT_TOML,
+        "impact_threshold_n = 5.2",
+        "impact_threshold_n = -1.0",
+    ));
+    assert_has(&e, &[ROBOT_FILE, "wear.impact_threshold_n", "-1"]);
+}

@@ -582,6 +582,8 @@ fn figures_of(s: &EpisodeSummary) -> Figures {
         completed: s.completed,
         lateness_us: s.lateness_us,
         trot_device_time_us: s.trot_device_time_us,
+        trial_device_time_us: s.trial_device_time_us,
+        proxy_wear: s.proxy_wear,
         ..Figures::default()
     }
 }

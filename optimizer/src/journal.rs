@@ -71,6 +71,13 @@ pub struct Figures {
     /// simulator's ground truth). Absent in journals written before it was kept: 0, 0.
     #[serde(default)]
     pub trot_device_time_us: [u64; 2],
+    /// Device time of the trial's first and last tick, µs (to cut the trial out of the
+    /// simulator's wear ledger). Absent in older journals: 0, 0.
+    #[serde(default)]
+    pub trial_device_time_us: [u64; 2],
+    /// The wear the robot's own sensors showed over the trial. Absent in older journals.
+    #[serde(default)]
+    pub proxy_wear: slimdog_protocol::shm::ProxyWear,
     /// How the trial ended (`TrialEnd::name`): "completed", or for a parameter set told as a
     /// failure after `max_cut_short` runs cut short in a row, the last run's reason.
     #[serde(default = "completed_name")]
@@ -97,6 +104,8 @@ impl Default for Figures {
             completed: 0,
             lateness_us: [0; 4],
             trot_device_time_us: [0; 2],
+            trial_device_time_us: [0; 2],
+            proxy_wear: slimdog_protocol::shm::ProxyWear::default(),
             end_reason: completed_name(),
             cut_short: 0,
             model: None,

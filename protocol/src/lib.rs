@@ -5,12 +5,16 @@
 //! - [`files`]: how the files between processes are written (atomically);
 //! - [`link`]: whether a baud rate can carry the control loop;
 //! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names;
+//! - [`wear`] (feature `shm`): the wear ledger's ground-truth part, cut from the simulator's
+//!   ground truth;
 //! - [`exit`]: the exit codes a parent reads from its children.
 
 pub mod files;
 pub mod link;
 #[cfg(feature = "shm")]
 pub mod shm;
+#[cfg(feature = "shm")]
+pub mod wear;
 pub mod wire;
 
 pub use link::LinkBudget;

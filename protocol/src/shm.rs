@@ -371,7 +371,7 @@ pub struct TrialPlan {
 
 /// The outcome of one trial, published by the controller at the end of the trial.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("slimdog.EpisodeSummary.v2")]
+#[type_name("slimdog.EpisodeSummary.v3")]
 #[repr(C)]
 pub struct EpisodeSummary {
     /// Trial index, as in the plan.
@@ -420,12 +420,102 @@ pub struct EpisodeSummary {
     pub compute_us: [u32; 4],
     /// Device time at the start and end of the trot, µs.
     pub trot_device_time_us: [u64; 2],
+    /// Device time of the trial's first and last tick (settle to rest), µs.
+    pub trial_device_time_us: [u64; 2],
+    /// The wear a real robot's own sensors show over the whole trial.
+    pub proxy_wear: ProxyWear,
+}
+
+/// The wear of a trial as a real robot's own sensors show it (IMU and gauge, over the whole
+/// trial: settle, trot and rest), computed by the controller from what it reads, so the wear
+/// ledger works with `--serial` too. The simulator's ground truth beside it is
+/// [`WearCounters`].
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
+#[repr(C)]
+pub struct ProxyWear {
+    /// Largest magnitude of the accelerometer's reading (specific force, gravity included),
+    /// m/s² (a robot at rest reads 9.81).
+    pub accel_peak_m_s2: f64,
+    /// Root mean square of the accelerometer magnitude minus g, m/s² (0 at rest: the shaking).
+    pub accel_rms_m_s2: f64,
+    /// IMU samples with any axis at the end of its range (a shock beyond the range, or a spin).
+    pub imu_saturated_samples: u32,
+    /// IMU samples read.
+    pub imu_samples: u32,
+    /// Largest gauge reading, N (the whole trial; `peak_force_n` is the trot's).
+    pub gauge_peak_n: f64,
+    /// Time the gauge read at or above the load cell's rated capacity, s (each sample counts
+    /// for one gauge period).
+    pub gauge_over_capacity_s: f64,
+    /// Gauge samples read.
+    pub gauge_samples: u32,
+    /// Reserved, 0.
+    #[serde(skip)]
+    pub reserved: u32,
+}
+
+/// The simulator's wear counters, kept at its physics rate (every step, not every control
+/// period: an impact lasts a few milliseconds) and carried by each [`GroundTruth`] sample.
+/// Sums are cumulative since the simulator started, so the wear between any two samples is
+/// their difference and a lost sample loses nothing; the peaks are since the last
+/// segment boundary (a `SetSupport` command, a trial's start, or the servos going off; counted
+/// in `segments`). What each figure
+/// means physically: `docs/ARCHITECTURE.md`, "Wear ledger"; the thresholds: the robot's
+/// `[wear]` table.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct WearCounters {
+    /// Impact impulse at the feet, N·s: their share of the ground's impulse on the robot in
+    /// excess of the quasi-static load (weight minus the rope's pull), summed over the steps
+    /// where the excess force is above `wear.impact_threshold_n`. A drop from height h onto the
+    /// feet delivers about m·sqrt(2 g h).
+    pub foot_impact_n_s: f64,
+    /// Foot impacts (runs of consecutive steps above the threshold) completed.
+    pub foot_impacts: u32,
+    /// Joint-limit hits: entries of a joint into `wear.joint_limit_band_rad` of a mechanical
+    /// stop.
+    pub joint_limit_hits: u32,
+    /// The impulse of the last completed foot impact, N·s.
+    pub foot_impact_last_n_s: f64,
+    /// The largest foot impact since the last segment boundary, N·s.
+    pub foot_impact_peak_n_s: f64,
+    /// Impact impulse on any part but the feet (body, brackets, thighs, shanks), N·s: their share
+    /// of the ground's impulse beyond the quasi-static load, in the steps above the threshold (a
+    /// part resting on the ground carries weight and adds nothing).
+    pub link_impact_n_s: f64,
+    /// Impacts of those parts completed.
+    pub link_impacts: u32,
+    /// Segment boundaries the device marked: each [`crate::wire::SetSupport`] it took (a
+    /// trial's start) and each time its servos went off (disabled, or its watchdog), so that a
+    /// trial's segment ends with its servos' power.
+    pub segments: u32,
+    /// The impulse of the last completed impact of the other parts, N·s.
+    pub link_impact_last_n_s: f64,
+    /// The largest impact of the other parts since the last segment boundary, N·s.
+    pub link_impact_peak_n_s: f64,
+    /// The servos' mechanical work, J: the sum over servos and steps of |τ_motor · ω| dt.
+    pub servo_work_j: f64,
+    /// Each servo's thermal load, N²·m²·s: the integral of τ_motor², proportional to its
+    /// copper loss ∫ I² R dt (a DC motor's current is proportional to its torque).
+    pub servo_thermal_n2m2_s: [f64; SERVO_COUNT],
+    /// Time each servo's drive spent at its torque limit (full duty), s.
+    pub servo_saturated_s: [f64; SERVO_COUNT],
+    /// The rope's impulse on the robot, N·s (the integral of the gauge's force).
+    pub rope_impulse_n_s: f64,
+    /// The largest rope force since the last segment boundary, N.
+    pub rope_force_peak_n: f64,
+    /// 1 when any part but the feet touched the ground in the last step.
+    pub link_on_ground: u8,
+    /// Reserved, 0.
+    pub reserved: [u8; 7],
 }
 
 /// The simulator's ground truth, published every control period (the analogue of the paper's
 /// video analysis). The controller never reads it.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("slimdog.GroundTruth.v2")]
+#[type_name("slimdog.GroundTruth.v3")]
 #[repr(C)]
 pub struct GroundTruth {
     /// Physics step count.
@@ -461,6 +551,8 @@ pub struct GroundTruth {
     pub rope_line_count: u8,
     /// Reserved, 0.
     pub reserved: [u8; 1],
+    /// The wear counters.
+    pub wear: WearCounters,
 }
 
 /// The services of one run.

@@ -1,7 +1,9 @@
 //! Per-trial figures: the paper's fitness from the gauge samples of the trot window (each new
-//! HX711 sample counted once), and the loop's timing histograms.
+//! HX711 sample counted once), the wear a real robot's sensors show ([`ProxyMeter`]), and the
+//! loop's timing histograms.
 
 use hdrhistogram::Histogram;
+use slimdog_protocol::shm::ProxyWear;
 
 /// Timing percentiles, µs: p50, p99, p99.9, max.
 pub type Percentiles = [u32; 4];
@@ -145,6 +147,79 @@ impl FitnessMeter {
     }
 }
 
+/// The wear a real robot's own sensors show over a trial: the accelerometer's magnitude (its
+/// peak and the RMS of its deviation from g), the IMU samples at the end of their range, the
+/// gauge's peak and its time at or above the load cell's rated capacity.
+#[derive(Debug, Clone)]
+pub struct ProxyMeter {
+    gravity_m_s2: f64,
+    capacity_n: f64,
+    gauge_period_s: f64,
+    wear: ProxyWear,
+    /// Σ (|a| - g)², (m/s²)².
+    square_sum: f64,
+    /// IMU samples with a finite magnitude (the RMS's count).
+    finite: u32,
+}
+
+impl ProxyMeter {
+    /// A meter for a load cell rated `capacity_n` (N) read every `gauge_period_s` (s).
+    pub fn new(gravity_m_s2: f64, capacity_n: f64, gauge_period_s: f64) -> Self {
+        Self {
+            gravity_m_s2,
+            capacity_n,
+            gauge_period_s,
+            wear: ProxyWear::default(),
+            square_sum: 0.0,
+            finite: 0,
+        }
+    }
+
+    /// Start a new trial.
+    pub fn reset(&mut self) {
+        self.wear = ProxyWear::default();
+        self.square_sum = 0.0;
+        self.finite = 0;
+    }
+
+    /// One IMU sample: its acceleration, m/s², and whether any axis sat at the end of its range.
+    /// A sample with a non-finite axis counts only as saturated or not.
+    pub fn add_imu(&mut self, accel_m_s2: [f64; 3], saturated: bool) {
+        self.wear.imu_samples += 1;
+        if saturated {
+            self.wear.imu_saturated_samples += 1;
+        }
+        let m = accel_m_s2.iter().map(|a| a * a).sum::<f64>().sqrt();
+        if !m.is_finite() {
+            return;
+        }
+        self.wear.accel_peak_m_s2 = self.wear.accel_peak_m_s2.max(m);
+        self.square_sum += (m - self.gravity_m_s2).powi(2);
+        self.finite += 1;
+    }
+
+    /// One new gauge sample, N (non-finite: ignored).
+    pub fn add_gauge(&mut self, force_n: f64) {
+        if !force_n.is_finite() {
+            return;
+        }
+        self.wear.gauge_samples += 1;
+        self.wear.gauge_peak_n = self.wear.gauge_peak_n.max(force_n);
+        if force_n >= self.capacity_n {
+            self.wear.gauge_over_capacity_s += self.gauge_period_s;
+        }
+    }
+
+    /// The trial's figures so far.
+    pub fn result(&self) -> ProxyWear {
+        let mut w = self.wear;
+        if self.finite > 0 {
+            w.accel_rms_m_s2 = (self.square_sum / f64::from(self.finite)).sqrt();
+        }
+        w
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -173,6 +248,40 @@ mod tests {
             "floored at the noise level"
         );
         assert_eq!(FitnessMeter::new(20.0, 0.01).result().fitness_pct, 0.0);
+    }
+
+    #[test]
+    fn proxies_of_a_still_robot_a_shock_and_an_overload() {
+        let mut m = ProxyMeter::new(9.81, 50.0, 0.0125);
+        for _ in 0..100 {
+            m.add_imu([0.0, 0.0, 9.81], false);
+            m.add_gauge(10.0);
+        }
+        let w = m.result();
+        assert_eq!(w.imu_samples, 100);
+        assert!((w.accel_peak_m_s2 - 9.81).abs() < 1e-12);
+        assert!(w.accel_rms_m_s2 < 1e-12, "at rest the RMS of |a| - g is 0");
+        assert_eq!(w.gauge_over_capacity_s, 0.0);
+        assert_eq!(w.gauge_peak_n, 10.0);
+        // One shock of 4 g saturating an axis, and 4 gauge samples at or over capacity.
+        m.add_imu([0.0, 3.0 * 9.81, 9.81 * 2.0_f64.sqrt() * 2.0], true);
+        m.add_imu([f64::NAN, 0.0, 9.81], false);
+        for f in [50.0, 60.0, 70.0, 55.0, 49.9, f64::NAN] {
+            m.add_gauge(f);
+        }
+        let w = m.result();
+        assert_eq!(w.imu_samples, 102);
+        assert_eq!(w.imu_saturated_samples, 1);
+        let shock = (9.0f64 + 8.0).sqrt() * 9.81;
+        assert!((w.accel_peak_m_s2 - shock).abs() < 1e-9);
+        // Over the 101 finite samples (the NaN one counts only as read).
+        let rms = ((shock - 9.81).powi(2) / 101.0).sqrt();
+        assert!((w.accel_rms_m_s2 - rms).abs() < 1e-9);
+        assert_eq!(w.gauge_samples, 105);
+        assert!((w.gauge_over_capacity_s - 4.0 * 0.0125).abs() < 1e-12);
+        assert_eq!(w.gauge_peak_n, 70.0);
+        m.reset();
+        assert_eq!(m.result(), ProxyWear::default());
     }
 
     #[test]

@@ -207,6 +207,7 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
         link_file: Some(link_file.clone()),
         instance: None,
         truth_csv: Some(dir.path().join("truth.csv")),
+        wear_file: Some((dir.path().join("wear.jsonl"), 1)),
         re_stand_each_trial: false,
         stop: Some(stop.clone()),
     };
@@ -286,5 +287,43 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
     assert!(
         rows.iter().all(|r| (0.1..0.6).contains(&r[1])),
         "CoG height in m"
+    );
+    // The wear ledger: one segment, the trial's (from its support command, the first frame
+    // that steps nothing in lockstep, to the end: settle, trot, rest and the stop's ramp and
+    // hold), which holds the trot; an upright Table 2 trot on the rope does not fall, and the
+    // rope's impulse is its mean force times the time.
+    let wear: Vec<slimdog_protocol::wear::TruthWear> =
+        std::fs::read_to_string(dir.path().join("wear.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+    assert_eq!(wear.len(), 1, "{wear:?}");
+    let w = &wear[0];
+    assert_eq!(w.segment, 1);
+    let [t0, t1] = s.trot_device_time_us;
+    assert!(w.holds(t0, t1), "{w:?} holds {t0}..{t1}");
+    assert_eq!(w.device_time_us, [5000, 4_005_000], "{w:?}");
+    assert_eq!(w.falls, 0, "{w:?}");
+    assert_eq!(w.first_fall_device_time_us, None);
+    assert_eq!(w.link_impacts, 0);
+    let span_s = (w.device_time_us[1] - w.device_time_us[0]) as f64 / 1e6;
+    assert!(
+        w.rope_impulse_n_s > 0.5 * s.mean_force_n * span_s,
+        "{w:?}, mean force {} N over {span_s} s",
+        s.mean_force_n
+    );
+    assert!(w.servo_work_j > 0.0, "a trot does work");
+    // The proxies over the trial: every IMU sample of its 2.5 s (200 Hz) read, a robot on its
+    // feet near 1 g, no overload.
+    let p = s.proxy_wear;
+    assert!((495..=505).contains(&p.imu_samples), "{p:?}");
+    assert!((5.0..40.0).contains(&p.accel_peak_m_s2), "{p:?}");
+    assert_eq!(p.gauge_over_capacity_s, 0.0);
+    assert!(p.gauge_peak_n >= s.peak_force_n, "{p:?}");
+    assert_eq!(
+        s.trial_device_time_us[1] - s.trial_device_time_us[0],
+        499 * 5000,
+        "{s:?}"
     );
 }

@@ -159,7 +159,7 @@ impl Device {
             &self.standing_q,
             self.stance_height_m,
         )?;
-        world.continue_clock(self.world.time_s(), self.world.steps());
+        world.continue_from(&self.world);
         world.set_support(self.world.rope().support_height_m);
         self.world = world;
         self.stats.re_stands += 1;
@@ -227,6 +227,11 @@ impl Device {
     }
 
     fn go_limp(&mut self) {
+        if self.enabled {
+            // The trial's wear ends with its servos' power (what a limp robot does after it
+            // is the next segment's).
+            self.world.mark_wear_segment();
+        }
         self.enabled = false;
         self.world.set_servo_targets(&[None; SERVO_COUNT]);
     }
@@ -357,6 +362,7 @@ impl Device {
                         }
                     }
                     self.world.set_support(height);
+                    self.world.mark_wear_segment();
                     self.align_to_trial_start();
                 }
                 Some(Frame::Ack(Ack {
@@ -469,6 +475,7 @@ pub(crate) fn ground_truth(w: &World, enabled: bool) -> GroundTruth {
             servos_enabled: u8::from(enabled),
             rope_line_count: rope.line_count as u8,
             reserved: [0; 1],
+            wear: w.wear(),
         }
     }
 }

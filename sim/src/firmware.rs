@@ -254,14 +254,18 @@ impl FirmwareDevice {
                             &self.standing_q,
                             self.stance_height_m,
                         )?;
-                        world.continue_clock(self.world.time_s(), self.world.steps());
+                        world.continue_from(&self.world);
                         self.world = world;
                         self.stats.re_stands += 1;
                     }
                     self.world.set_support(height);
+                    self.world.mark_wear_segment();
                     self.sensors.align(self.world.time_s());
                 }
             }
+            // The trial's wear ends with its servos' power (the firmware's own watchdog is not
+            // seen here: a limp robot after it stays in the trial's segment).
+            Frame::EnableServos(e) if e.enable == 0 => self.world.mark_wear_segment(),
             Frame::EnableServos(_) => {}
             Frame::HelloAck(_) | Frame::Sensor(_) | Frame::Ack(_) => {
                 self.stats.unexpected_frames += 1

@@ -1,5 +1,5 @@
 //! The simulated Slimdog: a rapier3d model of the robot on its rope ([`model`]), its sensors
-//! ([`sensors`]), its ground-truth file ([`truth`]), the device side of the serial protocol as a firmware would run it
+//! ([`sensors`]), its ground-truth file ([`truth`]), its wear meter ([`wear`]), the device side of the serial protocol as a firmware would run it
 //! ([`device`]), the pseudo-terminal link and its two clocks ([`link`]), and the self-test
 //! ([`selftest`]).
 
@@ -11,3 +11,4 @@ pub mod model;
 pub mod selftest;
 pub mod sensors;
 pub mod truth;
+pub mod wear;

@@ -13,6 +13,7 @@ use iceoryx2_bb_posix::signal::SignalHandler;
 use serialport::{SerialPort, TTYPort};
 use slimdog_config::RobotConfig;
 use slimdog_protocol::shm::{GroundTruth, ServiceKind, ShmError, open_service};
+use slimdog_protocol::wear::{TruthLedger, TruthWear};
 
 use crate::device::{Clocking, Device, DeviceError, DeviceStats};
 use crate::truth::TruthRow;
@@ -59,6 +60,15 @@ pub enum LinkError {
         #[source]
         source: std::io::Error,
     },
+    /// The wear ledger's file could not be written.
+    #[error("slimdog-sim: cannot write the wear ledger {path}: {source}")]
+    WearFile {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
     /// The ground-truth publisher could not be created.
     #[error("slimdog-sim: cannot create the ground-truth publisher: {0}")]
     Publisher(String),
@@ -77,6 +87,10 @@ pub struct ServeOptions {
     pub instance: Option<String>,
     /// Also write every ground-truth sample (one a control period) to this CSV file.
     pub truth_csv: Option<PathBuf>,
+    /// Append the wear ledger's ground truth (one JSON line a segment,
+    /// [`slimdog_protocol::wear::TruthWear`]) to this file, each line stamped with this
+    /// session number.
+    pub wear_file: Option<(PathBuf, u32)>,
     /// Stand the robot up again at every new support height (before each trial).
     pub re_stand_each_trial: bool,
     /// Stop when this flag is set (for running the simulator on a thread, e.g. in tests);
@@ -111,8 +125,89 @@ fn write_link_file(path: &Path, pty: &str) -> Result<(), LinkError> {
 struct Truth {
     publisher: Option<iceoryx2::port::publisher::Publisher<ipc::Service, GroundTruth, ()>>,
     csv: Option<(PathBuf, BufWriter<File>)>,
+    ledger: Option<WearFile>,
     published: u64,
     failures: u64,
+}
+
+/// The wear ledger's ground truth: each trial's segment appended as one JSON line, flushed
+/// to the disk when it closes (a killed simulator loses only the open trial).
+struct WearFile {
+    path: PathBuf,
+    file: File,
+    ledger: TruthLedger,
+    session: u32,
+    /// A write failed: said once, and the ledger is off (it is a side record: the run goes on).
+    failed: bool,
+}
+
+impl WearFile {
+    fn open(path: &Path, session: u32, fall_up_z: f64, recovery_s: f64) -> Result<Self, LinkError> {
+        let err = |source| LinkError::WearFile {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut file = std::fs::OpenOptions::new()
+            .create(true)
+            .read(true)
+            .append(true)
+            .open(path)
+            .map_err(err)?;
+        // A torn last line (a killed simulator) is ended, so this session's lines stay whole.
+        let len = file.metadata().map_err(err)?.len();
+        if len > 0 {
+            use std::io::{Seek, SeekFrom};
+            let mut last = [0u8; 1];
+            file.seek(SeekFrom::Start(len - 1)).map_err(err)?;
+            file.read_exact(&mut last).map_err(err)?;
+            if last[0] != b'\n' {
+                file.write_all(b"\n").map_err(err)?;
+            }
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            file,
+            ledger: TruthLedger::new(fall_up_z, recovery_s),
+            session,
+            failed: false,
+        })
+    }
+
+    fn write(&mut self, w: TruthWear) {
+        if self.failed {
+            return;
+        }
+        let w = TruthWear {
+            session: self.session,
+            ..w
+        };
+        let result = serde_json::to_string(&w)
+            .map_err(std::io::Error::other)
+            .and_then(|mut line| {
+                line.push('\n');
+                self.file.write_all(line.as_bytes())?;
+                self.file.sync_data()
+            });
+        if let Err(e) = result {
+            self.failed = true;
+            tracing::error!(
+                "slimdog-sim: cannot write the wear ledger {}: {e}; it is off from here (the run goes on)",
+                self.path.display()
+            );
+        }
+    }
+
+    fn push(&mut self, g: &GroundTruth) {
+        if let Some(w) = self.ledger.push(g) {
+            self.write(w);
+        }
+    }
+
+    fn finish(&mut self) {
+        if let Some(w) = self.ledger.finish() {
+            self.write(w);
+        }
+    }
 }
 
 /// The world z component of the body's up axis: 1 upright, 0 on its side, -1 upside down.
@@ -142,10 +237,16 @@ impl Truth {
                     source,
                 })?;
         }
+        if let Some(l) = &mut self.ledger {
+            l.push(&sample);
+        }
         Ok(())
     }
 
     fn finish(&mut self) -> Result<(), LinkError> {
+        if let Some(l) = &mut self.ledger {
+            l.finish();
+        }
         if let Some((path, w)) = &mut self.csv {
             w.flush().map_err(|source| LinkError::TruthCsv {
                 path: path.clone(),
@@ -393,9 +494,19 @@ fn serve_with(
         }
         None => None,
     };
-    let mut truth = (publisher.is_some() || csv.is_some()).then_some(Truth {
+    let ledger = match &options.wear_file {
+        Some((path, session)) => Some(WearFile::open(
+            path,
+            *session,
+            robot.wear.fall_up_z(),
+            robot.wear.fall_recovery_s,
+        )?),
+        None => None,
+    };
+    let mut truth = (publisher.is_some() || csv.is_some() || ledger.is_some()).then_some(Truth {
         publisher,
         csv,
+        ledger,
         published: 0,
         failures: 0,
     });

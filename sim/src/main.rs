@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! slimdog-sim [--mode lockstep|realtime] [--seed N] [--instance NAME] [--link-file PATH] [--robot PATH]
+//!             [--truth-csv FILE] [--wear-file FILE] [--carry-over] [--firmware ELF]
 //! slimdog-sim selftest [--json] [--seed N] [--robot PATH] [--rig NAME|PATH]
 //! ```
 
@@ -38,6 +39,13 @@ struct Cli {
     /// Also write the ground truth (one row a control period) to this CSV file.
     #[arg(long)]
     truth_csv: Option<PathBuf>,
+    /// Append each trial's wear from the ground truth (one JSON line a trial: falls, impacts,
+    /// servo saturation, work and heat, joint-limit hits, rope) to this file.
+    #[arg(long)]
+    wear_file: Option<PathBuf>,
+    /// The session number stamped on each line of --wear-file (`slimdog run`'s invocation).
+    #[arg(long, default_value_t = 1)]
+    wear_session: u32,
     /// Let each trial start from whatever the last one left (a robot tipped over on its rope
     /// included) instead of standing it up at the rig's centre first, as the paper's operator
     /// did: the experiment's `timing.re_stand = false`.
@@ -124,6 +132,7 @@ fn main() -> anyhow::Result<()> {
                 seed: cli.seed,
                 link_file: cli.link_file,
                 truth_csv: cli.truth_csv,
+                wear_file: cli.wear_file.map(|p| (p, cli.wear_session)),
                 re_stand_each_trial: !cli.carry_over,
                 instance: cli.instance,
                 stop: None,

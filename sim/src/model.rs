@@ -137,6 +137,16 @@ pub struct World {
     all_bodies: [RigidBodyHandle; 1 + SERVO_COUNT],
     /// A push for the next step: force (world, N) at a point (body frame, m).
     pending_push: Option<([f64; 3], [f64; 3])>,
+    /// The robot's weight, N.
+    weight_n: f64,
+    /// Each servo's drive torque in the last step, N·m (0 in the dead band and unpowered).
+    drive_nm: [f64; SERVO_COUNT],
+    /// Whether each servo's drive was at its limit in the last step.
+    drive_saturated: [bool; SERVO_COUNT],
+    /// Whether each servo was powered (had a target) in the last step.
+    powered: [bool; SERVO_COUNT],
+    /// The wear meter.
+    wear: crate::wear::WearMeter,
 }
 
 impl std::fmt::Debug for World {
@@ -412,6 +422,8 @@ impl World {
         for (j, d) in deadband_rad.iter_mut().enumerate() {
             *d = model.deadband_us / servo_map.joints[j].us_per_rad;
         }
+        let limits: [(f64, f64); SERVO_COUNT] =
+            std::array::from_fn(|j| (servo_map.joints[j].min_rad, servo_map.joints[j].max_rad));
 
         let mut lines = Vec::with_capacity(robot.rig.line_count());
         let mut ropes = Vec::with_capacity(robot.rig.ropes.len());
@@ -471,6 +483,11 @@ impl World {
             prev_orientation: Rotation::IDENTITY,
             all_bodies,
             pending_push: None,
+            weight_n: robot.weight_n(),
+            drive_nm: [0.0; SERVO_COUNT],
+            drive_saturated: [false; SERVO_COUNT],
+            powered: [false; SERVO_COUNT],
+            wear: crate::wear::WearMeter::new(&robot.wear, limits),
         };
         world.set_servo_targets(&[None; SERVO_COUNT]);
         Ok(world)
@@ -505,6 +522,23 @@ impl World {
     pub fn continue_clock(&mut self, time_s: f64, steps: u64) {
         self.time_s = time_s;
         self.steps = steps;
+    }
+
+    /// Go on from `old` (a re-stand builds a new world): its clock and its wear counters.
+    pub fn continue_from(&mut self, old: &World) {
+        self.continue_clock(old.time_s, old.steps);
+        self.wear = old.wear.clone();
+    }
+
+    /// A support command arrived (a trial starts), or the servos went off: the wear meter marks
+    /// a new segment.
+    pub fn mark_wear_segment(&mut self) {
+        self.wear.mark_segment();
+    }
+
+    /// The wear counters now.
+    pub fn wear(&self) -> slimdog_protocol::shm::WearCounters {
+        self.wear.counters()
     }
 
     /// Set the support height (m: the height of the body's bottom at which the lines go taut,
@@ -604,6 +638,9 @@ impl World {
     /// Each torque acts on the child link and, opposite, on its parent.
     fn apply_servos(&mut self) {
         let (angles, _) = self.joint_states();
+        self.drive_nm = [0.0; SERVO_COUNT];
+        self.drive_saturated = [false; SERVO_COUNT];
+        self.powered = self.servos.map(|s| s.target_rad.is_some());
         for (leg, parts) in self.legs.iter().enumerate() {
             let chain = [self.body, parts.links[0], parts.links[1], parts.links[2]];
             for k in 0..3 {
@@ -616,7 +653,10 @@ impl World {
                 if error.abs() <= self.deadband_rad[j] {
                     continue;
                 }
-                let torque = (self.servo_gain * error).clamp(-self.stall_torque, self.stall_torque);
+                let drive = self.servo_gain * error;
+                let torque = drive.clamp(-self.stall_torque, self.stall_torque);
+                self.drive_nm[j] = torque;
+                self.drive_saturated[j] = drive.abs() >= self.stall_torque;
                 let Some(parent) = self.physics.bodies.get(chain[k]) else {
                     continue;
                 };
@@ -712,6 +752,8 @@ impl World {
         self.physics.step();
         self.steps += 1;
         self.time_s = self.steps as f64 * self.dt;
+        let loads = self.step_loads();
+        self.wear.step(&loads);
         if let Some(body) = self.physics.bodies.get(self.body) {
             let v = v3(body.linvel());
             for ((a, new), old) in self
@@ -827,6 +869,62 @@ impl World {
             }
         }
         impulse / self.dt
+    }
+
+    /// What the last step did to the robot, for the wear meter.
+    fn step_loads(&self) -> crate::wear::StepLoads {
+        let (angles, rates) = self.joint_states();
+        let mut foot = 0.0;
+        for leg in &self.legs {
+            if let Some(pair) = self
+                .physics
+                .narrow_phase
+                .contact_pair(leg.foot, self.ground)
+            {
+                foot += f64::from(pair.total_impulse().z).abs();
+            }
+        }
+        let mut link = 0.0;
+        let mut on_ground = false;
+        let colliders =
+            std::iter::once(self.body_collider).chain(self.legs.iter().flat_map(|l| l.colliders));
+        for c in colliders {
+            // A touch is a contact the solver pushed on (its speculative contacts within the
+            // prediction distance are "active" without touching).
+            if let Some(pair) = self.physics.narrow_phase.contact_pair(c, self.ground) {
+                let j = f64::from(pair.total_impulse().length());
+                if j > 1e-9 {
+                    on_ground = true;
+                    link += j;
+                }
+            }
+        }
+        // The motor's torque: the drive (duty x stall) less the back-EMF, which flows in the
+        // dead band too (the motor braking); none unpowered (the motor open).
+        let motor_torque_nm = std::array::from_fn(|j| {
+            if self.powered[j] {
+                self.drive_nm[j] - self.back_emf_damping * rates[j]
+            } else {
+                0.0
+            }
+        });
+        crate::wear::StepLoads {
+            dt_s: self.dt,
+            foot_vertical_impulse_n_s: foot,
+            static_load_n: (self.weight_n - self.rope.tension_n).max(0.0),
+            link_impulse_n_s: link,
+            link_on_ground: on_ground,
+            motor_torque_nm,
+            rate_rad_s: rates,
+            saturated: self.drive_saturated,
+            angle_rad: angles,
+            target_rad: std::array::from_fn(|j| {
+                self.servos[j]
+                    .target_rad
+                    .map(|t| self.servo_map.clamp_angle(j, t))
+            }),
+            rope_force_n: self.rope.tension_n,
+        }
     }
 
     /// Whether any part of the robot but the feet touches the ground (a fall).

@@ -74,11 +74,8 @@ pub enum TruthCsvError {
     },
 }
 
-/// The world z of the body's up axis, from its orientation quaternion (x, y, z, w).
-pub fn up_z(q: [f64; 4]) -> f64 {
-    let [x, y, _, _] = q;
-    1.0 - 2.0 * (x * x + y * y)
-}
+/// The world z of the body's up axis (its one definition is the wear ledger's).
+pub use slimdog_protocol::wear::up_z;
 
 /// The column names, in the order they are written.
 pub fn columns() -> Vec<String> {

@@ -1,5 +1,5 @@
 //! The files `slimdog run` writes into a run directory for people and for the report:
-//! `summary.json` ([`Summary`]) and `trials.csv` ([`TrialRow`]). Each is defined once here and
+//! `summary.json` ([`Summary`]) and `trials.csv` ([`TrialRow`]); `wear.csv` is [`crate::wear`]'s. Each is defined once here and
 //! read back through its type (the CSV through its header). The others have their types with
 //! the process that writes them: `best.toml` (`slimdog_optimizer::daemon::BestFile`),
 //! `controller-report.json` (`rt_controller::report::ControllerReport`), `ground_truth.csv`
@@ -79,6 +79,9 @@ pub struct Summary {
     pub repeated_summaries: u64,
     /// Why the recording was lost (the bridge's exit), if it was.
     pub recording_lost: Option<String>,
+    /// The wear ledger's totals (`wear.csv` has each trial's). Absent in older summaries.
+    #[serde(default)]
+    pub wear: Option<crate::wear::WearTotals>,
     /// Whether the run finished.
     pub complete: bool,
     /// Why not.

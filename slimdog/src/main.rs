@@ -7,6 +7,7 @@ mod report;
 mod run;
 mod stats;
 mod sweep;
+mod wear;
 
 use std::path::PathBuf;
 

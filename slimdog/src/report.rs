@@ -18,6 +18,7 @@ use crate::files::{Summary, TrialRow};
 use crate::run::{FixedRun, Mode, RunArgs, read_journal};
 use crate::stats::{self, median, spread};
 use crate::sweep::SweepEntryRecord;
+use crate::wear::WearRow;
 
 /// What `slimdog replay` was asked.
 #[derive(Debug)]
@@ -306,9 +307,22 @@ struct RunData {
     final_support: String,
     p1: Replayed,
     p3: Option<Replayed>,
+    /// The run's wear ledger (its wear.csv; empty for runs made before it).
+    wear: Vec<WearRow>,
 }
 
 impl RunData {
+    /// The run's wear summed over its trials by `f` (NaN without a ledger, or when no trial has
+    /// the figure: the ground truth's are absent on a real robot).
+    fn wear_sum(&self, f: &dyn Fn(&WearRow) -> Option<f64>) -> f64 {
+        let v: Vec<f64> = self.wear.iter().filter_map(f).collect();
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum()
+        }
+    }
+
     fn search(&self) -> impl Iterator<Item = &TrialRow> {
         self.records.iter().filter(|r| r.kind == "search")
     }
@@ -530,6 +544,18 @@ fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
         final_support,
         p1,
         p3,
+        // A damaged ledger is said and left out; the run's fitness claims still count.
+        wear: if dir.join(WearRow::NAME).exists() {
+            WearRow::load(dir).unwrap_or_else(|e| {
+                eprintln!(
+                    "slimdog report: {}: the wear ledger is left out: {e:#}",
+                    dir.display()
+                );
+                Vec::new()
+            })
+        } else {
+            Vec::new()
+        },
     })
 }
 
@@ -737,6 +763,425 @@ fn fig2(path: &Path, groups: &BTreeMap<String, Vec<&RunData>>) -> anyhow::Result
         .label_font(("sans-serif", 15))
         .draw()
         .map_err(pe)?;
+    root.present().map_err(pe)?;
+    Ok(())
+}
+
+/// A figure of the wear ledger, per run.
+struct WearMetric {
+    name: &'static str,
+    /// Whether the claim ("less wear with more support... reducing below minimum below none")
+    /// is tested on it (the others are shown).
+    tested: bool,
+    per_run: fn(&RunData) -> f64,
+}
+
+/// The figures of the wear ledger compared between schedules, each summed over a run's trials.
+/// Two are tested (the falls, and the impact impulse on the robot: the paper's "protection"
+/// and "wear and tear"); three comparisons each make a family of six, small enough that five
+/// runs a side can show a comparison after Holm's adjustment (the smallest exact p at 5 against
+/// 5 is 0.008, below 0.05 / 6). The others are shown, not tested.
+const WEAR_METRICS: [WearMetric; 16] = [
+    WearMetric {
+        name: "trials with ground truth (the sums are over these)",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| Some(f64::from(u8::from(w.truth.is_some())))),
+    },
+    WearMetric {
+        name: "falls (ground truth)",
+        tested: true,
+        per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| f64::from(t.falls))),
+    },
+    WearMetric {
+        name: "impact impulse on the robot (feet and other parts), N·s",
+        tested: true,
+        per_run: |r| {
+            r.wear_sum(&|w| {
+                w.truth
+                    .as_ref()
+                    .map(|t| t.foot_impact_sum_n_s + t.link_impact_sum_n_s)
+            })
+        },
+    },
+    WearMetric {
+        name: "falls in trials 1-50 (before the final support; shown, not tested)",
+        tested: false,
+        per_run: |r| {
+            let early = r.early_trials;
+            r.wear_sum(&|w| {
+                w.truth
+                    .as_ref()
+                    .filter(|_| w.trial < early && w.kind == "search")
+                    .map(|t| f64::from(t.falls))
+            })
+        },
+    },
+    WearMetric {
+        name: "trials with a fall",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| f64::from(u8::from(t.falls > 0)))),
+    },
+    WearMetric {
+        name: "time fallen, s",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| t.fallen_s)),
+    },
+    WearMetric {
+        name: "foot impact impulse, N·s",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| t.foot_impact_sum_n_s)),
+    },
+    WearMetric {
+        name: "other parts on the ground, impulse N·s",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| t.link_impact_sum_n_s)),
+    },
+    WearMetric {
+        name: "servo time at the torque limit, s (sum of 12)",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| t.servo_saturated_s.iter().sum())),
+    },
+    WearMetric {
+        name: "servo work, J",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| t.servo_work_j)),
+    },
+    WearMetric {
+        name: "servo heat, ∫τ² dt, N²·m²·s (sum of 12)",
+        tested: false,
+        per_run: |r| {
+            r.wear_sum(&|w| {
+                w.truth
+                    .as_ref()
+                    .map(|t| t.servo_thermal_n2m2_s.iter().sum())
+            })
+        },
+    },
+    WearMetric {
+        name: "joint-limit hits",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| f64::from(t.joint_limit_hits))),
+    },
+    WearMetric {
+        name: "rope impulse, N·s",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| t.rope_impulse_n_s)),
+    },
+    WearMetric {
+        name: "IMU samples saturated (proxy)",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| Some(f64::from(w.imu_saturated_samples))),
+    },
+    WearMetric {
+        name: "gauge over capacity, s (proxy)",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| Some(w.gauge_over_capacity_s)),
+    },
+    WearMetric {
+        name: "safe stops (proxy)",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| Some(f64::from(w.safe_stops))),
+    },
+];
+
+/// The wear ledger: per schedule, the paper's claim, and how the proxies track the truth.
+fn write_wear(
+    md: &mut String,
+    data: &[RunData],
+    by_variant: &BTreeMap<Option<String>, BTreeMap<String, Vec<&RunData>>>,
+) -> anyhow::Result<()> {
+    writeln!(md, "\n## Wear ledger\n")?;
+    if data.iter().all(|r| r.wear.is_empty()) {
+        writeln!(
+            md,
+            "No run has a wear ledger (wear.csv: runs made before it, or damaged)."
+        )?;
+        return Ok(());
+    }
+    writeln!(
+        md,
+        "Each figure is summed over a run's journaled trials (settle, trot and rest of each; `wear.csv` has the trials, `summary.json` the totals with what fell outside any trial), then median [min, max] over the runs of a schedule. What they mean physically: docs/ARCHITECTURE.md, \"Wear ledger\". Ground-truth figures exist only with the simulator; the proxies are what a real robot's IMU and gauge show.\n"
+    )?;
+    for (variant, groups) in by_variant {
+        let title = match variant {
+            Some(v) if by_variant.len() > 1 => format!(" (robot: {v})"),
+            _ => String::new(),
+        };
+        let names: Vec<&String> = groups.keys().collect();
+        writeln!(md, "### Per schedule{title}\n")?;
+        writeln!(
+            md,
+            "| figure | {} |",
+            names
+                .iter()
+                .map(|n| format!("{n} (n = {})", groups[*n].len()))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        )?;
+        writeln!(md, "|---|{}", "---|".repeat(names.len()))?;
+        for m in &WEAR_METRICS {
+            let cells: Vec<String> = names
+                .iter()
+                .map(|n| {
+                    let v: Vec<f64> = groups[*n].iter().map(|r| (m.per_run)(r)).collect();
+                    cell(&v, 2)
+                })
+                .collect();
+            writeln!(md, "| {} | {} |", m.name, cells.join(" | "))?;
+        }
+        // The claim: "the reducing support provides more protection to the robot during the
+        // learning process, and there is less wear and tear": reducing below minimum, and both
+        // below no support, on each tested figure; Holm-adjusted over all of them together.
+        let (min, red, no) = ("minimum-support", "reducing-support", "no-support");
+        let values = |name: &str, m: &WearMetric| -> Vec<f64> {
+            groups
+                .get(name)
+                .map(|runs| runs.iter().map(|r| (m.per_run)(r)).collect())
+                .unwrap_or_default()
+        };
+        let mut tests: Vec<(String, &'static str, Vec<f64>, Vec<f64>)> = Vec::new();
+        for m in WEAR_METRICS.iter().filter(|m| m.tested) {
+            for (a, b, label) in [
+                (red, min, "Red < Min"),
+                (red, no, "Red < No"),
+                (min, no, "Min < No"),
+            ] {
+                tests.push((label.to_string(), m.name, values(a, m), values(b, m)));
+            }
+        }
+        let raw: Vec<Option<f64>> = tests
+            .iter()
+            .map(|(_, _, a, b)| judge(a, b, -1.0).map(|v| v.p))
+            .collect();
+        let adjusted = holm(&raw);
+        writeln!(
+            md,
+            "\n### The paper's claim{title}: less wear with reducing support than with minimum support, and less with either than with none\n"
+        )?;
+        writeln!(
+            md,
+            "The {} comparisons are one family (Holm-adjusted together); the effect is the difference of the medians (first minus second), negative when the first wears less.\n",
+            tests.len()
+        )?;
+        writeln!(
+            md,
+            "| claim | figure | n | medians | effect [95 % interval] | p | p (Holm) | verdict |"
+        )?;
+        writeln!(md, "|---|---|---|---|---|---|---|---|")?;
+        let mut shown = 0;
+        let mut all_shown = true;
+        for ((label, metric, a, b), adj) in tests.iter().zip(&adjusted) {
+            let na = a.iter().filter(|v| v.is_finite()).count();
+            let nb = b.iter().filter(|v| v.is_finite()).count();
+            match (judge_at(a, b, -1.0, *adj), adj) {
+                (Some(v), Some(adj)) => {
+                    if v.text == "shown" {
+                        shown += 1;
+                    } else {
+                        all_shown = false;
+                    }
+                    writeln!(
+                        md,
+                        "| {label} | {metric} | {na}, {nb} | {}, {} | {} [{}, {}] | {:.3} | {:.3} | {} |",
+                        num(median(a), 2),
+                        num(median(b), 2),
+                        num(v.effect, 2),
+                        num(v.low, 2),
+                        num(v.high, 2),
+                        v.p,
+                        adj,
+                        v.text
+                    )?;
+                }
+                _ => {
+                    all_shown = false;
+                    writeln!(
+                        md,
+                        "| {label} | {metric} | {na}, {nb} | - | - | - | - | not tested (a schedule has no runs with this figure) |"
+                    )?;
+                }
+            }
+        }
+        writeln!(
+            md,
+            "\nOf {} comparisons, {shown} shown: the claim as a whole is {}.",
+            tests.len(),
+            if all_shown {
+                "**shown**"
+            } else {
+                "**not shown**"
+            }
+        )?;
+    }
+    // How well the proxies track the truth: Spearman's rank correlation over every trial of
+    // every run that has both.
+    let trials: Vec<&WearRow> = data
+        .iter()
+        .flat_map(|r| &r.wear)
+        .filter(|w| w.truth.is_some())
+        .collect();
+    if !trials.is_empty() {
+        type Pick = fn(&WearRow) -> f64;
+        let pairs: [(&str, Pick, &str, Pick); 5] = [
+            (
+                "accelerometer peak",
+                |w| w.accel_peak_m_s2,
+                "largest foot impact",
+                |w| {
+                    w.truth
+                        .as_ref()
+                        .map_or(f64::NAN, |t| t.foot_impact_peak_n_s)
+                },
+            ),
+            (
+                "accelerometer RMS",
+                |w| w.accel_rms_m_s2,
+                "foot impact impulse",
+                |w| w.truth.as_ref().map_or(f64::NAN, |t| t.foot_impact_sum_n_s),
+            ),
+            (
+                "accelerometer RMS",
+                |w| w.accel_rms_m_s2,
+                "other parts' ground impulse",
+                |w| w.truth.as_ref().map_or(f64::NAN, |t| t.link_impact_sum_n_s),
+            ),
+            (
+                "gauge peak",
+                |w| w.gauge_peak_n,
+                "rope force peak",
+                |w| w.truth.as_ref().map_or(f64::NAN, |t| t.rope_force_peak_n),
+            ),
+            (
+                "gauge peak",
+                |w| w.gauge_peak_n,
+                "falls",
+                |w| w.truth.as_ref().map_or(f64::NAN, |t| f64::from(t.falls)),
+            ),
+        ];
+        writeln!(
+            md,
+            "\n### How the real robot's proxies track the ground truth\n\nSpearman's rank correlation over the {} trials with both (1: the proxy orders the trials as the truth does; 0: it tells nothing).\n",
+            trials.len()
+        )?;
+        writeln!(md, "| proxy | ground truth | rank correlation |")?;
+        writeln!(md, "|---|---|---|")?;
+        for (pn, p, tn, t) in pairs {
+            let x: Vec<f64> = trials.iter().map(|w| p(w)).collect();
+            let y: Vec<f64> = trials.iter().map(|w| t(w)).collect();
+            writeln!(
+                md,
+                "| {pn} | {tn} | {} |",
+                stats::spearman(&x, &y).map_or("- (a side is constant)".to_string(), |r| num(r, 3))
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// Beside Fig. 2: the cumulative wear over the trials, the median run of each schedule per
+/// trial with the min-max band: the impact impulse on the robot (feet and other parts) and
+/// the falls.
+fn fig2_wear(path: &Path, groups: &BTreeMap<String, Vec<&RunData>>) -> anyhow::Result<()> {
+    let root = BitMapBackend::new(path, (1100, 760)).into_drawing_area();
+    root.fill(&WHITE).map_err(pe)?;
+    let (top, bottom) = root.split_vertically(380);
+    type Pick = fn(&WearRow) -> f64;
+    let panels: [(&str, &str, Pick); 2] = [
+        (
+            "Cumulative impact impulse on the robot (feet and other parts)",
+            "N·s",
+            |w| {
+                w.truth
+                    .as_ref()
+                    .map_or(0.0, |t| t.foot_impact_sum_n_s + t.link_impact_sum_n_s)
+            },
+        ),
+        ("Cumulative falls", "falls", |w| {
+            w.truth.as_ref().map_or(0.0, |t| f64::from(t.falls))
+        }),
+    ];
+    for (area, (caption, unit, pick)) in [top, bottom].iter().zip(panels) {
+        let curves: Vec<(String, RGBColor, Vec<Vec<f64>>)> = groups
+            .iter()
+            .enumerate()
+            .map(|(gi, (name, runs))| {
+                let cums = runs
+                    .iter()
+                    .map(|r| {
+                        r.wear
+                            .iter()
+                            .scan(0.0, |acc, w| {
+                                *acc += pick(w);
+                                Some(*acc)
+                            })
+                            .collect()
+                    })
+                    .collect();
+                (name.clone(), colour_of(name, gi), cums)
+            })
+            .collect();
+        let n = curves
+            .iter()
+            .flat_map(|c| c.2.iter().map(Vec::len))
+            .max()
+            .unwrap_or(1)
+            .max(2);
+        let top_y = curves
+            .iter()
+            .flat_map(|c| c.2.iter().flatten())
+            .fold(1.0f64, |a, b| a.max(*b))
+            * 1.05;
+        let mut chart = ChartBuilder::on(area)
+            .caption(caption, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.5f64..n as f64 + 0.5, 0f64..top_y)
+            .map_err(pe)?;
+        chart
+            .configure_mesh()
+            .x_desc("trial")
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_desc(unit)
+            .draw()
+            .map_err(pe)?;
+        for (name, colour, cums) in &curves {
+            let len = cums.iter().map(Vec::len).min().unwrap_or(0);
+            let column = |i: usize| -> Vec<f64> { cums.iter().map(|c| c[i]).collect() };
+            if cums.len() > 1 {
+                let mut band: Vec<(f64, f64)> = (0..len)
+                    .map(|i| ((i + 1) as f64, spread(&column(i)).1))
+                    .collect();
+                band.extend(
+                    (0..len)
+                        .rev()
+                        .map(|i| ((i + 1) as f64, spread(&column(i)).0)),
+                );
+                chart
+                    .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15))))
+                    .map_err(pe)?;
+            }
+            let line: Vec<(f64, f64)> = (0..len)
+                .map(|i| ((i + 1) as f64, median(&column(i))))
+                .collect();
+            let colour = *colour;
+            chart
+                .draw_series(LineSeries::new(line, colour.stroke_width(2)))
+                .map_err(pe)?
+                .label(format!("{name} (median of {}, band: min-max)", cums.len()))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(pe)?;
+    }
     root.present().map_err(pe)?;
     Ok(())
 }
@@ -1083,6 +1528,13 @@ pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Res
 
     fig2(&out.join("fig2-fitness.png"), &groups)?;
     let mut figures = vec!["![Fig. 2](fig2-fitness.png)".to_string()];
+    if data
+        .iter()
+        .any(|r| r.wear.iter().any(|w| w.truth.is_some()))
+    {
+        fig2_wear(&out.join("fig2-wear.png"), &groups)?;
+        figures.push("![Cumulative wear beside Fig. 2](fig2-wear.png)".to_string());
+    }
     if shown.is_empty() {
         figures.push("Fig. 3 and 4 are not drawn: every replay of P1 fell.".to_string());
     } else {
@@ -1291,6 +1743,7 @@ pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Res
         };
         write_claims(&mut md, by_experiment, &title)?;
     }
+    write_wear(&mut md, &data, &by_variant)?;
     writeln!(md, "\n## Table 2: the best parameters (P1)\n")?;
     writeln!(
         md,

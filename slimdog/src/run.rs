@@ -313,6 +313,28 @@ fn write_trials_csv(dir: &Path, records: &[TrialRecord]) -> anyhow::Result<()> {
     )
 }
 
+/// One line of a run's wear for the operator (wear.csv has each trial's).
+fn wear_line(w: &crate::wear::WearTotals) -> String {
+    let proxies = format!(
+        "accelerometer peak {:.1} m/s², {} IMU samples saturated, {:.2} s over the gauge's capacity, {} safe stops",
+        w.accel_peak_m_s2, w.imu_saturated_samples, w.gauge_over_capacity_s, w.safe_stops
+    );
+    match &w.truth {
+        Some(t) => format!(
+            "{} falls in {} of {} trials, impacts {:.0} N·s at the feet and {:.0} N·s elsewhere, servos {:.0} s at their torque limit (sum of 12), {:.0} J of work, {} joint-limit hits; {proxies} (wear.csv)",
+            t.falls,
+            w.trials_fallen,
+            w.trials,
+            t.foot_impact_sum_n_s,
+            t.link_impact_sum_n_s,
+            t.servo_saturated_s.iter().sum::<f64>(),
+            t.servo_work_j,
+            t.joint_limit_hits
+        ),
+        None => format!("{proxies} (wear.csv; no ground truth on a real robot)"),
+    }
+}
+
 fn support_text(m: Option<f64>) -> String {
     m.map_or("none".to_string(), |m| format!("{:.1} cm", m * 100.0))
 }
@@ -501,6 +523,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         bail!("slimdog: a real robot runs in real time: --serial needs --mode realtime");
     }
     args.save()?;
+    // The wear ledger's session: this invocation, and the trials journaled before it (the
+    // simulator stamps its segments with the number; wear.csv matches each trial with its own
+    // session's segments).
+    crate::wear::note_session(dir, invocation, read_journal(dir).len())?;
     // Each invocation's controller writes its own report: the first into the run directory,
     // a resumption N into logs/N/ (nothing of an earlier invocation is removed).
     let report_path = if invocation == 1 {
@@ -550,6 +576,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         if !experiment.timing.re_stand {
             sim_args.push("--carry-over".into());
         }
+        sim_args.extend([
+            "--wear-file".into(),
+            dir.join(slimdog_protocol::wear::TRUTH_FILE)
+                .display()
+                .to_string(),
+            "--wear-session".into(),
+            invocation.to_string(),
+        ]);
         if args.truth_csv {
             sim_args.extend([
                 "--truth-csv".into(),
@@ -893,6 +927,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     }
     let wall_s = start.elapsed().as_secs_f64();
     write_trials_csv(dir, &records)?;
+    // The wear ledger: a damaged ground-truth line is said, and the run's other files are
+    // still written.
+    let wear = match crate::wear::write(dir, &records) {
+        Ok(t) => Some(t),
+        Err(e) => {
+            progress.suspend(|| eprintln!("slimdog: the wear ledger: {e:#}"));
+            None
+        }
+    };
     let report = ControllerReport::load(&report_path);
     if let Err(e) = &report
         && args.serial.is_none()
@@ -940,6 +983,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         optimizer_restarts,
         repeated_summaries: report.as_ref().map_or(0, |r| r.repeated_summaries),
         recording_lost: bridge_lost,
+        wear,
         complete: failure.is_none() && optimizer_done,
         error: failure.clone(),
     };
@@ -959,6 +1003,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
                 simulated_s / wall_s.max(1e-9),
                 dir.display()
             );
+            if let Some(w) = &summary.wear {
+                eprintln!("slimdog: wear: {}", wear_line(w));
+            }
             Ok(0)
         }
     }

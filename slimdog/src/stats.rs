@@ -237,6 +237,51 @@ pub fn dominant_period_s(y: &[f64], dt_s: f64, max_hz: f64) -> Option<f64> {
     (best.0 > 0.0).then(|| 1.0 / best.0)
 }
 
+/// Ranks of `v` from 1, ties given their mean rank.
+fn ranks(v: &[f64]) -> Vec<f64> {
+    let mut order: Vec<usize> = (0..v.len()).collect();
+    order.sort_by(|&i, &j| v[i].total_cmp(&v[j]));
+    let mut r = vec![0.0; v.len()];
+    let mut i = 0;
+    while i < order.len() {
+        let mut j = i;
+        while j + 1 < order.len() && v[order[j + 1]] == v[order[i]] {
+            j += 1;
+        }
+        let mean_rank = (i + j) as f64 / 2.0 + 1.0;
+        for &k in &order[i..=j] {
+            r[k] = mean_rank;
+        }
+        i = j + 1;
+    }
+    r
+}
+
+/// Spearman's rank correlation of the pairs (x, y) whose values are both finite: the Pearson
+/// correlation of their ranks (ties at their mean rank). None with fewer than 3 pairs or when
+/// either side is constant.
+pub fn spearman(x: &[f64], y: &[f64]) -> Option<f64> {
+    let (x, y): (Vec<f64>, Vec<f64>) = x
+        .iter()
+        .zip(y)
+        .filter(|(a, b)| a.is_finite() && b.is_finite())
+        .map(|(a, b)| (*a, *b))
+        .unzip();
+    if x.len() < 3 {
+        return None;
+    }
+    let (rx, ry) = (ranks(&x), ranks(&y));
+    let n = rx.len() as f64;
+    let (mx, my) = (rx.iter().sum::<f64>() / n, ry.iter().sum::<f64>() / n);
+    let cov: f64 = rx.iter().zip(&ry).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let vx: f64 = rx.iter().map(|a| (a - mx).powi(2)).sum();
+    let vy: f64 = ry.iter().map(|b| (b - my).powi(2)).sum();
+    if vx <= 0.0 || vy <= 0.0 {
+        return None;
+    }
+    Some(cov / (vx * vy).sqrt())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -313,5 +358,17 @@ mod tests {
         assert_eq!(median(&[4.0, 1.0]), 2.5);
         assert!(median(&[]).is_nan());
         assert_eq!(spread(&[2.0, f64::NAN, -1.0]), (-1.0, 2.0));
+    }
+
+    #[test]
+    fn spearman_of_monotone_reversed_tied_and_constant_pairs() {
+        let x = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert!((spearman(&x, &[2.0, 4.0, 8.0, 16.0, 32.0]).unwrap() - 1.0).abs() < 1e-12);
+        assert!((spearman(&x, &[5.0, 4.0, 3.0, 2.0, 1.0]).unwrap() + 1.0).abs() < 1e-12);
+        // Ties at their mean rank: y ranks 1.5, 1.5, 3, 4, 5.
+        let r = spearman(&x, &[1.0, 1.0, 2.0, 3.0, 4.0]).unwrap();
+        assert!((r - 0.9746794344808963).abs() < 1e-12, "{r}");
+        assert_eq!(spearman(&x, &[1.0; 5]), None);
+        assert_eq!(spearman(&[1.0, f64::NAN, 2.0], &[1.0, 2.0, 3.0]), None);
     }
 }

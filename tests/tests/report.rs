@@ -10,6 +10,11 @@
 //!   no support falls (up_z 0.2) -> its Delta is not tested, and its falls are counted;
 //! - the front-left hip and knee of every replay swing with a period of 3 s -> holds;
 //! - Red_P1 differs from Min_P1 of the same seed by 0.01 in kp1 -> the same parameters.
+//! - the wear ledger: impact impulse per trial reducing 1.0 N·s, minimum 2.0, none 3.0 (+ a
+//!   thousandth per seed, no ties) -> Red < Min, Red < No, Min < No shown on it; falls: none
+//!   for reducing and minimum, 50 + seed a run for no support -> Red < No and Min < No shown,
+//!   Red < Min not shown (all zero) -> the claim as a whole not shown; the accelerometer peak
+//!   rises with the largest impact -> a rank correlation of 1.
 
 #![allow(clippy::unwrap_used)] // test helpers panic on failure by design
 
@@ -100,7 +105,64 @@ fn write_summary(dir: &Path, seed: u64, experiment: &str) {
     std::fs::write(dir.join("summary.json"), summary.to_string()).unwrap();
 }
 
+/// One trial's row of wear.csv: every column the ledger has (the arrays as name_0 ...).
+fn wear_row(trial: u32, impact_n_s: f64, fell: bool) -> serde_json::Map<String, serde_json::Value> {
+    let mut row = json!({
+        "trial": trial, "kind": "search", "support_cm": 40.0, "fitness_pct": 50.0,
+        "safe_stops": 0, "cut_short": 0,
+        "accel_peak_m_s2": 9.81 + 5.0 * impact_n_s, "accel_rms_m_s2": 1.0,
+        "imu_saturated_samples": 0, "imu_samples": 3400, "gauge_peak_n": 20.0,
+        "gauge_over_capacity_s": 0.0,
+        "segment": trial + 1, "device_time_us_0": 0, "device_time_us_1": 20_000_000,
+        "falls": u32::from(fell), "fallen_s": if fell { 1.0 } else { 0.0 },
+        "foot_impacts": 10, "foot_impact_sum_n_s": impact_n_s,
+        "foot_impact_peak_n_s": impact_n_s / 10.0,
+        "link_impacts": 0, "link_impact_sum_n_s": 0.0, "link_impact_peak_n_s": 0.0,
+        "servo_work_j": 10.0, "joint_limit_hits": 0, "rope_impulse_n_s": 100.0,
+        "rope_force_peak_n": 12.0,
+    });
+    let obj = row.as_object_mut().unwrap();
+    if fell {
+        obj.insert("time_to_fall_s".into(), json!(3.0));
+        obj.insert("first_fall_device_time_us".into(), json!(5_000_000));
+    }
+    for i in 0..12 {
+        obj.insert(format!("servo_saturated_s_{i}"), json!(0.0));
+        obj.insert(format!("servo_thermal_n2m2_s_{i}"), json!(1.0));
+    }
+    obj.clone()
+}
+
+/// wear.csv for 60 trials, `falls` of them fallen.
+fn write_wear(dir: &Path, impact_n_s: f64, falls: u32) {
+    let rows: Vec<_> = (0..60u32)
+        .map(|i| wear_row(i, impact_n_s, i < falls))
+        .collect();
+    let mut columns: Vec<String> = rows[rows.len() - 1]
+        .keys()
+        .chain(rows[0].keys())
+        .cloned()
+        .collect();
+    columns.sort();
+    columns.dedup();
+    let mut csv = columns.join(",") + "\n";
+    for r in &rows {
+        let cells: Vec<String> = columns
+            .iter()
+            .map(|c| match r.get(c) {
+                Some(serde_json::Value::String(s)) => s.clone(),
+                Some(v) => v.to_string(),
+                None => String::new(),
+            })
+            .collect();
+        csv.push_str(&(cells.join(",") + "\n"));
+    }
+    std::fs::write(dir.join("wear.csv"), csv).unwrap();
+}
+
 struct Plan {
+    impact_n_s: f64,
+    falls: u32,
     early: f64,
     late: f64,
     p1_fitness: f64,
@@ -134,6 +196,7 @@ fn write_run(dir: &Path, name: &str, seed: u64, plan: &Plan) {
     )
     .unwrap();
     write_summary(dir, seed, name);
+    write_wear(dir, plan.impact_n_s, plan.falls);
     for k in 0..REPLAYS {
         // Any name: the report finds a replay by what its run.json says it ran.
         let s = seed * 1000 + k + 1;
@@ -163,6 +226,8 @@ fn the_report_claims_what_the_fixture_shows_and_no_more() {
             (
                 "minimum-support",
                 Plan {
+                    impact_n_s: 2.0 + i / 1000.0,
+                    falls: 0,
                     early: 59.0 + i,
                     late: 49.0 + i,
                     p1_fitness: 69.0 + 2.0 * i,
@@ -174,6 +239,8 @@ fn the_report_claims_what_the_fixture_shows_and_no_more() {
             (
                 "reducing-support",
                 Plan {
+                    impact_n_s: 1.0 + i / 1000.0,
+                    falls: 0,
                     early: 29.0 + i,
                     late: 79.0 + i,
                     p1_fitness: 68.0 + 2.0 * i,
@@ -185,6 +252,8 @@ fn the_report_claims_what_the_fixture_shows_and_no_more() {
             (
                 "no-support",
                 Plan {
+                    impact_n_s: 3.0 + i / 1000.0,
+                    falls: 50 + seed as u32,
                     early: 10.0 + i,
                     late: 12.0 + i,
                     p1_fitness: 5.0 + i,
@@ -267,7 +336,48 @@ fn the_report_claims_what_the_fixture_shows_and_no_more() {
             .any(|l| l.contains("damaged") && l.contains("not a finished run")),
         "{md}"
     );
+    // The wear ledger. Impact impulse per run: 60 trials of 1.00x, 2.00x, 3.00x N·s.
+    let wear = |claim: &str, figure: &str| -> String {
+        md.lines()
+            .find(|l| l.starts_with(&format!("| {claim} | {figure}")))
+            .unwrap_or_else(|| panic!("no wear line {claim} {figure}:\n{md}"))
+            .to_string()
+    };
+    let impact = "impact impulse on the robot";
+    for claim in ["Red < Min", "Red < No", "Min < No"] {
+        let l = wear(claim, impact);
+        assert!(l.ends_with("| shown |"), "{l}");
+        assert!(l.contains("| 5, 5 |"), "{l}");
+    }
+    assert!(wear("Red < Min", impact).contains("| 60.18, 120.18 | -60.00 ["));
+    for claim in ["Red < No", "Min < No"] {
+        let l = wear(claim, "falls");
+        assert!(l.ends_with("| shown |"), "{l}");
+    }
+    let l = wear("Red < Min", "falls");
+    assert!(
+        l.ends_with("| not shown at n = 5, 5 |"),
+        "no falls either side: {l}"
+    );
+    assert!(
+        md.contains("Of 6 comparisons, 5 shown: the claim as a whole is **not shown**."),
+        "{md}"
+    );
+    let per_schedule = md
+        .lines()
+        .find(|l| l.starts_with("| falls (ground truth) |"))
+        .unwrap();
+    assert!(
+        per_schedule.ends_with("| 0.00 [0.00, 0.00] | 53.00 [51.00, 55.00] | 0.00 [0.00, 0.00] |"),
+        "minimum, no, reducing: {per_schedule}"
+    );
+    let rho = md
+        .lines()
+        .find(|l| l.starts_with("| accelerometer peak | largest foot impact |"))
+        .unwrap();
+    assert!(rho.ends_with("| 1.000 |"), "{rho}");
     for png in [
+        "fig2-wear.png",
         "fig2-fitness.png",
         "fig3-joint-angles.png",
         "fig4-cog-height.png",

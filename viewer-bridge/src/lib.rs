@@ -269,6 +269,12 @@ pub struct Bridge {
     support: Option<(u8, f64)>,
     feet: Option<[u8; LEG_COUNT]>,
     best_fitness: f64,
+    /// The wear ledger cut from the ground truth (per-trial wear on the trial timeline).
+    wear: slimdog_protocol::wear::TruthLedger,
+    /// Its last closed segments (a summary may come after the next trial's first samples).
+    wear_closed: std::collections::VecDeque<slimdog_protocol::wear::TruthWear>,
+    /// The wear counters of the last sample (new impacts are the counts' increments).
+    last_wear: Option<slimdog_protocol::shm::WearCounters>,
     grpc_warned: bool,
     stats: BridgeStats,
 }
@@ -354,6 +360,12 @@ impl Bridge {
             support: None,
             feet: None,
             best_fitness: f64::NEG_INFINITY,
+            wear: slimdog_protocol::wear::TruthLedger::new(
+                robot.wear.fall_up_z(),
+                robot.wear.fall_recovery_s,
+            ),
+            wear_closed: std::collections::VecDeque::new(),
+            last_wear: None,
             grpc_warned: false,
             stats: BridgeStats::default(),
         };
@@ -603,6 +615,7 @@ impl Bridge {
         self.stats.truth += 1;
         self.count_truth_gap(g);
         self.truth.push(g, None, g.device_time_us);
+        self.on_wear(g)?;
         if self.truth.rows >= BATCH_ROWS {
             self.flush_batch()?;
         }
@@ -686,6 +699,117 @@ impl Bridge {
         Ok(())
     }
 
+    /// The wear in a ground-truth sample: the ledger's segments, each foot impact as a point
+    /// of `wear/foot_impact_n_s` at its time, each contact of another part with the ground and
+    /// each fall as a warning in `log/wear`.
+    fn on_wear(&mut self, g: &GroundTruth) -> Result<(), BridgeError> {
+        let falls_before = self.wear.total_falls();
+        if let Some(closed) = self.wear.push(g) {
+            if self.wear_closed.len() >= 4 {
+                self.wear_closed.pop_front();
+            }
+            self.wear_closed.push_back(closed);
+        }
+        let new_fall = self.wear.total_falls() > falls_before;
+        let w = g.wear;
+        let last = self.last_wear.replace(w);
+        // A new simulator (a resumed run) starts its counts again: nothing new until they rise.
+        let Some(last) = last.filter(|l| l.foot_impacts <= w.foot_impacts) else {
+            return Ok(());
+        };
+        let foot = w.foot_impacts > last.foot_impacts;
+        let link = w.link_impacts > last.link_impacts;
+        if !(foot || link || new_fall) {
+            return Ok(());
+        }
+        self.at(None, Some(g.device_time_us), None);
+        if foot {
+            self.rec
+                .log(
+                    "wear/foot_impact_n_s",
+                    &rerun::Scalars::new([w.foot_impact_last_n_s]),
+                )
+                .map_err(rr)?;
+        }
+        if link {
+            self.rec
+                .log(
+                    "log/wear",
+                    &rerun::TextLog::new(format!(
+                        "a part other than a foot was on the ground: {:.3} N·s",
+                        w.link_impact_last_n_s
+                    ))
+                    .with_level("WARN"),
+                )
+                .map_err(rr)?;
+        }
+        if new_fall {
+            self.rec
+                .log(
+                    "log/wear",
+                    &rerun::TextLog::new(format!(
+                        "fall: up axis at z = {:.2}{}",
+                        slimdog_protocol::wear::up_z(g.body_orientation_xyzw),
+                        if w.link_on_ground != 0 {
+                            ", a part other than a foot on the ground"
+                        } else {
+                            ""
+                        }
+                    ))
+                    .with_level("WARN"),
+                )
+                .map_err(rr)?;
+        }
+        Ok(())
+    }
+
+    /// The trial's wear on the `trial` timeline: the proxies of its summary, and the ground
+    /// truth's segment that holds its trot (when the simulator's is here).
+    fn log_trial_wear(&mut self, s: &EpisodeSummary) -> Result<(), BridgeError> {
+        let p = s.proxy_wear;
+        let proxies = [
+            ("accel_peak_m_s2", p.accel_peak_m_s2),
+            ("accel_rms_m_s2", p.accel_rms_m_s2),
+            ("imu_saturated_samples", f64::from(p.imu_saturated_samples)),
+            ("gauge_peak_n", p.gauge_peak_n),
+            ("gauge_over_capacity_s", p.gauge_over_capacity_s),
+        ];
+        for (name, v) in proxies {
+            self.rec
+                .log(
+                    format!("trial/wear/proxy/{name}"),
+                    &rerun::Scalars::new([v]),
+                )
+                .map_err(rr)?;
+        }
+        let [t0, t1] = s.trot_device_time_us;
+        let segment = self
+            .wear
+            .current()
+            .into_iter()
+            .chain(self.wear_closed.iter().rev().cloned())
+            .find(|w| t1 > 0 && w.device_time_us[0] <= t0 && t1 <= w.device_time_us[1]);
+        if let Some(w) = segment {
+            let truth = [
+                ("falls", f64::from(w.falls)),
+                ("impact_n_s", w.foot_impact_sum_n_s + w.link_impact_sum_n_s),
+                ("servo_saturated_s", w.servo_saturated_s.iter().sum()),
+                ("servo_work_j", w.servo_work_j),
+                ("servo_heat_n2m2_s", w.servo_thermal_n2m2_s.iter().sum()),
+                ("joint_limit_hits", f64::from(w.joint_limit_hits)),
+            ];
+            for (name, v) in truth {
+                self.rec
+                    .log(
+                        format!("trial/wear/truth/{name}"),
+                        &rerun::Scalars::new([v]),
+                    )
+                    .map_err(rr)?;
+            }
+        }
+        Ok(())
+    }
+
     /// Log a plan: the trial's parameters on the `trial` timeline and a text entry.
     pub fn on_plan(&mut self, p: &TrialPlan) -> Result<(), BridgeError> {
         self.stats.plans += 1;
@@ -751,6 +875,7 @@ impl Bridge {
         self.rec
             .log("trial/mean_force_n", &rerun::Scalars::new([s.mean_force_n]))
             .map_err(rr)?;
+        self.log_trial_wear(s)?;
         let level = if s.safe_stops > 0 || s.completed == 0 {
             "WARN"
         } else {

@@ -182,6 +182,18 @@ fn the_recording_holds_the_entities_and_the_values() {
             support_height_m: 0.475,
             foot_contact: [1, 0, 0, 1],
             has_support: 1,
+            // Wear: a foot impact completes at periods 50 and 120, a link touches the ground
+            // from 150 to 159 (a fall) and leaves it at 160.
+            wear: WearCounters {
+                foot_impacts: u32::from(k >= 50) + u32::from(k >= 120),
+                foot_impact_last_n_s: if k >= 120 { 0.75 } else { 0.5 },
+                foot_impact_n_s: 1.25,
+                link_impacts: u32::from(k >= 160),
+                link_impact_last_n_s: 0.2,
+                link_on_ground: u8::from((150..160).contains(&k)),
+                servo_work_j: k as f64 * 0.01,
+                ..Default::default()
+            },
             ..Default::default()
         })
         .collect();
@@ -193,6 +205,11 @@ fn the_recording_holds_the_entities_and_the_values() {
             completed: 1,
             fitness_pct: 41.5,
             mean_force_n: 12.0,
+            trot_device_time_us: [1_100_000, 1_900_000],
+            proxy_wear: ProxyWear {
+                accel_peak_m_s2: 14.0,
+                ..Default::default()
+            },
             ..Default::default()
         },
         EpisodeSummary {
@@ -325,6 +342,20 @@ fn the_recording_holds_the_entities_and_the_values() {
         );
     }
     assert_eq!(e["/trial/fitness_pct"].scalars, vec![41.5, 37.25]);
+    // The wear: each foot impact a point at its time, the link's touch and the fall as warnings;
+    // per trial the proxies, and the ground truth of the trial whose trot the segment holds (the
+    // second summary has no trot window).
+    assert_eq!(e["/wear/foot_impact_n_s"].scalars, vec![0.5, 0.75]);
+    assert_eq!(
+        e["/log/wear"].temporal_rows, 2,
+        "the fall at 150, the link's touch at 160"
+    );
+    assert_eq!(
+        e["/trial/wear/proxy/accel_peak_m_s2"].scalars,
+        vec![14.0, 0.0]
+    );
+    assert_eq!(e["/trial/wear/truth/falls"].scalars, vec![1.0]);
+    assert!((e["/trial/wear/truth/servo_work_j"].scalars[0] - 1.99).abs() < 1e-9);
     assert_eq!(e["/trial/best_fitness_pct"].scalars, vec![41.5, 41.5]);
     assert_eq!(e["/trial/params/h_mm"].scalars, vec![78.0, 90.0]);
 

@@ -237,6 +237,9 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.clock.observe_device_time_us(self.device_time_us);
         if s.flags & SENSOR_FLAG_IMU_NEW != 0 {
             let (sample, saturated) = self.imu_scale.convert(s.accel_raw, s.gyro_raw);
+            if self.trial.is_some() {
+                self.proxy.add_imu(sample.accel_m_s2, saturated);
+            }
             if !self
                 .estimator
                 .update(&sample, saturated, dt_s.min(self.cfg.max_filter_dt_s))
@@ -248,6 +251,9 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             let force = (f64::from(s.gauge_raw) - self.cfg.gauge_offset_counts)
                 / self.cfg.gauge_counts_per_newton;
             self.gauge_force_n = force;
+            if self.trial.is_some() {
+                self.proxy.add_gauge(force);
+            }
             if let Some(trial) = &self.trial
                 && trial.phase() == TrialPhase::Trot
             {

@@ -47,7 +47,7 @@ use slimdog_robot::{ServoMap, ServoMapError};
 
 use crate::clock::{Clock, DeviceTimeUnwrapper, Micros};
 use crate::device::{Device, LinkError};
-use crate::episode::{FitnessMeter, LatencyHistogram};
+use crate::episode::{FitnessMeter, LatencyHistogram, ProxyMeter};
 use crate::estimator::{Estimator, ImuScale};
 use crate::law::{RateLimiter, TrotLaw};
 
@@ -243,6 +243,10 @@ pub struct RuntimeConfig {
     pub gauge_counts_per_newton: f64,
     /// Gauge noise level, N (keeps the paper's 1/force finite).
     pub gauge_floor_n: f64,
+    /// The load cell's rated capacity, N (the wear ledger's overload).
+    pub gauge_capacity_n: f64,
+    /// The gauge's sample period, s.
+    pub gauge_period_s: f64,
     /// Ticks of a stop's ramp to the standing pose through the rate limiter.
     pub stop_ramp_ticks: u32,
     /// Ticks the standing pose is then held before the servos are disabled.
@@ -288,6 +292,8 @@ impl RuntimeConfig {
             gauge_offset_counts: robot.gauge.offset_counts,
             gauge_counts_per_newton: robot.gauge.counts_per_newton,
             gauge_floor_n: (robot.gauge.noise_counts / robot.gauge.counts_per_newton).max(1e-3),
+            gauge_capacity_n: robot.gauge.rated_capacity_n,
+            gauge_period_s: 1.0 / robot.gauge.sample_rate_hz,
             stop_ramp_ticks: ticks(c.stop_ramp_s),
             stop_hold_ticks: ticks(c.stop_hold_s),
             max_support_m: robot.robot.extended_height_m,
@@ -375,6 +381,8 @@ pub struct Runtime<C, D, B> {
     trial: Option<Trial>,
     pending_plan: Option<TrialPlan>,
     meter: FitnessMeter,
+    /// The wear the sensors show over the trial.
+    proxy: ProxyMeter,
     trial_lateness: LatencyHistogram,
     trial_compute: LatencyHistogram,
     last_compute_us: Micros,
@@ -421,6 +429,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             bus,
             pacing,
             meter: FitnessMeter::new(cfg.weight_n, cfg.gauge_floor_n),
+            proxy: ProxyMeter::new(
+                slimdog_config::GRAVITY_M_S2,
+                cfg.gauge_capacity_n,
+                cfg.gauge_period_s,
+            ),
             cfg,
             law,
             estimator: Estimator::new(robot.controller.attitude_filter_tau_s),

@@ -23,6 +23,8 @@ pub(super) struct Trial {
     start_safe_stops: u64,
     pub(super) trot_start_us: Micros,
     pub(super) trot_end_us: Micros,
+    /// Device time when the trial started, µs.
+    start_us: Micros,
 }
 
 impl Trial {
@@ -171,6 +173,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             self.bus.event(Event::SupportNotSent { trial: plan.trial });
         }
         self.meter.reset();
+        self.proxy.reset();
         self.trial_lateness.reset();
         self.trial_compute.reset();
         self.trial = Some(Trial {
@@ -186,6 +189,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             start_safe_stops: self.stats.safe_stops,
             trot_start_us: 0,
             trot_end_us: 0,
+            start_us: self.device_time_us,
         });
         self.bus.event(Event::TrialStarted {
             trial: plan.trial,
@@ -225,6 +229,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             lateness_us: lateness,
             compute_us: compute,
             trot_device_time_us: [t.trot_start_us, t.trot_end_us],
+            trial_device_time_us: [t.start_us, self.device_time_us],
+            proxy_wear: self.proxy.result(),
         };
         self.bus.publish_summary(&summary);
         if completed {
