@@ -55,3 +55,42 @@ pub fn tolerant_robot(dir: &Path) -> PathBuf {
     std::fs::write(&path, patched).expect("writing the test's robot.toml");
     path
 }
+
+/// A CSV file of a run directory (`trials.csv`, `wear.csv`), its cells found by column name.
+#[derive(Debug, Clone)]
+pub struct CsvTable {
+    /// The whole text.
+    pub text: String,
+    head: Vec<String>,
+    /// The rows' cells.
+    pub rows: Vec<Vec<String>>,
+}
+
+impl CsvTable {
+    /// Read `path` (panics with the path when it cannot: a test helper).
+    pub fn read(path: &Path) -> Self {
+        let text = std::fs::read_to_string(path)
+            .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+        let mut lines = text.lines();
+        let head = lines
+            .next()
+            .unwrap_or_default()
+            .split(',')
+            .map(String::from)
+            .collect();
+        let rows = lines
+            .map(|l| l.split(',').map(String::from).collect())
+            .collect();
+        Self { text, head, rows }
+    }
+
+    /// The cell of row `row` in column `name` (panics naming a missing column).
+    pub fn cell(&self, row: usize, name: &str) -> &str {
+        let c = self
+            .head
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name} in {:?}", self.head));
+        self.rows[row].get(c).map_or("", String::as_str)
+    }
+}

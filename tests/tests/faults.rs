@@ -205,6 +205,23 @@ fn an_interrupted_run_resumes_with_its_journal_intact() {
     // Before the interruption the run was the reference run.
     let reference: Vec<String> = reference().lines().map(str::to_string).collect();
     assert_eq!(before[..], reference[..before.len()]);
+    // The wear ledger: two sessions noted, and every journaled trial matched with a segment of
+    // the session it ran in (the resumed simulator's clock starts again).
+    let sessions = std::fs::read_to_string(out.join("wear_sessions.jsonl")).unwrap();
+    let sessions: Vec<serde_json::Value> = sessions
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(sessions.len(), 2, "{sessions:?}");
+    assert_eq!(sessions[0]["records_before"], 0);
+    let resumed_at = sessions[1]["records_before"].as_u64().unwrap() as usize;
+    assert!(resumed_at >= 3, "{sessions:?}");
+    let wear = slimdog_tests::CsvTable::read(&out.join("wear.csv"));
+    assert_eq!(wear.rows.len(), 9, "{}", wear.text);
+    for i in 0..wear.rows.len() {
+        let session = if i < resumed_at { "1" } else { "2" };
+        assert_eq!(wear.cell(i, "session"), session, "trial {i}: {}", wear.text);
+    }
 }
 
 /// Every file under `dir` with its bytes, for "nothing changed" checks.

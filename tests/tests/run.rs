@@ -61,24 +61,18 @@ fn a_three_trial_lockstep_run_completes_and_repeats_exactly() {
     assert!(a.join("best.toml").exists() && a.join("journal.jsonl").exists());
     // The wear ledger: one row a journaled trial, each with the simulator's ground truth (its
     // segment) and the controller's proxies; the totals in the summary.
-    let wear = std::fs::read_to_string(a.join("wear.csv")).unwrap();
-    let head: Vec<&str> = wear.lines().next().unwrap().split(',').collect();
-    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
-    let wear_rows: Vec<Vec<&str>> = wear
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').collect())
-        .collect();
-    assert_eq!(wear_rows.len(), 4, "{wear}");
-    for r in &wear_rows {
+    let wear = slimdog_tests::CsvTable::read(&a.join("wear.csv"));
+    assert_eq!(wear.rows.len(), 4, "{}", wear.text);
+    for i in 0..wear.rows.len() {
         assert!(
-            !r[col("segment")].is_empty(),
-            "a segment holds each trot: {wear}"
+            !wear.cell(i, "segment").is_empty(),
+            "a segment holds each trot: {}",
+            wear.text
         );
-        let imu: u32 = r[col("imu_samples")].parse().unwrap();
-        assert!(imu > 0, "{wear}");
-        let work: f64 = r[col("servo_work_j")].parse().unwrap();
-        assert!(work > 0.0, "{wear}");
+        let imu: u32 = wear.cell(i, "imu_samples").parse().unwrap();
+        assert!(imu > 0, "{}", wear.text);
+        let work: f64 = wear.cell(i, "servo_work_j").parse().unwrap();
+        assert!(work > 0.0, "{}", wear.text);
     }
     assert_eq!(summary["wear"]["trials"], 4, "{summary}");
     assert!(summary["wear"]["truth"]["servo_work_j"].as_f64().unwrap() > 0.0);
@@ -91,7 +85,7 @@ fn a_three_trial_lockstep_run_completes_and_repeats_exactly() {
         "same seed, same trials"
     );
     assert_eq!(
-        wear,
+        wear.text,
         std::fs::read_to_string(b.join("wear.csv")).unwrap(),
         "same seed, same wear"
     );
@@ -294,18 +288,12 @@ fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
     assert_eq!(summary["serial"], port.as_str());
     assert_eq!(summary["trials"], 2);
     // A real robot has no ground truth: the wear ledger holds the proxies alone.
-    let wear = std::fs::read_to_string(out.join("wear.csv")).unwrap();
-    let head: Vec<&str> = wear.lines().next().unwrap().split(',').collect();
-    let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
-    let rows: Vec<Vec<&str>> = wear
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').collect())
-        .collect();
-    assert_eq!(rows.len(), 2, "{wear}");
-    for r in &rows {
-        assert_eq!(r[col("falls")], "", "{wear}");
-        assert!(r[col("imu_samples")].parse::<u32>().unwrap() > 0, "{wear}");
+    let wear = slimdog_tests::CsvTable::read(&out.join("wear.csv"));
+    assert_eq!(wear.rows.len(), 2, "{}", wear.text);
+    for i in 0..wear.rows.len() {
+        assert_eq!(wear.cell(i, "falls"), "", "{}", wear.text);
+        let imu: u32 = wear.cell(i, "imu_samples").parse().unwrap();
+        assert!(imu > 0, "{}", wear.text);
     }
     assert_eq!(
         summary["wear"]["truth"],
