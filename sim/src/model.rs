@@ -858,32 +858,26 @@ impl World {
     /// The vertical force the ground pushes up on the feet over the last step, N (from the
     /// contact impulses the solver applied).
     pub fn foot_vertical_force_n(&self) -> f64 {
-        let mut impulse = 0.0;
-        for leg in &self.legs {
-            if let Some(pair) = self
-                .physics
-                .narrow_phase
-                .contact_pair(leg.foot, self.ground)
-            {
-                impulse += f64::from(pair.total_impulse().z).abs();
-            }
-        }
-        impulse / self.dt
+        self.foot_vertical_impulse_n_s() / self.dt
+    }
+
+    /// The ground's vertical impulse on the four feet over the last step, N·s.
+    fn foot_vertical_impulse_n_s(&self) -> f64 {
+        self.legs
+            .iter()
+            .filter_map(|leg| {
+                self.physics
+                    .narrow_phase
+                    .contact_pair(leg.foot, self.ground)
+            })
+            .map(|pair| f64::from(pair.total_impulse().z).abs())
+            .sum()
     }
 
     /// What the last step did to the robot, for the wear meter.
     fn step_loads(&self) -> crate::wear::StepLoads {
         let (angles, rates) = self.joint_states();
-        let mut foot = 0.0;
-        for leg in &self.legs {
-            if let Some(pair) = self
-                .physics
-                .narrow_phase
-                .contact_pair(leg.foot, self.ground)
-            {
-                foot += f64::from(pair.total_impulse().z).abs();
-            }
-        }
+        let foot = self.foot_vertical_impulse_n_s();
         let mut link = 0.0;
         let mut on_ground = false;
         let colliders =

@@ -704,22 +704,12 @@ fn fig2(path: &Path, groups: &BTreeMap<String, Vec<&RunData>>) -> anyhow::Result
         let len = runs.iter().map(|r| r.records.len()).min().unwrap_or(0);
         let column =
             |i: usize| -> Vec<f64> { runs.iter().map(|r| r.records[i].fitness_pct).collect() };
+        let (line, band) = median_and_band(len, &column);
         if runs.len() > 1 {
-            let mut band: Vec<(f64, f64)> = (0..len)
-                .map(|i| ((i + 1) as f64, spread(&column(i)).1))
-                .collect();
-            band.extend(
-                (0..len)
-                    .rev()
-                    .map(|i| ((i + 1) as f64, spread(&column(i)).0)),
-            );
             chart
                 .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15))))
                 .map_err(pe)?;
         }
-        let line: Vec<(f64, f64)> = (0..len)
-            .map(|i| ((i + 1) as f64, median(&column(i))))
-            .collect();
         let label = if runs.len() > 1 {
             format!("{name} (median of {} seeds, band: min-max)", runs.len())
         } else {
@@ -1148,22 +1138,12 @@ fn fig2_wear(path: &Path, groups: &BTreeMap<String, Vec<&RunData>>) -> anyhow::R
         for (name, colour, cums) in &curves {
             let len = cums.iter().map(Vec::len).min().unwrap_or(0);
             let column = |i: usize| -> Vec<f64> { cums.iter().map(|c| c[i]).collect() };
+            let (line, band) = median_and_band(len, &column);
             if cums.len() > 1 {
-                let mut band: Vec<(f64, f64)> = (0..len)
-                    .map(|i| ((i + 1) as f64, spread(&column(i)).1))
-                    .collect();
-                band.extend(
-                    (0..len)
-                        .rev()
-                        .map(|i| ((i + 1) as f64, spread(&column(i)).0)),
-                );
                 chart
                     .draw_series(std::iter::once(Polygon::new(band, colour.mix(0.15))))
                     .map_err(pe)?;
             }
-            let line: Vec<(f64, f64)> = (0..len)
-                .map(|i| ((i + 1) as f64, median(&column(i))))
-                .collect();
             let colour = *colour;
             chart
                 .draw_series(LineSeries::new(line, colour.stroke_width(2)))
@@ -1184,6 +1164,19 @@ fn fig2_wear(path: &Path, groups: &BTreeMap<String, Vec<&RunData>>) -> anyhow::R
     }
     root.present().map_err(pe)?;
     Ok(())
+}
+
+/// Points of a chart, (trial, value).
+type Points = Vec<(f64, f64)>;
+
+/// Over trials 1..=len, where `column(i)` holds the runs' values of trial i + 1: the median line
+/// and the min-max band (its upper edge forwards, its lower edge back, a closed polygon).
+fn median_and_band(len: usize, column: &dyn Fn(usize) -> Vec<f64>) -> (Points, Points) {
+    let x = |i: usize| (i + 1) as f64;
+    let line = (0..len).map(|i| (x(i), median(&column(i)))).collect();
+    let mut band: Vec<(f64, f64)> = (0..len).map(|i| (x(i), spread(&column(i)).1)).collect();
+    band.extend((0..len).rev().map(|i| (x(i), spread(&column(i)).0)));
+    (line, band)
 }
 
 /// The run of a group whose replayed P1 fitness is the median (the lower middle of an even

@@ -321,7 +321,7 @@ fn wear_line(w: &crate::wear::WearTotals) -> String {
     );
     match &w.truth {
         Some(t) => format!(
-            "{} falls in {} of {} trials, impacts {:.0} N·s at the feet and {:.0} N·s elsewhere, servos {:.0} s at their torque limit (sum of 12), {:.0} J of work, {} joint-limit hits; {proxies} (wear.csv)",
+            "falls {} (in {} of {} trials), impacts {:.0} N·s at the feet and {:.0} N·s elsewhere, servos {:.0} s at their torque limit (sum of 12), {:.0} J of work, {} joint-limit hits; {proxies} (wear.csv)",
             t.falls,
             w.trials_fallen,
             w.trials,
