@@ -451,9 +451,13 @@ pub struct ProxyWear {
     pub gauge_over_capacity_s: f64,
     /// Gauge samples read.
     pub gauge_samples: u32,
-    /// Reserved, 0.
-    #[serde(skip)]
-    pub reserved: u32,
+    /// Falls the controller's own attitude estimate shows: the estimated tilt past the wear
+    /// ledger's fall angle, with its recovery time (what a real robot can tell of a fall).
+    #[serde(default)]
+    pub attitude_falls: u32,
+    /// Time the estimated tilt was past the fall angle, s.
+    #[serde(default)]
+    pub tilted_s: f64,
 }
 
 /// The simulator's wear counters, kept at its physics rate (every step, not every control

@@ -123,6 +123,53 @@ pub fn up_z(q: [f64; 4]) -> f64 {
     1.0 - 2.0 * (x * x + y * y)
 }
 
+/// Falls with a recovery time: a fall begins when the robot becomes fallen out of a recovered
+/// state, and is over once it has not been fallen for the recovery time (a robot rocking on its
+/// side is one fall). Shared by the ground truth's ledger and the controller's attitude proxy.
+#[derive(Debug, Clone)]
+pub struct FallDetector {
+    recovery_us: u64,
+    in_fall: bool,
+    /// Since when the robot has not been fallen while in a fall, µs.
+    upright_since_us: Option<u64>,
+}
+
+impl FallDetector {
+    /// A detector whose falls are over after `recovery_s` not fallen.
+    pub fn new(recovery_s: f64) -> Self {
+        Self {
+            recovery_us: (recovery_s.max(0.0) * 1e6).round() as u64,
+            in_fall: false,
+            upright_since_us: None,
+        }
+    }
+
+    /// Whether the robot is fallen at device time `t_us`; true when this begins a fall.
+    pub fn update(&mut self, fallen: bool, t_us: u64) -> bool {
+        if fallen {
+            self.upright_since_us = None;
+            let new = !self.in_fall;
+            self.in_fall = true;
+            new
+        } else {
+            if self.in_fall {
+                let since = *self.upright_since_us.get_or_insert(t_us);
+                if t_us.saturating_sub(since) >= self.recovery_us {
+                    self.in_fall = false;
+                    self.upright_since_us = None;
+                }
+            }
+            false
+        }
+    }
+
+    /// The robot was stood up: any fall is over.
+    pub fn reset(&mut self) {
+        self.in_fall = false;
+        self.upright_since_us = None;
+    }
+}
+
 /// The open segment.
 #[derive(Debug, Clone)]
 struct Open {
@@ -142,13 +189,10 @@ struct Open {
 #[derive(Debug, Clone)]
 pub struct TruthLedger {
     fall_up_z: f64,
-    recovery_us: u64,
     total_falls: u64,
-    /// In a fall (entered and not yet recovered): kept across segments, so a robot lying
-    /// through a support command (no re-stand) is one fall.
-    in_fall: bool,
-    /// Since when the robot has not been fallen while in a fall, µs.
-    upright_since_us: Option<u64>,
+    /// The falls: kept across segments, so a robot lying through a support command (no
+    /// re-stand) is one fall.
+    falls: FallDetector,
     open: Option<Open>,
     /// The counters of the last sample taken (the next segment's base).
     last: WearCounters,
@@ -161,10 +205,8 @@ impl TruthLedger {
     pub fn new(fall_up_z: f64, recovery_s: f64) -> Self {
         Self {
             fall_up_z,
-            recovery_us: (recovery_s.max(0.0) * 1e6).round() as u64,
             total_falls: 0,
-            in_fall: false,
-            upright_since_us: None,
+            falls: FallDetector::new(recovery_s),
             open: None,
             last: WearCounters::default(),
         }
@@ -182,8 +224,7 @@ impl TruthLedger {
         let starting = self.open.is_none();
         // A segment that starts upright (a robot stood up again) ends any fall before it.
         if starting && !fallen {
-            self.in_fall = false;
-            self.upright_since_us = None;
+            self.falls.reset();
         }
         let o = self.open.get_or_insert(Open {
             marker: w.segments,
@@ -195,24 +236,16 @@ impl TruthLedger {
             first_fall_us: None,
             fallen_s: 0.0,
         });
+        if self.falls.update(fallen, t) {
+            o.falls += 1;
+            self.total_falls += 1;
+        }
         if fallen {
-            if !self.in_fall {
-                self.in_fall = true;
-                o.falls += 1;
-                self.total_falls += 1;
-            }
-            self.upright_since_us = None;
             if o.first_fall_us.is_none() {
                 o.first_fall_us = Some(t);
             }
             if !starting {
                 o.fallen_s += t.saturating_sub(o.last_us) as f64 / 1e6;
-            }
-        } else if self.in_fall {
-            let since = *self.upright_since_us.get_or_insert(t);
-            if t.saturating_sub(since) >= self.recovery_us {
-                self.in_fall = false;
-                self.upright_since_us = None;
             }
         }
         o.last_us = t;

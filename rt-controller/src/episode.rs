@@ -4,6 +4,7 @@
 
 use hdrhistogram::Histogram;
 use slimdog_protocol::shm::ProxyWear;
+use slimdog_protocol::wear::FallDetector;
 
 /// Timing percentiles, µs: p50, p99, p99.9, max.
 pub type Percentiles = [u32; 4];
@@ -149,12 +150,17 @@ impl FitnessMeter {
 
 /// The wear a real robot's own sensors show over a trial: the accelerometer's magnitude (its
 /// peak and the RMS of its deviation from g), the IMU samples at the end of their range, the
-/// gauge's peak and its time at or above the load cell's rated capacity.
+/// gauge's peak and its time at or above the load cell's rated capacity, and the falls its
+/// attitude estimate shows.
 #[derive(Debug, Clone)]
 pub struct ProxyMeter {
     gravity_m_s2: f64,
     capacity_n: f64,
     gauge_period_s: f64,
+    /// The fall angle as the up axis' world z (cos of the tilt).
+    fall_up_z: f64,
+    falls: FallDetector,
+    last_tick_us: Option<u64>,
     wear: ProxyWear,
     /// Σ (|a| - g)², (m/s²)².
     square_sum: f64,
@@ -163,12 +169,23 @@ pub struct ProxyMeter {
 }
 
 impl ProxyMeter {
-    /// A meter for a load cell rated `capacity_n` (N) read every `gauge_period_s` (s).
-    pub fn new(gravity_m_s2: f64, capacity_n: f64, gauge_period_s: f64) -> Self {
+    /// A meter for a load cell rated `capacity_n` (N) read every `gauge_period_s` (s), that
+    /// calls the robot fallen when its estimated up axis' world z is below `fall_up_z` and the
+    /// fall over after `recovery_s` (the wear ledger's `[wear]` thresholds).
+    pub fn new(
+        gravity_m_s2: f64,
+        capacity_n: f64,
+        gauge_period_s: f64,
+        fall_up_z: f64,
+        recovery_s: f64,
+    ) -> Self {
         Self {
             gravity_m_s2,
             capacity_n,
             gauge_period_s,
+            fall_up_z,
+            falls: FallDetector::new(recovery_s),
+            last_tick_us: None,
             wear: ProxyWear::default(),
             square_sum: 0.0,
             finite: 0,
@@ -180,6 +197,26 @@ impl ProxyMeter {
         self.wear = ProxyWear::default();
         self.square_sum = 0.0;
         self.finite = 0;
+        // A trial starts with the robot stood up.
+        self.falls.reset();
+        self.last_tick_us = None;
+    }
+
+    /// One control tick's attitude estimate (roll and pitch, rad) at device time `t_us`: the
+    /// up axis' world z is cos(roll) cos(pitch).
+    pub fn add_attitude(&mut self, roll_rad: f64, pitch_rad: f64, t_us: u64) {
+        let up_z = roll_rad.cos() * pitch_rad.cos();
+        if !up_z.is_finite() {
+            return;
+        }
+        let fallen = up_z < self.fall_up_z;
+        if self.falls.update(fallen, t_us) {
+            self.wear.attitude_falls += 1;
+        }
+        if fallen && let Some(last) = self.last_tick_us {
+            self.wear.tilted_s += t_us.saturating_sub(last) as f64 / 1e6;
+        }
+        self.last_tick_us = Some(t_us);
     }
 
     /// One IMU sample: its acceleration, m/s², and whether any axis sat at the end of its range.
@@ -252,7 +289,7 @@ mod tests {
 
     #[test]
     fn proxies_of_a_still_robot_a_shock_and_an_overload() {
-        let mut m = ProxyMeter::new(9.81, 50.0, 0.0125);
+        let mut m = ProxyMeter::new(9.81, 50.0, 0.0125, 0.5, 1.0);
         for _ in 0..100 {
             m.add_imu([0.0, 0.0, 9.81], false);
             m.add_gauge(10.0);
@@ -282,6 +319,25 @@ mod tests {
         assert_eq!(w.gauge_peak_n, 70.0);
         m.reset();
         assert_eq!(m.result(), ProxyWear::default());
+        // The attitude: tipped past 60° (roll 70°) for 0.5 s, back, tipped again within the
+        // second of recovery (one fall), then after 2 s upright, tipped again (a second fall).
+        let tip = 70f64.to_radians();
+        let mut t = 0;
+        let mut step = |m: &mut ProxyMeter, roll: f64, ticks: u64| {
+            for _ in 0..ticks {
+                m.add_attitude(roll, 0.0, t);
+                t += 5000;
+            }
+        };
+        step(&mut m, tip, 100);
+        step(&mut m, 0.0, 50);
+        step(&mut m, tip, 10);
+        step(&mut m, 0.0, 400);
+        step(&mut m, -tip, 1);
+        let w = m.result();
+        assert_eq!(w.attitude_falls, 2, "{w:?}");
+        // 99 + 10 + 1 tilted ticks after the first.
+        assert!((w.tilted_s - 110.0 * 0.005).abs() < 1e-9, "{w:?}");
     }
 
     #[test]

@@ -771,7 +771,7 @@ struct WearMetric {
 /// and "wear and tear"); three comparisons each make a family of six, small enough that five
 /// runs a side can show a comparison after Holm's adjustment (the smallest exact p at 5 against
 /// 5 is 0.008, below 0.05 / 6). The others are shown, not tested.
-const WEAR_METRICS: [WearMetric; 16] = [
+const WEAR_METRICS: [WearMetric; 17] = [
     WearMetric {
         name: "trials with ground truth (the sums are over these)",
         tested: false,
@@ -856,6 +856,11 @@ const WEAR_METRICS: [WearMetric; 16] = [
         name: "rope impulse, N·s",
         tested: false,
         per_run: |r| r.wear_sum(&|w| w.truth.as_ref().map(|t| t.rope_impulse_n_s)),
+    },
+    WearMetric {
+        name: "falls the attitude estimate shows (proxy)",
+        tested: false,
+        per_run: |r| r.wear_sum(&|w| Some(f64::from(w.attitude_falls))),
     },
     WearMetric {
         name: "IMU samples saturated (proxy)",
@@ -1012,7 +1017,19 @@ fn write_wear(
         .collect();
     if !trials.is_empty() {
         type Pick = fn(&WearRow) -> f64;
-        let pairs: [(&str, Pick, &str, Pick); 5] = [
+        let pairs: [(&str, Pick, &str, Pick); 7] = [
+            (
+                "attitude-estimate falls",
+                |w| f64::from(w.attitude_falls),
+                "falls",
+                |w| w.truth.as_ref().map_or(f64::NAN, |t| f64::from(t.falls)),
+            ),
+            (
+                "attitude-estimate tilted time",
+                |w| w.tilted_s,
+                "time fallen",
+                |w| w.truth.as_ref().map_or(f64::NAN, |t| t.fallen_s),
+            ),
             (
                 "accelerometer peak",
                 |w| w.accel_peak_m_s2,

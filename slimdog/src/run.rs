@@ -316,8 +316,12 @@ fn write_trials_csv(dir: &Path, records: &[TrialRecord]) -> anyhow::Result<()> {
 /// One line of a run's wear for the operator (wear.csv has each trial's).
 fn wear_line(w: &crate::wear::WearTotals) -> String {
     let proxies = format!(
-        "accelerometer peak {:.1} m/s², {} IMU samples saturated, {:.2} s over the gauge's capacity, {} safe stops",
-        w.accel_peak_m_s2, w.imu_saturated_samples, w.gauge_over_capacity_s, w.safe_stops
+        "{} falls by the attitude estimate, accelerometer peak {:.1} m/s², {} IMU samples saturated, {:.2} s over the gauge's capacity, {} safe stops",
+        w.attitude_falls,
+        w.accel_peak_m_s2,
+        w.imu_saturated_samples,
+        w.gauge_over_capacity_s,
+        w.safe_stops
     );
     match &w.truth {
         Some(t) => format!(

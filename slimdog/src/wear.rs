@@ -40,6 +40,12 @@ pub struct WearRow {
     pub gauge_peak_n: f64,
     /// Time at or above the load cell's rated capacity, s.
     pub gauge_over_capacity_s: f64,
+    /// Falls the controller's attitude estimate showed (absent in older files: 0).
+    #[serde(default)]
+    pub attitude_falls: u32,
+    /// Time the estimated tilt was past the fall angle, s.
+    #[serde(default)]
+    pub tilted_s: f64,
     /// From the trot's start to the first fall, s (0: fallen before the trot; absent: no fall,
     /// or no ground truth).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -78,6 +84,8 @@ impl WearRow {
             imu_samples: p.imu_samples,
             gauge_peak_n: p.gauge_peak_n,
             gauge_over_capacity_s: p.gauge_over_capacity_s,
+            attitude_falls: p.attitude_falls,
+            tilted_s: p.tilted_s,
             time_to_fall_s,
             truth,
         }
@@ -98,6 +106,8 @@ impl WearRow {
             imu_samples: 0,
             gauge_peak_n: 0.0,
             gauge_over_capacity_s: 0.0,
+            attitude_falls: 0,
+            tilted_s: 0.0,
             time_to_fall_s: Some(0.0),
             truth: Some(TruthWear {
                 first_fall_device_time_us: Some(0),
@@ -281,6 +291,9 @@ pub struct WearTotals {
     pub gauge_over_capacity_s: f64,
     /// Safe stops.
     pub safe_stops: u64,
+    /// Falls the controller's attitude estimate showed.
+    #[serde(default)]
+    pub attitude_falls: u64,
 }
 
 /// The simulator's ground-truth segments in `dir` (none without the file). A line that does not
@@ -407,6 +420,7 @@ pub fn totals(rows: &[WearRow], unattributed: Option<TruthWear>) -> WearTotals {
         t.imu_saturated_samples += u64::from(r.imu_saturated_samples);
         t.gauge_over_capacity_s += r.gauge_over_capacity_s;
         t.safe_stops += u64::from(r.safe_stops);
+        t.attitude_falls += u64::from(r.attitude_falls);
     }
     t
 }
@@ -444,7 +458,8 @@ mod tests {
                     gauge_peak_n: 30.5,
                     gauge_over_capacity_s: 0.0125,
                     gauge_samples: 1360,
-                    reserved: 0,
+                    attitude_falls: 1,
+                    tilted_s: 0.5,
                 },
                 ..Figures::default()
             },

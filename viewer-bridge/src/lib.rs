@@ -773,6 +773,7 @@ impl Bridge {
             ("imu_saturated_samples", f64::from(p.imu_saturated_samples)),
             ("gauge_peak_n", p.gauge_peak_n),
             ("gauge_over_capacity_s", p.gauge_over_capacity_s),
+            ("attitude_falls", f64::from(p.attitude_falls)),
         ];
         for (name, v) in proxies {
             self.rec

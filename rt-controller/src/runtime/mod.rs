@@ -247,6 +247,10 @@ pub struct RuntimeConfig {
     pub gauge_capacity_n: f64,
     /// The gauge's sample period, s.
     pub gauge_period_s: f64,
+    /// The wear ledger's fall angle, as the up axis' world z.
+    pub fall_up_z: f64,
+    /// The wear ledger's fall recovery time, s.
+    pub fall_recovery_s: f64,
     /// Ticks of a stop's ramp to the standing pose through the rate limiter.
     pub stop_ramp_ticks: u32,
     /// Ticks the standing pose is then held before the servos are disabled.
@@ -294,6 +298,8 @@ impl RuntimeConfig {
             gauge_floor_n: (robot.gauge.noise_counts / robot.gauge.counts_per_newton).max(1e-3),
             gauge_capacity_n: robot.gauge.rated_capacity_n,
             gauge_period_s: 1.0 / robot.gauge.sample_rate_hz,
+            fall_up_z: robot.wear.fall_up_z(),
+            fall_recovery_s: robot.wear.fall_recovery_s,
             stop_ramp_ticks: ticks(c.stop_ramp_s),
             stop_hold_ticks: ticks(c.stop_hold_s),
             max_support_m: robot.robot.extended_height_m,
@@ -433,6 +439,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 slimdog_config::GRAVITY_M_S2,
                 cfg.gauge_capacity_n,
                 cfg.gauge_period_s,
+                cfg.fall_up_z,
+                cfg.fall_recovery_s,
             ),
             cfg,
             law,
@@ -727,6 +735,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.stats.ticks += 1;
         self.tick += 1;
 
+        if self.trial.is_some() {
+            let a = self.estimator.attitude();
+            self.proxy
+                .add_attitude(a.roll_rad, a.pitch_rad, self.device_time_us);
+        }
         if let Some(t) = &mut self.trial {
             t.ticks += 1;
             if t.done() {
