@@ -320,7 +320,10 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
     assert!((495..=505).contains(&p.imu_samples), "{p:?}");
     assert!((5.0..40.0).contains(&p.accel_peak_m_s2), "{p:?}");
     assert_eq!(p.gauge_over_capacity_s, 0.0);
-    assert_eq!(p.attitude_falls, 0, "upright by its own estimate too: {p:?}");
+    assert_eq!(
+        p.attitude_falls, 0,
+        "upright by its own estimate too: {p:?}"
+    );
     assert_eq!(p.tilted_s, 0.0);
     assert!(p.gauge_peak_n >= s.peak_force_n, "{p:?}");
     assert_eq!(
