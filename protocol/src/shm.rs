@@ -433,6 +433,7 @@ pub struct EpisodeSummary {
 #[derive(
     Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
 )]
+#[serde(default)]
 #[repr(C)]
 pub struct ProxyWear {
     /// Largest magnitude of the accelerometer's reading (specific force, gravity included),
@@ -453,10 +454,8 @@ pub struct ProxyWear {
     pub gauge_samples: u32,
     /// Falls the controller's own attitude estimate shows: the estimated tilt past the wear
     /// ledger's fall angle, with its recovery time (what a real robot can tell of a fall).
-    #[serde(default)]
     pub attitude_falls: u32,
     /// Time the estimated tilt was past the fall angle, s.
-    #[serde(default)]
     pub tilted_s: f64,
 }
 

@@ -860,17 +860,17 @@ const WEAR_METRICS: [WearMetric; 17] = [
     WearMetric {
         name: "falls the attitude estimate shows (proxy)",
         tested: false,
-        per_run: |r| r.wear_sum(&|w| Some(f64::from(w.attitude_falls))),
+        per_run: |r| r.wear_sum(&|w| Some(f64::from(w.proxy.attitude_falls))),
     },
     WearMetric {
         name: "IMU samples saturated (proxy)",
         tested: false,
-        per_run: |r| r.wear_sum(&|w| Some(f64::from(w.imu_saturated_samples))),
+        per_run: |r| r.wear_sum(&|w| Some(f64::from(w.proxy.imu_saturated_samples))),
     },
     WearMetric {
         name: "gauge over capacity, s (proxy)",
         tested: false,
-        per_run: |r| r.wear_sum(&|w| Some(w.gauge_over_capacity_s)),
+        per_run: |r| r.wear_sum(&|w| Some(w.proxy.gauge_over_capacity_s)),
     },
     WearMetric {
         name: "safe stops (proxy)",
@@ -1020,19 +1020,19 @@ fn write_wear(
         let pairs: [(&str, Pick, &str, Pick); 7] = [
             (
                 "attitude-estimate falls",
-                |w| f64::from(w.attitude_falls),
+                |w| f64::from(w.proxy.attitude_falls),
                 "falls",
                 |w| w.truth.as_ref().map_or(f64::NAN, |t| f64::from(t.falls)),
             ),
             (
                 "attitude-estimate tilted time",
-                |w| w.tilted_s,
+                |w| w.proxy.tilted_s,
                 "time fallen",
                 |w| w.truth.as_ref().map_or(f64::NAN, |t| t.fallen_s),
             ),
             (
                 "accelerometer peak",
-                |w| w.accel_peak_m_s2,
+                |w| w.proxy.accel_peak_m_s2,
                 "largest foot impact",
                 |w| {
                     w.truth
@@ -1042,25 +1042,25 @@ fn write_wear(
             ),
             (
                 "accelerometer RMS",
-                |w| w.accel_rms_m_s2,
+                |w| w.proxy.accel_rms_m_s2,
                 "foot impact impulse",
                 |w| w.truth.as_ref().map_or(f64::NAN, |t| t.foot_impact_sum_n_s),
             ),
             (
                 "accelerometer RMS",
-                |w| w.accel_rms_m_s2,
+                |w| w.proxy.accel_rms_m_s2,
                 "other parts' ground impulse",
                 |w| w.truth.as_ref().map_or(f64::NAN, |t| t.link_impact_sum_n_s),
             ),
             (
                 "gauge peak",
-                |w| w.gauge_peak_n,
+                |w| w.proxy.gauge_peak_n,
                 "rope force peak",
                 |w| w.truth.as_ref().map_or(f64::NAN, |t| t.rope_force_peak_n),
             ),
             (
                 "gauge peak",
-                |w| w.gauge_peak_n,
+                |w| w.proxy.gauge_peak_n,
                 "falls",
                 |w| w.truth.as_ref().map_or(f64::NAN, |t| f64::from(t.falls)),
             ),

@@ -10,6 +10,7 @@ use anyhow::{Context, bail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use slimdog_optimizer::journal::TrialRecord;
+use slimdog_protocol::shm::ProxyWear;
 use slimdog_protocol::wear::{SESSIONS_FILE, Session, TRUTH_FILE, TruthWear};
 
 /// One row of `wear.csv`: a journaled trial's wear.
@@ -28,24 +29,9 @@ pub struct WearRow {
     pub safe_stops: u32,
     /// Runs of the trial cut short before it (their wear is in the run's unattributed total).
     pub cut_short: u32,
-    /// Largest accelerometer magnitude, m/s².
-    pub accel_peak_m_s2: f64,
-    /// RMS of the accelerometer magnitude minus g, m/s².
-    pub accel_rms_m_s2: f64,
-    /// IMU samples with an axis at the end of its range.
-    pub imu_saturated_samples: u32,
-    /// IMU samples read.
-    pub imu_samples: u32,
-    /// Largest gauge reading, N.
-    pub gauge_peak_n: f64,
-    /// Time at or above the load cell's rated capacity, s.
-    pub gauge_over_capacity_s: f64,
-    /// Falls the controller's attitude estimate showed (absent in older files: 0).
-    #[serde(default)]
-    pub attitude_falls: u32,
-    /// Time the estimated tilt was past the fall angle, s.
-    #[serde(default)]
-    pub tilted_s: f64,
+    /// What the robot's own sensors showed over the trial (its columns are the proxies' names).
+    #[serde(flatten)]
+    pub proxy: ProxyWear,
     /// From the trot's start to the first fall, s (0: fallen before the trot; absent: no fall,
     /// or no ground truth).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -66,7 +52,6 @@ impl WearRow {
     /// The row of a journaled trial and, with the simulator, its ground truth.
     pub fn new(r: &TrialRecord, truth: Option<TruthWear>) -> Self {
         let g = &r.figures;
-        let p = &g.proxy_wear;
         let time_to_fall_s = truth.as_ref().and_then(|t| {
             t.first_fall_device_time_us
                 .map(|fall| fall.saturating_sub(g.trot_device_time_us[0]) as f64 / 1e6)
@@ -78,14 +63,7 @@ impl WearRow {
             fitness_pct: g.fitness_pct,
             safe_stops: g.safe_stops,
             cut_short: g.cut_short,
-            accel_peak_m_s2: p.accel_peak_m_s2,
-            accel_rms_m_s2: p.accel_rms_m_s2,
-            imu_saturated_samples: p.imu_saturated_samples,
-            imu_samples: p.imu_samples,
-            gauge_peak_n: p.gauge_peak_n,
-            gauge_over_capacity_s: p.gauge_over_capacity_s,
-            attitude_falls: p.attitude_falls,
-            tilted_s: p.tilted_s,
+            proxy: g.proxy_wear,
             time_to_fall_s,
             truth,
         }
@@ -100,14 +78,7 @@ impl WearRow {
             fitness_pct: 0.0,
             safe_stops: 0,
             cut_short: 0,
-            accel_peak_m_s2: 0.0,
-            accel_rms_m_s2: 0.0,
-            imu_saturated_samples: 0,
-            imu_samples: 0,
-            gauge_peak_n: 0.0,
-            gauge_over_capacity_s: 0.0,
-            attitude_falls: 0,
-            tilted_s: 0.0,
+            proxy: ProxyWear::default(),
             time_to_fall_s: Some(0.0),
             truth: Some(TruthWear {
                 first_fall_device_time_us: Some(0),
@@ -416,11 +387,11 @@ pub fn totals(rows: &[WearRow], unattributed: Option<TruthWear>) -> WearTotals {
                 None => t.truth = Some(w.clone()),
             }
         }
-        t.accel_peak_m_s2 = t.accel_peak_m_s2.max(r.accel_peak_m_s2);
-        t.imu_saturated_samples += u64::from(r.imu_saturated_samples);
-        t.gauge_over_capacity_s += r.gauge_over_capacity_s;
+        t.accel_peak_m_s2 = t.accel_peak_m_s2.max(r.proxy.accel_peak_m_s2);
+        t.imu_saturated_samples += u64::from(r.proxy.imu_saturated_samples);
+        t.gauge_over_capacity_s += r.proxy.gauge_over_capacity_s;
         t.safe_stops += u64::from(r.safe_stops);
-        t.attitude_falls += u64::from(r.attitude_falls);
+        t.attitude_falls += u64::from(r.proxy.attitude_falls);
     }
     t
 }
