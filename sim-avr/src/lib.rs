@@ -7,6 +7,11 @@
 //! The emulator and the firmware are optional at build time: without `gcc-avr`, `avr-libc` and
 //! `libsimavr-dev` the crate builds, [`firmware_elf`] is `None` and [`Avr::load`] returns
 //! [`AvrError::Unavailable`] saying what to install.
+//!
+//! [`firmware`] is how the firmware is built (its header from a robot description, the `make`
+//! call, `avr-size`'s figures): one copy for the build script and `slimdog firmware`.
+
+pub mod firmware;
 
 use std::path::{Path, PathBuf};
 

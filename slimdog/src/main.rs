@@ -3,6 +3,7 @@
 mod bench;
 mod drive;
 mod files;
+mod firmware;
 mod report;
 mod run;
 mod stats;
@@ -183,6 +184,12 @@ enum Command {
         robot: Option<PathBuf>,
         /// Experiment files to check against the robot.
         experiments: Vec<PathBuf>,
+    },
+    /// The Arduino Mega 2560 firmware (firmware/): build it for a robot description (ELF and
+    /// Intel HEX, with its flash and RAM use), or flash it with avrdude.
+    Firmware {
+        #[command(subcommand)]
+        which: firmware::Which,
     },
     /// Print the serial link budget of the robot's baud rate and loop rate.
     LinkBudget {
@@ -412,6 +419,9 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Bench { which } => {
             bench::run(&which)?;
+        }
+        Command::Firmware { which } => {
+            firmware::run(&which)?;
         }
         Command::Check { robot, experiments } => {
             let robot_cfg = load_robot(robot.as_ref()).context("robot description")?;

@@ -1,0 +1,520 @@
+//! Building the firmware (`firmware/`): the header of robot numbers it bakes in (`config.h`,
+//! generated from a robot description), the `make` call that compiles it with avr-gcc against
+//! that header, and the flash and RAM use `avr-size` reports.
+//!
+//! One copy for both of its users: this crate's build script (which includes this file with
+//! `#[path]`, so it must need nothing but `std`, `toml` and `thiserror`) and `slimdog firmware`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The board's clock the header's figures are computed for, Hz (an Arduino Mega 2560).
+pub const F_CPU_HZ: f64 = 16_000_000.0;
+
+/// The ELF's file name in a build directory.
+pub const ELF_NAME: &str = "slimdog-firmware.elf";
+
+/// The Intel HEX image's file name in a build directory (`make hex`).
+pub const HEX_NAME: &str = "slimdog-firmware.hex";
+
+/// The generated header's file name in a build directory.
+pub const HEADER_NAME: &str = "config.h";
+
+/// The firmware's sources (`firmware/` with its `Makefile`) in the checkout this crate was
+/// built from.
+pub fn source_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware")
+}
+
+/// Why a robot description gives no header: each names the file, and where it is the
+/// description's fault, the key, the value and the rule the firmware needs.
+#[derive(Debug, thiserror::Error)]
+pub enum HeaderError {
+    /// The file could not be read.
+    #[error("{}: {source}", path.display())]
+    Read {
+        /// The robot description.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not TOML.
+    #[error("{}: {message}", path.display())]
+    Parse {
+        /// The robot description.
+        path: PathBuf,
+        /// The TOML parser's message (with the line and column).
+        message: String,
+    },
+    /// A key the firmware needs is not there.
+    #[error("{}: [{section}] {key} is missing", path.display())]
+    Missing {
+        /// The robot description.
+        path: PathBuf,
+        /// The table.
+        section: String,
+        /// The key.
+        key: String,
+    },
+    /// A key the firmware needs is not a number.
+    #[error("{}: [{section}] {key} = {value} is not a number", path.display())]
+    NotANumber {
+        /// The robot description.
+        path: PathBuf,
+        /// The table.
+        section: String,
+        /// The key.
+        key: String,
+        /// The value as written.
+        value: String,
+    },
+    /// A value the firmware cannot carry out.
+    #[error("{}: [{section}] {key} = {value}: the firmware needs {rule}", path.display())]
+    Refused {
+        /// The robot description.
+        path: PathBuf,
+        /// The table.
+        section: String,
+        /// The key.
+        key: String,
+        /// The value.
+        value: f64,
+        /// What the firmware needs instead.
+        rule: String,
+    },
+}
+
+/// Why `make` gave no firmware.
+#[derive(Debug, thiserror::Error)]
+pub enum MakeError {
+    /// `make` could not be started (not installed, or not on `PATH`).
+    #[error("make could not run in {}: {source}", dir.display())]
+    NotRun {
+        /// The firmware's source directory.
+        dir: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// `make` ran and failed (a compile error, a missing avr-gcc, avr-size or avr-objcopy).
+    #[error("the firmware did not build (make in {}):\n{stdout}{stderr}", dir.display())]
+    Failed {
+        /// The firmware's source directory.
+        dir: PathBuf,
+        /// What make printed on stdout.
+        stdout: String,
+        /// What make printed on stderr.
+        stderr: String,
+    },
+}
+
+/// The header for the robot description in `file`, or why not. `generated_by` names the
+/// generator in the header's first line (e.g. `sim-avr/build.rs`).
+///
+/// # Errors
+/// The file cannot be read or parsed, or a value is missing or one the firmware cannot carry
+/// out ([`HeaderError`] names the file, key, value and rule).
+pub fn header_for_file(file: &Path, generated_by: &str) -> Result<String, HeaderError> {
+    let text = std::fs::read_to_string(file).map_err(|source| HeaderError::Read {
+        path: file.to_path_buf(),
+        source,
+    })?;
+    header(&text, file, generated_by)
+}
+
+/// A number from the description, or an error naming file and key.
+fn number(table: &toml::Table, file: &Path, section: &str, key: &str) -> Result<f64, HeaderError> {
+    let v = table
+        .get(section)
+        .and_then(|s| s.get(key))
+        .ok_or_else(|| HeaderError::Missing {
+            path: file.to_path_buf(),
+            section: section.to_string(),
+            key: key.to_string(),
+        })?;
+    v.as_float()
+        .or_else(|| v.as_integer().map(|i| i as f64))
+        .ok_or_else(|| HeaderError::NotANumber {
+            path: file.to_path_buf(),
+            section: section.to_string(),
+            key: key.to_string(),
+            value: v.to_string(),
+        })
+}
+
+fn refuse(file: &Path, section: &str, key: &str, value: f64, rule: &str) -> HeaderError {
+    HeaderError::Refused {
+        path: file.to_path_buf(),
+        section: section.to_string(),
+        key: key.to_string(),
+        value,
+        rule: rule.to_string(),
+    }
+}
+
+/// The index of `value` among `choices`, or the error.
+fn choice(
+    file: &Path,
+    section: &str,
+    key: &str,
+    value: f64,
+    choices: &[f64],
+) -> Result<usize, HeaderError> {
+    choices
+        .iter()
+        .position(|c| (c - value).abs() < 1e-9)
+        .ok_or_else(|| refuse(file, section, key, value, &format!("one of {choices:?}")))
+}
+
+/// The header (`config.h`) for a robot description's `text`, read from `file` (named in errors
+/// and in the header). What it takes: `serial.baud` (UBRR with U2X, at most 2 % error),
+/// `servo_model.refresh_hz`, `pulse_min_us`, `pulse_max_us` (0.5 µs timer ticks a period, the
+/// clamp), `sim.watchdog_ms` (the command watchdog, µs), `imu.sample_rate_hz`, `dlpf_hz`,
+/// `gyro_range_dps`, `accel_range_g` (the MPU6050's registers), `gauge.sample_rate_hz` (10 or 80
+/// samples/s, the HX711 board's RATE pin) and `rig.platform_height_m` (mm).
+///
+/// # Errors
+/// As [`header_for_file`], but never [`HeaderError::Read`].
+pub fn header(text: &str, file: &Path, generated_by: &str) -> Result<String, HeaderError> {
+    let t: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| HeaderError::Parse {
+            path: file.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    let n = |s: &str, k: &str| number(&t, file, s, k);
+
+    let baud = n("serial", "baud")?;
+    let ubrr = (F_CPU_HZ / (8.0 * baud)).round() - 1.0;
+    if !(0.0..=4095.0).contains(&ubrr) {
+        return Err(refuse(
+            file,
+            "serial",
+            "baud",
+            baud,
+            "a rate the U2X UART reaches at 16 MHz (1953..2000000)",
+        ));
+    }
+    let actual = F_CPU_HZ / (8.0 * (ubrr + 1.0));
+    if ((actual - baud) / baud).abs() > 0.02 {
+        return Err(refuse(
+            file,
+            "serial",
+            "baud",
+            baud,
+            "at most 2 % baud error at 16 MHz with U2X (16e6 / (8 (UBRR + 1)))",
+        ));
+    }
+
+    let refresh = n("servo_model", "refresh_hz")?;
+    let pmin = n("servo_model", "pulse_min_us")?;
+    let pmax = n("servo_model", "pulse_max_us")?;
+    if pmin.fract() != 0.0 || pmin < 1.0 {
+        return Err(refuse(
+            file,
+            "servo_model",
+            "pulse_min_us",
+            pmin,
+            "a whole number of µs, at least 1",
+        ));
+    }
+    if pmax.fract() != 0.0 || pmax <= pmin {
+        return Err(refuse(
+            file,
+            "servo_model",
+            "pulse_max_us",
+            pmax,
+            "a whole number of µs above pulse_min_us",
+        ));
+    }
+    // Timer ticks of 0.5 µs a servo period.
+    let ticks = 2.0e6 / refresh;
+    if (ticks - ticks.round()).abs() > 1e-6
+        || ticks.round() % 2.0 != 0.0
+        || ticks > 65536.0
+        || ticks < 2.0 * pmax + 1024.0
+    {
+        return Err(refuse(
+            file,
+            "servo_model",
+            "refresh_hz",
+            refresh,
+            "a period of an even number of 0.5 µs timer ticks, at most 32.768 ms and 0.5 ms longer than pulse_max_us (e.g. 50)",
+        ));
+    }
+
+    let watchdog_ms = n("sim", "watchdog_ms")?;
+    let watchdog_us = watchdog_ms * 1000.0;
+    if watchdog_us.fract() != 0.0 || watchdog_us < 1000.0 {
+        return Err(refuse(
+            file,
+            "sim",
+            "watchdog_ms",
+            watchdog_ms,
+            "a whole number of µs, at least 1 ms",
+        ));
+    }
+
+    let gyro = n("imu", "gyro_range_dps")?;
+    let gyro_fs = choice(
+        file,
+        "imu",
+        "gyro_range_dps",
+        gyro,
+        &[250.0, 500.0, 1000.0, 2000.0],
+    )?;
+    let accel = n("imu", "accel_range_g")?;
+    let accel_fs = choice(file, "imu", "accel_range_g", accel, &[2.0, 4.0, 8.0, 16.0])?;
+    let dlpf = n("imu", "dlpf_hz")?;
+    let dlpf_cfg = choice(
+        file,
+        "imu",
+        "dlpf_hz",
+        dlpf,
+        &[260.0, 184.0, 94.0, 44.0, 21.0, 10.0, 5.0],
+    )?;
+    let rate = n("imu", "sample_rate_hz")?;
+    // With the low-pass filter on (DLPF_CFG 1..6) the gyro's output rate is 1 kHz; at 0, 8 kHz.
+    let base = if dlpf_cfg == 0 { 8000.0 } else { 1000.0 };
+    let div = base / rate - 1.0;
+    if (div - div.round()).abs() > 1e-9 || !(0.0..=255.0).contains(&div) {
+        return Err(refuse(
+            file,
+            "imu",
+            "sample_rate_hz",
+            rate,
+            &format!("{base} Hz / (1 + SMPLRT_DIV), SMPLRT_DIV 0..255"),
+        ));
+    }
+    let gauge_rate = n("gauge", "sample_rate_hz")?;
+    // The HX711's RATE pin (10 or 80 samples/s) is wired on its board, not set by the firmware.
+    choice(file, "gauge", "sample_rate_hz", gauge_rate, &[10.0, 80.0])?;
+    let platform = n("rig", "platform_height_m")?;
+    let platform_mm = (platform * 1000.0 - 1e-9).ceil();
+    if !(1.0..65535.0).contains(&platform_mm) {
+        return Err(refuse(
+            file,
+            "rig",
+            "platform_height_m",
+            platform,
+            "1 mm .. 65.5 m",
+        ));
+    }
+
+    let mut h = String::new();
+    let _ = writeln!(
+        h,
+        "/* Generated by {generated_by} from {}. Do not edit. */",
+        file.display()
+    );
+    let _ = writeln!(h, "#ifndef SLIMDOG_CONFIG_H\n#define SLIMDOG_CONFIG_H");
+    let _ = writeln!(
+        h,
+        "/* [serial] baud = {baud}: UBRR with U2X ({actual} baud at 16 MHz) */"
+    );
+    let _ = writeln!(h, "#define CFG_UBRR {}u", ubrr as u32);
+    let _ = writeln!(
+        h,
+        "/* [servo_model] refresh_hz = {refresh}: 0.5 us timer ticks a servo period */"
+    );
+    let _ = writeln!(
+        h,
+        "#define CFG_SERVO_PERIOD_TICKS {}u",
+        ticks.round() as u32
+    );
+    let _ = writeln!(
+        h,
+        "/* [servo_model] pulse_min_us, pulse_max_us: the clamp */"
+    );
+    let _ = writeln!(h, "#define CFG_PULSE_MIN_US {}u", pmin as u32);
+    let _ = writeln!(h, "#define CFG_PULSE_MAX_US {}u", pmax as u32);
+    let _ = writeln!(
+        h,
+        "/* [sim] watchdog_ms = {watchdog_ms}: the command watchdog, us */"
+    );
+    let _ = writeln!(h, "#define CFG_WATCHDOG_US {}UL", watchdog_us as u32);
+    let _ = writeln!(
+        h,
+        "/* [imu] sample_rate_hz = {rate}, dlpf_hz = {dlpf}, gyro_range_dps = {gyro}, accel_range_g = {accel} */"
+    );
+    let _ = writeln!(h, "#define CFG_MPU_SMPLRT_DIV {}u", div.round() as u32);
+    let _ = writeln!(h, "#define CFG_MPU_DLPF_CFG {dlpf_cfg}u");
+    let _ = writeln!(h, "#define CFG_MPU_GYRO_FS_SEL {gyro_fs}u");
+    let _ = writeln!(h, "#define CFG_MPU_ACCEL_AFS_SEL {accel_fs}u");
+    let _ = writeln!(
+        h,
+        "/* [rig] platform_height_m = {platform}: SetSupport heights at or above are refused */"
+    );
+    let _ = writeln!(h, "#define CFG_PLATFORM_HEIGHT_MM {}u", platform_mm as u32);
+    let _ = writeln!(h, "#endif");
+    Ok(h)
+}
+
+/// What `make` is asked to build: the firmware in `firmware_dir` (its `Makefile`), against the
+/// header `config_h` already written, into `build_dir`.
+#[derive(Debug, Clone)]
+pub struct MakeRequest<'a> {
+    /// The firmware's source directory (holds the `Makefile`).
+    pub firmware_dir: &'a Path,
+    /// Where the ELF (and with the `hex` target the HEX image) go.
+    pub build_dir: &'a Path,
+    /// The header, already written. Given on make's command line, it is the Makefile's input
+    /// and not its target: its own rule for the header (a `cargo run`, for `make` by hand) is
+    /// then not defined, and never runs inside a cargo build.
+    pub config_h: &'a Path,
+    /// The Makefile's targets (`all` builds the ELF and prints its size; `hex` the HEX image).
+    pub targets: &'a [&'a str],
+}
+
+impl MakeRequest<'_> {
+    /// The ELF this request builds.
+    pub fn elf(&self) -> PathBuf {
+        self.build_dir.join(ELF_NAME)
+    }
+
+    /// The HEX image this request builds (with the `hex` target).
+    pub fn hex(&self) -> PathBuf {
+        self.build_dir.join(HEX_NAME)
+    }
+
+    /// Run `make -s` (commands not echoed; what the targets print, such as `avr-size`'s table,
+    /// is in the output's stdout).
+    ///
+    /// # Errors
+    /// `make` cannot be started, or fails ([`MakeError`] carries what it printed).
+    pub fn run(&self) -> Result<Output, MakeError> {
+        let made = Command::new("make")
+            .arg("-s")
+            .arg("-C")
+            .arg(self.firmware_dir)
+            .arg(format!("BUILD={}", self.build_dir.display()))
+            .arg(format!("CONFIG_H={}", self.config_h.display()))
+            .arg(format!("ELF={}", self.elf().display()))
+            .arg(format!("HEX={}", self.hex().display()))
+            .args(self.targets)
+            .output()
+            .map_err(|source| MakeError::NotRun {
+                dir: self.firmware_dir.to_path_buf(),
+                source,
+            })?;
+        if made.status.success() {
+            Ok(made)
+        } else {
+            Err(MakeError::Failed {
+                dir: self.firmware_dir.to_path_buf(),
+                stdout: String::from_utf8_lossy(&made.stdout).into_owned(),
+                stderr: String::from_utf8_lossy(&made.stderr).into_owned(),
+            })
+        }
+    }
+}
+
+/// The lines of `avr-size -C` output that give the use: `Program: N bytes (P% Full)` (flash:
+/// .text + .data + .bootloader) and `Data: N bytes (P% Full)` (RAM: .data + .bss + .noinit).
+pub fn size_lines(avr_size_output: &str) -> Vec<&str> {
+    avr_size_output
+        .lines()
+        .map(str::trim)
+        .filter(|l| l.starts_with("Program:") || l.starts_with("Data:"))
+        .collect()
+}
+
+/// The flash and RAM use `avr-size -C` reported.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Size {
+    /// Flash: .text + .data (+ .bootloader), bytes.
+    pub flash_bytes: u64,
+    /// Of the chip's flash, %.
+    pub flash_percent: f64,
+    /// RAM: .data + .bss (+ .noinit), bytes, before any stack.
+    pub ram_bytes: u64,
+    /// Of the chip's RAM, %.
+    pub ram_percent: f64,
+}
+
+impl Size {
+    /// The figures in `avr-size -C` output, if it has both lines.
+    pub fn parse(avr_size_output: &str) -> Option<Size> {
+        // "Program:    3604 bytes (1.4% Full)" -> (3604, 1.4)
+        fn figures(line: &str) -> Option<(u64, f64)> {
+            let mut words = line.split_whitespace().skip(1);
+            let bytes = words.next()?.parse().ok()?;
+            let percent = words
+                .nth(1)?
+                .trim_start_matches('(')
+                .trim_end_matches('%')
+                .parse()
+                .ok()?;
+            Some((bytes, percent))
+        }
+        let lines = size_lines(avr_size_output);
+        let find = |head: &str| {
+            lines
+                .iter()
+                .find(|l| l.starts_with(head))
+                .and_then(|l| figures(l))
+        };
+        let (flash_bytes, flash_percent) = find("Program:")?;
+        let (ram_bytes, ram_percent) = find("Data:")?;
+        Some(Size {
+            flash_bytes,
+            flash_percent,
+            ram_bytes,
+            ram_percent,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn avr_size_figures_are_read() {
+        let out = "AVR Memory Usage\n----------------\nDevice: atmega2560\n\nProgram:    3604 bytes (1.4% Full)\n(.text + .data + .bootloader)\n\nData:        537 bytes (6.6% Full)\n(.data + .bss + .noinit)\n\n";
+        assert_eq!(
+            size_lines(out),
+            [
+                "Program:    3604 bytes (1.4% Full)",
+                "Data:        537 bytes (6.6% Full)"
+            ]
+        );
+        assert_eq!(
+            Size::parse(out),
+            Some(Size {
+                flash_bytes: 3604,
+                flash_percent: 1.4,
+                ram_bytes: 537,
+                ram_percent: 6.6
+            })
+        );
+        assert_eq!(Size::parse("Program: 12 bytes (0.0% Full)\n"), None);
+    }
+
+    #[test]
+    fn the_shipped_robot_gives_a_header() {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml");
+        let h = header_for_file(&file, "a test").expect("the shipped robot's header");
+        assert!(h.starts_with("/* Generated by a test from "), "{h}");
+        // 1 Mbaud: 16e6 / (8 (1 + 1)).
+        assert!(h.contains("#define CFG_UBRR 1u\n"), "{h}");
+        // 50 Hz: 20 ms of 0.5 µs ticks.
+        assert!(h.contains("#define CFG_SERVO_PERIOD_TICKS 40000u\n"), "{h}");
+    }
+
+    #[test]
+    fn a_value_the_firmware_cannot_carry_out_names_file_key_and_rule() {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/slimdog.toml");
+        let text = std::fs::read_to_string(&file).expect("the shipped robot");
+        let bad = text.replacen("accel_range_g = ", "accel_range_g = 3 # was ", 1);
+        assert_ne!(bad, text, "the shipped robot has no accel_range_g");
+        let e = header(&bad, Path::new("my.toml"), "a test")
+            .expect_err("3 g is no range of the MPU6050");
+        assert_eq!(
+            e.to_string(),
+            "my.toml: [imu] accel_range_g = 3: the firmware needs one of [2.0, 4.0, 8.0, 16.0]"
+        );
+        let missing = header("[serial]\n", Path::new("my.toml"), "a test").expect_err("no baud");
+        assert_eq!(missing.to_string(), "my.toml: [serial] baud is missing");
+    }
+}
