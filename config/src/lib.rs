@@ -32,9 +32,10 @@ pub use experiment::{
 };
 pub use mode::Mode;
 pub use robot::{
-    ControllerConfig, GRAVITY_M_S2, GaugeConfig, HX711_MAX_COUNTS, ImuConfig, Joint, Leg,
-    LegGeometry, MAX_ROPE_LINES, RigConfig, RobotBody, RobotConfig, RopeConfig, RopeLine,
-    SERVO_COUNT, SerialConfig, ServoCalibration, ServoModel, SimConfig, WearConfig,
+    ChecksConfig, ControllerConfig, GRAVITY_M_S2, GaugeConfig, HX711_MAX_COUNTS, ImuConfig, Joint,
+    Leg, LegGeometry, MAX_ROPE_LINES, RigConfig, RobotBody, RobotConfig, RopeConfig, RopeLine,
+    SERVO_COUNT, SerialConfig, ServoCalibration, ServoModel, SimConfig, StandingRopeLoad,
+    WearConfig,
 };
 
 pub use sweep::{

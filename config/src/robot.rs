@@ -39,6 +39,79 @@ pub struct RobotConfig {
     /// directory's copy, gets the shipped ones).
     #[serde(default = "WearConfig::shipped")]
     pub wear: WearConfig,
+    /// The sensor checks of every trial (a description written before them gets the shipped
+    /// ones).
+    #[serde(default = "ChecksConfig::shipped")]
+    pub checks: ChecksConfig,
+}
+
+/// The load the rig carries, N, while the robot stands level at the rig's centre: every line is
+/// just taut with its attachment point at the support height, so standing lower by d stretches a
+/// tied line by about d (the lines hang nearly vertically from the hook above). A plain value
+/// (no allocation), for the controller's loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StandingRopeLoad {
+    /// Per line: its effective stiffness, N/m, and its attachment point's height standing, m.
+    lines: [(f64, f64); MAX_ROPE_LINES],
+    count: usize,
+    weight_n: f64,
+}
+
+impl StandingRopeLoad {
+    /// The load, N, with the support at `support_m` (at most the robot's weight: then it hangs;
+    /// 0 when standing leaves every line slack).
+    pub fn at(&self, support_m: f64) -> f64 {
+        let load: f64 = self.lines[..self.count]
+            .iter()
+            .map(|&(k, z)| k * (support_m - z).max(0.0))
+            .sum();
+        load.min(self.weight_n)
+    }
+}
+
+/// A table of the embedded shipped `config/slimdog.toml`, for descriptions written before the
+/// table existed (`None` only in a broken build, whose NaNs the validation then refuses).
+fn shipped_table<T: serde::de::DeserializeOwned>(name: &str) -> Option<T> {
+    let table: toml::Table = toml::from_str(crate::DEFAULT_ROBOT_TOML).ok()?;
+    table.get(name)?.clone().try_into().ok()
+}
+
+/// The sensor checks of every trial: a trial whose IMU or gauge failed is not scored, and the
+/// run stops saying which sensor and what to check.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ChecksConfig {
+    /// Device time without a new IMU sample that counts as a silent IMU, s.
+    pub imu_stale_s: f64,
+    /// Device time without a new gauge sample that counts as a silent gauge, s.
+    pub gauge_stale_s: f64,
+    /// The least share of a trot's expected gauge samples (length x the sample rate) it must
+    /// hold.
+    pub gauge_min_sample_share: f64,
+    /// Gauge samples in a row with the same raw value that count as a stuck gauge.
+    pub gauge_stuck_samples: u32,
+    /// Gauge samples in a row at the end of the ADC's range that count as saturated.
+    pub gauge_saturated_samples: u32,
+    /// The dead-gauge check runs in a trial's settle when standing there stretches the rope
+    /// for at least this load, N ...
+    pub gauge_dead_min_load_n: f64,
+    /// ... and fails when the settle's mean reading is below this share of that load.
+    pub gauge_dead_share: f64,
+}
+
+impl ChecksConfig {
+    /// The shipped checks: the `[checks]` table of the embedded `config/slimdog.toml`.
+    pub fn shipped() -> Self {
+        shipped_table("checks").unwrap_or(Self {
+            imu_stale_s: f64::NAN,
+            gauge_stale_s: f64::NAN,
+            gauge_min_sample_share: f64::NAN,
+            gauge_stuck_samples: 0,
+            gauge_saturated_samples: 0,
+            gauge_dead_min_load_n: f64::NAN,
+            gauge_dead_share: f64::NAN,
+        })
+    }
 }
 
 /// The thresholds of the wear ledger (what counts as a fall, an impact, a joint-limit hit).
@@ -62,22 +135,12 @@ impl WearConfig {
     /// The shipped thresholds: the `[wear]` table of the embedded `config/slimdog.toml` (NaN,
     /// refused by the validation, if that table could not be read: a broken build).
     pub fn shipped() -> Self {
-        /// The shipped file's `[wear]` table, the other tables ignored.
-        #[derive(Deserialize)]
-        struct Shipped {
-            wear: WearConfig,
-        }
-        toml::from_str::<Shipped>(crate::DEFAULT_ROBOT_TOML)
-            .ok()
-            .map_or(
-                Self {
-                    fall_tilt_deg: f64::NAN,
-                    fall_recovery_s: f64::NAN,
-                    impact_threshold_n: f64::NAN,
-                    joint_limit_band_rad: f64::NAN,
-                },
-                |s| s.wear,
-            )
+        shipped_table("wear").unwrap_or(Self {
+            fall_tilt_deg: f64::NAN,
+            fall_recovery_s: f64::NAN,
+            impact_threshold_n: f64::NAN,
+            joint_limit_band_rad: f64::NAN,
+        })
     }
 
     /// The world z of the up axis below which the body counts as fallen: cos(fall_tilt_deg).
@@ -446,8 +509,12 @@ pub struct ControllerConfig {
     pub max_filter_dt_s: f64,
     /// Bound on the stance law's attitude corrections theta_pitch and theta_roll, rad.
     pub max_attitude_correction_rad: f64,
-    /// In lockstep, how long to wait for a sensor frame before the link counts as lost, s.
+    /// In lockstep, how long to wait for a sensor frame before the link counts as lost when the
+    /// simulator's process is not known, and between warnings while a live one is waited for, s.
     pub lockstep_timeout_s: f64,
+    /// In lockstep, the longest wait for one answer from a simulator process that is alive
+    /// (stopped, starved, waiting for the disk), s.
+    pub lockstep_patience_s: f64,
     /// A stop (Ctrl-C, the end of a run) first brings the robot to its standing pose through the
     /// rate limiter over this long, s, ...
     pub stop_ramp_s: f64,
@@ -488,6 +555,34 @@ impl RobotConfig {
     /// The robot's weight, N.
     pub fn weight_n(&self) -> f64 {
         self.robot.total_mass_kg * GRAVITY_M_S2
+    }
+
+    /// The load the rig carries while the robot stands level at the rig's centre, as a function
+    /// of the support height ([`StandingRopeLoad::at`]).
+    pub fn standing_rope_load(&self) -> StandingRopeLoad {
+        let mut lines = [(0.0, 0.0); MAX_ROPE_LINES];
+        let mut count = 0;
+        for rope in &self.rig.ropes {
+            let n = rope.lines.len() as f64;
+            for line in &rope.lines {
+                if count < MAX_ROPE_LINES {
+                    // A sliding rope of n lines stretches by n·d when the body drops by d, and
+                    // each of its lines pulls with that one tension.
+                    let k = if rope.sliding {
+                        n * rope.stiffness_n_per_m
+                    } else {
+                        rope.stiffness_n_per_m
+                    };
+                    lines[count] = (k, self.controller.stance_height_m + line.attach_m[2]);
+                    count += 1;
+                }
+            }
+        }
+        StandingRopeLoad {
+            lines,
+            count,
+            weight_n: self.weight_n(),
+        }
     }
 
     /// Physics steps per control period (the simulator publishes its ground truth once per
@@ -655,6 +750,37 @@ impl RobotConfig {
             0.5,
         )?;
 
+        let k = &self.checks;
+        check.within("checks.imu_stale_s", k.imu_stale_s, 0.002, 10.0)?;
+        check.within("checks.gauge_stale_s", k.gauge_stale_s, 0.002, 10.0)?;
+        if k.gauge_stale_s * self.gauge.sample_rate_hz < 2.0 {
+            return Err(check.fail(
+                "checks.gauge_stale_s",
+                k.gauge_stale_s,
+                "must span at least two gauge sample periods (gauge.sample_rate_hz)",
+            ));
+        }
+        check.within(
+            "checks.gauge_min_sample_share",
+            k.gauge_min_sample_share,
+            0.0,
+            1.0,
+        )?;
+        check.within(
+            "checks.gauge_stuck_samples",
+            f64::from(k.gauge_stuck_samples),
+            2.0,
+            100_000.0,
+        )?;
+        check.within(
+            "checks.gauge_saturated_samples",
+            f64::from(k.gauge_saturated_samples),
+            1.0,
+            100_000.0,
+        )?;
+        check.positive("checks.gauge_dead_min_load_n", k.gauge_dead_min_load_n)?;
+        check.within("checks.gauge_dead_share", k.gauge_dead_share, 0.0, 1.0)?;
+
         let rig = &self.rig;
         check.positive("rig.platform_height_m", rig.platform_height_m)?;
         if rig.platform_height_m <= r.extended_height_m {
@@ -705,6 +831,7 @@ impl RobotConfig {
             1000,
         )?;
         check.positive("controller.lockstep_timeout_s", c.lockstep_timeout_s)?;
+        check.positive("controller.lockstep_patience_s", c.lockstep_patience_s)?;
         check.within("controller.stop_ramp_s", c.stop_ramp_s, 0.0, 10.0)?;
         check.within("controller.stop_hold_s", c.stop_hold_s, 0.0, 10.0)?;
         check.within_int(

@@ -466,3 +466,48 @@ fn a_robot_without_a_wear_table_gets_the_shipped_thresholds_and_a_bad_one_is_nam
     ));
     assert_has(&e, &[ROBOT_FILE, "wear.impact_threshold_n", "-1"]);
 }
+
+#[test]
+fn a_robot_without_a_checks_table_gets_the_shipped_checks_and_a_bad_one_is_named() {
+    // A robot file written before the sensor checks has no [checks] table.
+    let start = DEFAULT_ROBOT_TOML.find("\n[checks]").unwrap();
+    let end = DEFAULT_ROBOT_TOML.find("\n[wear]").unwrap();
+    let old = format!(
+        "{}{}",
+        &DEFAULT_ROBOT_TOML[..start],
+        &DEFAULT_ROBOT_TOML[end..]
+    );
+    let r = RobotConfig::from_toml_str(Path::new(ROBOT_FILE), &old).unwrap();
+    assert_eq!(r.checks, robot().checks);
+    assert_eq!(r.checks.gauge_stuck_samples, 40);
+    let e = robot_error(&edit(
+        DEFAULT_ROBOT_TOML,
+        "gauge_stale_s = 0.25",
+        "gauge_stale_s = 0.02",
+    ));
+    assert_has(
+        &e,
+        &[
+            ROBOT_FILE,
+            "checks.gauge_stale_s",
+            "0.02",
+            "two gauge sample periods",
+        ],
+    );
+}
+
+#[test]
+fn standing_on_the_shipped_rig_loads_the_rope_above_its_attachment_height_only() {
+    let load = robot().standing_rope_load();
+    // Four tied lines of 62.5 N/m; standing, the eyelets are at 0.44 - 0.03 = 0.41 m.
+    assert!(
+        (load.at(0.475) - 250.0 * 0.065).abs() < 1e-9,
+        "{}",
+        load.at(0.475)
+    );
+    assert!((load.at(0.45) - 10.0).abs() < 1e-9);
+    assert_eq!(load.at(0.39), 0.0);
+    assert_eq!(load.at(0.325), 0.0);
+    // Never more than the weight: the robot hangs.
+    assert!((load.at(1.0) - robot().weight_n()).abs() < 1e-9);
+}

@@ -771,6 +771,12 @@ pub fn run_gated(
                         );
                         continue;
                     }
+                    if end.is_some_and(TrialEnd::sensor_fault) {
+                        tracing::warn!(
+                            "optimizer: trial {trial}: a sensor failed ({reason}); not scored, not counted against the parameters: the trial runs again once the sensor is fixed"
+                        );
+                        continue;
+                    }
                     cut_short += 1;
                     if cut_short >= max_cut_short {
                         tracing::warn!(

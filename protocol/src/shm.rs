@@ -75,11 +75,25 @@ pub enum TrialEnd {
     Terminated = 7,
     /// The serial port failed (unplugged, the simulator gone).
     LinkFailed = 8,
+    /// The gauge gave no new sample for `[checks] gauge_stale_s`, or fewer than
+    /// `gauge_min_sample_share` of those expected in the trot (the HX711's DOUT/SCK wiring).
+    GaugeSilent = 9,
+    /// The gauge's raw reading did not change for `gauge_stuck_samples` samples: a live load
+    /// cell always shows a few counts of noise (an unplugged amplifier, an open or shorted input).
+    GaugeStuck = 10,
+    /// The gauge read near zero while the rope was known to be loaded (standing at a support
+    /// that stretches it): a shorted or unplugged bridge, a load cell out of the rope.
+    GaugeDead = 11,
+    /// The gauge's reading sat at the end of its ADC's range.
+    GaugeSaturated = 12,
+    /// The IMU gave no new sample for `[checks] imu_stale_s`, or the device flagged it failed
+    /// (its I²C bus timed out).
+    ImuSilent = 13,
 }
 
 impl TrialEnd {
     /// Every reason, in code order.
-    pub const ALL: [TrialEnd; 9] = [
+    pub const ALL: [TrialEnd; 14] = [
         TrialEnd::Completed,
         TrialEnd::HostStall,
         TrialEnd::SlowTransport,
@@ -89,6 +103,11 @@ impl TrialEnd {
         TrialEnd::SupportRefused,
         TrialEnd::Terminated,
         TrialEnd::LinkFailed,
+        TrialEnd::GaugeSilent,
+        TrialEnd::GaugeStuck,
+        TrialEnd::GaugeDead,
+        TrialEnd::GaugeSaturated,
+        TrialEnd::ImuSilent,
     ];
 
     /// The reason of a code, if it is one.
@@ -108,7 +127,25 @@ impl TrialEnd {
             TrialEnd::SupportRefused => "support-refused",
             TrialEnd::Terminated => "terminated",
             TrialEnd::LinkFailed => "link-failed",
+            TrialEnd::GaugeSilent => "gauge-silent",
+            TrialEnd::GaugeStuck => "gauge-stuck",
+            TrialEnd::GaugeDead => "gauge-dead",
+            TrialEnd::GaugeSaturated => "gauge-saturated",
+            TrialEnd::ImuSilent => "imu-silent",
         }
+    }
+
+    /// Whether a sensor failed: the trial says nothing about its parameters (it is not scored,
+    /// not counted against them) and the run stops until the operator has fixed the sensor.
+    pub fn sensor_fault(self) -> bool {
+        matches!(
+            self,
+            TrialEnd::GaugeSilent
+                | TrialEnd::GaugeStuck
+                | TrialEnd::GaugeDead
+                | TrialEnd::GaugeSaturated
+                | TrialEnd::ImuSilent
+        )
     }
 
     /// Whether the same plan may simply be run again: a hold that the controller came back

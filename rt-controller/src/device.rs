@@ -44,6 +44,57 @@ pub enum LinkError {
     Encode(#[from] EncodeError),
 }
 
+/// What is known of the process on the other end of the link (the simulator, whose link file
+/// gives its pid). A lockstep wait uses it to tell a slow peer from a gone one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Peer {
+    /// Nothing is known (a real device, a port given by path).
+    Unknown,
+    /// The process exists; its scheduler state letter from `/proc/<pid>/stat` (`R` running or
+    /// runnable, `S` sleeping, `D` waiting for the disk, `T` stopped by a signal, ...).
+    Alive {
+        /// Its pid.
+        pid: u32,
+        /// Its state letter.
+        state: char,
+    },
+    /// The process has exited (or is a zombie).
+    Gone {
+        /// Its pid.
+        pid: u32,
+    },
+}
+
+impl Peer {
+    /// The state of process `pid`, from `/proc/<pid>/stat`.
+    pub fn of_process(pid: u32) -> Self {
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            return Peer::Gone { pid };
+        };
+        // "pid (comm) S ...": the state follows the last ')' (comm may hold any bytes).
+        let state = stat
+            .rfind(')')
+            .and_then(|i| stat[i + 1..].trim_start().chars().next())
+            .unwrap_or('?');
+        match state {
+            'Z' | 'X' | 'x' => Peer::Gone { pid },
+            state => Peer::Alive { pid, state },
+        }
+    }
+
+    /// What a state letter means, for the operator.
+    pub fn state_name(state: char) -> &'static str {
+        match state {
+            'R' => "running or waiting for a CPU",
+            'S' => "sleeping",
+            'D' => "waiting for the disk",
+            'T' => "stopped by a signal",
+            't' => "stopped by a debugger",
+            _ => "in an unusual state",
+        }
+    }
+}
+
 /// A byte stream to the device.
 pub trait ByteLink {
     /// Write all of `bytes`.
@@ -51,6 +102,10 @@ pub trait ByteLink {
     /// Read what has arrived into `buf`; when nothing has, wait up to `wait` for something.
     /// `Ok(0)`: nothing arrived.
     fn read_bytes(&mut self, buf: &mut [u8], wait: Duration) -> Result<usize, LinkError>;
+    /// The process on the other end, where it is known.
+    fn peer(&mut self) -> Peer {
+        Peer::Unknown
+    }
 }
 
 /// The device as the control loop sees it.
@@ -62,6 +117,10 @@ pub trait Device {
     fn poll(&mut self, wait: Duration, sink: &mut dyn FnMut(Frame)) -> Result<(), LinkError>;
     /// The decoder's counts (bad frames by kind).
     fn decoder_stats(&self) -> DecoderStats;
+    /// The process on the other end, where it is known (the simulator).
+    fn peer(&mut self) -> Peer {
+        Peer::Unknown
+    }
 }
 
 /// Frames over a [`ByteLink`]: COBS framing, CRC, a fixed receive buffer; no allocation.
@@ -118,6 +177,10 @@ impl<L: ByteLink> Device for FramedDevice<L> {
     fn decoder_stats(&self) -> DecoderStats {
         self.decoder.stats()
     }
+
+    fn peer(&mut self) -> Peer {
+        self.link.peer()
+    }
 }
 
 /// The serial port (serialport crate), 8N1.
@@ -126,12 +189,14 @@ pub struct SerialLink {
     name: String,
     write_timeout: Duration,
     timeout: Duration,
+    peer_pid: Option<u32>,
 }
 
 impl std::fmt::Debug for SerialLink {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("SerialLink")
             .field("name", &self.name)
+            .field("peer_pid", &self.peer_pid)
             .finish()
     }
 }
@@ -157,7 +222,14 @@ impl SerialLink {
             name: path.to_string(),
             write_timeout,
             timeout: write_timeout,
+            peer_pid: None,
         })
+    }
+
+    /// The process that serves the port (the simulator's pid from its link file).
+    pub fn with_peer_pid(mut self, pid: Option<u32>) -> Self {
+        self.peer_pid = pid;
+        self
     }
 
     fn error(&self, source: std::io::Error) -> LinkError {
@@ -215,5 +287,24 @@ impl ByteLink for SerialLink {
             }
             Err(e) => Err(self.error(e)),
         }
+    }
+
+    fn peer(&mut self) -> Peer {
+        self.peer_pid.map_or(Peer::Unknown, Peer::of_process)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn this_process_is_alive_and_a_pid_that_does_not_exist_is_gone() {
+        match Peer::of_process(std::process::id()) {
+            Peer::Alive { state, .. } => assert!("RS".contains(state), "{state}"),
+            other => panic!("{other:?}"),
+        }
+        // Above the kernel's pid_max (at most 2^22).
+        assert_eq!(Peer::of_process(1 << 23), Peer::Gone { pid: 1 << 23 });
     }
 }

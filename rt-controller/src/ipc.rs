@@ -436,5 +436,15 @@ pub fn log_event(e: &Event) {
         Event::Stopping { tick } => tracing::info!(
             "rt-controller: stopping at tick {tick}: ramp to standing, hold, then servos off"
         ),
+        Event::AwaitingPeer {
+            tick,
+            pid,
+            state,
+            waited_ms,
+        } => tracing::warn!(
+            "rt-controller: tick {tick}: waiting {:.1} s for the simulator's answer; the simulator (pid {pid}) is alive, {} ({state}): lockstep waits for it (the machine is busy, or it was paused)",
+            waited_ms as f64 / 1000.0,
+            crate::device::Peer::state_name(state)
+        ),
     }
 }

@@ -8,7 +8,8 @@
 //!
 //! Exit status: 0 when the experiment is done or on SIGINT/SIGTERM (after the robot was brought
 //! to standing and its servos disabled), 2 after a safe stop (link lost, device watchdog, device
-//! reset), 1 on any other error (a refused plan, a probe that found the link too slow, ...).
+//! reset), 1 on any other error (a refused plan, a failed sensor, a probe that found the link too
+//! slow, ...).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -24,6 +25,7 @@ use rt_controller::runtime::{
     latency_timer_ms,
 };
 use slimdog_config::{ExperimentConfig, Mode, RobotConfig};
+use slimdog_protocol::files::LinkFile;
 
 /// The 200 Hz controller: Raibert in-place trot through the serial link.
 #[derive(Debug, Parser)]
@@ -56,13 +58,10 @@ struct Cli {
     report: Option<PathBuf>,
 }
 
-fn read_link_file(path: &Path) -> anyhow::Result<String> {
+fn read_link_file(path: &Path) -> anyhow::Result<LinkFile> {
     for _ in 0..3000 {
-        if let Ok(text) = std::fs::read_to_string(path) {
-            let t = text.trim();
-            if !t.is_empty() {
-                return Ok(t.to_string());
-            }
+        if let Ok(Some(link)) = LinkFile::read(path) {
+            return Ok(link);
         }
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -104,16 +103,20 @@ fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
     let experiment = ExperimentConfig::load(&cli.experiment, &robot)?;
-    let port = match (&cli.port, &cli.link_file) {
-        (Some(p), _) => p.clone(),
-        (None, Some(f)) => read_link_file(f)?,
+    // The simulator's link file also names its process, which a lockstep wait looks at.
+    let (port, peer_pid) = match (&cli.port, &cli.link_file) {
+        (Some(p), _) => (p.clone(), None),
+        (None, Some(f)) => {
+            let link = read_link_file(f)?;
+            (link.port, link.pid)
+        }
         (None, None) => {
             if robot.serial.port.is_empty() {
                 bail!(
                     "rt-controller: no serial port: give --port, --link-file, or serial.port in the robot description"
                 )
             }
-            robot.serial.port.clone()
+            (robot.serial.port.clone(), None)
         }
     };
     // The bus's worker thread first: it keeps the normal scheduling policy (threads started
@@ -141,7 +144,7 @@ fn run() -> anyhow::Result<()> {
             status.pinned_cpu
         );
     }
-    let link = SerialLink::open(&port, robot.serial.baud, write_timeout)?;
+    let link = SerialLink::open(&port, robot.serial.baud, write_timeout)?.with_peer_pid(peer_pid);
     if robot.serial.open_settle_ms > 0 {
         std::thread::sleep(Duration::from_millis(robot.serial.open_settle_ms));
     }
@@ -200,10 +203,12 @@ fn run() -> anyhow::Result<()> {
         Ok(Stop::TickLimit) => StopKind::TickLimit,
         Err(RuntimeError::SafeStop { .. }) => StopKind::SafeStop,
         Err(RuntimeError::PlanRefused { .. }) => StopKind::PlanRefused,
+        Err(RuntimeError::SensorFault { .. }) => StopKind::SensorFault,
         Err(_) => StopKind::Error,
     };
     let safe_stop = match &result {
         Err(RuntimeError::SafeStop { reason, cause, .. }) => Some((reason.clone(), *cause)),
+        Err(RuntimeError::SensorFault { what, cause, .. }) => Some((what.clone(), *cause)),
         _ => None,
     };
     let report = ControllerReport::new(&stats, stop, safe_stop, fifo, memory, bus);

@@ -326,7 +326,14 @@ impl MockLink {
                             device_time_us: at as u32,
                             accel_raw: self.accel_raw,
                             gyro_raw: self.gyro_raw,
-                            gauge_raw: self.gauge_raw,
+                            // A load cell's noise, one count either way and zero-mean over
+                            // every two samples: a gauge that never moves is a stuck one.
+                            gauge_raw: self.gauge_raw
+                                + if (index / self.gauge_every.max(1)) % 2 == 0 {
+                                    1
+                                } else {
+                                    -1
+                                },
                             flags,
                             rx_errors: 0,
                         };

@@ -25,6 +25,8 @@ pub enum StopKind {
     SafeStop,
     /// A plan the robot refused (ramped to standing, servos off).
     PlanRefused,
+    /// A sensor failed in a trial (ramped to standing, servos off; the trial unscored).
+    SensorFault,
     /// Any other error.
     Error,
 }
@@ -45,9 +47,9 @@ pub struct Stalls {
 pub struct ControllerReport {
     /// How it stopped.
     pub stop: StopKind,
-    /// A safe stop's reason.
+    /// A safe stop's (or a sensor stop's) reason.
     pub safe_stop_reason: Option<String>,
-    /// A safe stop's cause (`TrialEnd::name`).
+    /// A safe stop's (or a sensor stop's) cause (`TrialEnd::name`).
     pub safe_stop_cause: Option<String>,
     /// Whether the servos were disabled at the end.
     pub servos_disabled: bool,

@@ -62,9 +62,12 @@ pub fn setup(priority: u8, cpu: Option<usize>) -> RtStatus {
 }
 
 /// Lock the process's memory: what is mapped now (call it after the iceoryx2 segments and the
-/// port are open, so that they are locked too) and what is mapped later. Where the lock limit
-/// is below what is mapped, `MCL_CURRENT | MCL_FUTURE` fails; then `MCL_ONFAULT` locks pages
-/// as they are touched. Returns what was done, for the log.
+/// port are open, so that they are locked too) and what is mapped later
+/// (`MCL_CURRENT | MCL_FUTURE`). Where the lock limit is below what is mapped, the kernel refuses
+/// any `MCL_CURRENT` lock (with `MCL_ONFAULT` too: it checks the mapped size, not the touched
+/// pages), and a `MCL_FUTURE`-only lock would make every later allocation past the limit fail:
+/// then nothing is locked and the refusal names the mapped size, the limit and the fix. Returns
+/// what was done, for the log.
 pub fn lock_memory() -> Result<String, String> {
     let mut limit = libc::rlimit {
         rlim_cur: 0,
@@ -85,14 +88,51 @@ pub fn lock_memory() -> Result<String, String> {
             "memory locked (current and future; lock limit {limit_text})"
         ));
     }
-    let full = std::io::Error::last_os_error();
-    // SAFETY: as above.
-    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT) } == 0 {
-        return Ok(format!(
-            "memory locked on fault (the lock limit, {limit_text}, is below what is mapped: {full})"
-        ));
-    }
-    Err(format!(
-        "mlockall failed ({full}; lock limit {limit_text}): grant CAP_IPC_LOCK or raise RLIMIT_MEMLOCK ('memlock unlimited' in /etc/security/limits.conf); page faults may add latency"
+    Err(refusal(
+        &std::io::Error::last_os_error(),
+        mapped_kib(),
+        &limit_text,
     ))
+}
+
+/// Why the memory is not locked, with the figures and the fix.
+fn refusal(why: &std::io::Error, mapped_kib: Option<u64>, limit_text: &str) -> String {
+    let mapped = mapped_kib.map_or("an unknown size".to_string(), |k| format!("{k} KiB"));
+    format!(
+        "memory not locked: mlockall failed ({why}): {mapped} is mapped and the lock limit (RLIMIT_MEMLOCK) is {limit_text}; grant CAP_IPC_LOCK (setcap cap_ipc_lock+ep rt-controller) or raise the limit (`ulimit -l unlimited`, or 'memlock unlimited' in /etc/security/limits.conf); page faults may add latency"
+    )
+}
+
+/// The process's mapped size, KiB (`VmSize` of `/proc/self/status`).
+fn mapped_kib() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmSize:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_mapped_size_is_read_and_a_refusal_names_the_size_the_limit_and_the_fix() {
+        let mapped = mapped_kib();
+        assert!(mapped.is_some_and(|k| k > 1024), "{mapped:?}");
+        let e = refusal(
+            &std::io::Error::from_raw_os_error(libc::ENOMEM),
+            Some(812_345),
+            "8192 KiB",
+        );
+        assert!(e.starts_with("memory not locked: mlockall failed ("), "{e}");
+        assert!(
+            e.contains("812345 KiB is mapped and the lock limit (RLIMIT_MEMLOCK) is 8192 KiB"),
+            "{e}"
+        );
+        assert!(
+            e.contains("ulimit -l unlimited") && e.contains("cap_ipc_lock"),
+            "{e}"
+        );
+    }
 }

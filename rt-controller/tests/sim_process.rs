@@ -75,10 +75,8 @@ fn start(dir: &Path, patch: impl Fn(String) -> String) -> (Sim, RealRuntime, Rob
         .unwrap());
     let t0 = Instant::now();
     let port = loop {
-        if let Ok(p) = std::fs::read_to_string(&link_file)
-            && !p.trim().is_empty()
-        {
-            break p.trim().to_string();
+        if let Ok(Some(link)) = slimdog_protocol::files::LinkFile::read(&link_file) {
+            break link.port;
         }
         assert!(
             t0.elapsed() < Duration::from_secs(30),

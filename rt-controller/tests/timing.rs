@@ -841,3 +841,43 @@ fn a_drive_trial_takes_new_parameters_in_place_and_stands_on_request() {
     assert_eq!(rt.bus().last_telemetry.trial, 1);
     assert_eq!(rt.stats().safe_stops, 0);
 }
+
+#[test]
+fn a_pc_stall_past_the_device_watchdog_is_told_as_the_pcs_stall() {
+    // 60 ticks in, the PC stalls for 150 ms (past the 100 ms watchdog): the device's watchdog
+    // goes off and its next answers carry the flag. Not a link loss, not a device fault.
+    let (mut rt, clock) = runtime_with(
+        Box::new(|_| Some(1000)),
+        |l| {
+            l.with_hook(Box::new(|i, s| {
+                if i >= 60 {
+                    s.flags |= slimdog_protocol::wire::SENSOR_FLAG_WATCHDOG;
+                }
+            }))
+        },
+        |_| {},
+        vec![plan(0, 3.0)],
+    );
+    let mut lateness = vec![0u64; 60];
+    lateness.push(150_000);
+    clock.script_lateness(&lateness);
+    let mut err = None;
+    for _ in 0..200 {
+        if let Err(e) = rt.tick() {
+            err = Some(e);
+            break;
+        }
+    }
+    let err = err.unwrap();
+    let RuntimeError::SafeStop { cause, reason, .. } = &err else {
+        panic!("{err}")
+    };
+    assert_eq!(*cause, TrialEnd::HostStall, "{reason}");
+    assert!(
+        reason.starts_with(
+            "the PC stalled: the loop woke 150 ms late, past the device's watchdog time (100 ms"
+        ),
+        "{reason}"
+    );
+    assert!(rt.stats().servos_disabled);
+}

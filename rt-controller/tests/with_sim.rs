@@ -215,11 +215,9 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
     let sim = std::thread::spawn(move || slimdog_sim::link::serve(&sim_robot, &options).unwrap());
     let mut path = String::new();
     for _ in 0..3000 {
-        if let Ok(p) = std::fs::read_to_string(&link_file) {
-            path = p.trim().to_string();
-            if !path.is_empty() {
-                break;
-            }
+        if let Ok(Some(link)) = slimdog_protocol::files::LinkFile::read(&link_file) {
+            path = link.port;
+            break;
         }
         std::thread::sleep(Duration::from_millis(10));
     }

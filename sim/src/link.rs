@@ -4,7 +4,7 @@
 //! command) and real time (physics paced by the monotonic clock).
 
 use std::fs::File;
-use std::io::{BufWriter, ErrorKind, Read, Write};
+use std::io::{ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -17,6 +17,13 @@ use slimdog_protocol::wear::{TruthLedger, TruthWear};
 
 use crate::device::{Clocking, Device, DeviceError, DeviceStats};
 use crate::truth::TruthRow;
+use crate::writer::{BackgroundFile, WriterReport};
+
+/// Lines of the ground-truth CSV that may wait for the disk: 65536 rows of about 200 bytes
+/// (13 MB) are 5.5 minutes of simulated time, over 8 s of wall time at lockstep's pace.
+const TRUTH_QUEUE_LINES: usize = 1 << 16;
+/// Segments of the wear ledger that may wait for the disk (one a trial).
+const WEAR_QUEUE_LINES: usize = 1024;
 
 /// Why serving the link failed.
 #[derive(Debug, thiserror::Error)]
@@ -109,32 +116,39 @@ pub struct ServeReport {
     pub wall_s: f64,
     /// Ground-truth samples published.
     pub truth_published: u64,
+    /// Lines of the ground-truth CSV and the wear ledger dropped because the disk did not keep
+    /// up (the physics never waits for it).
+    pub file_lines_dropped: u64,
 }
 
 fn write_link_file(path: &Path, pty: &str) -> Result<(), LinkError> {
-    let err = |source| LinkError::LinkFile {
+    slimdog_protocol::files::LinkFile {
+        port: pty.to_string(),
+        pid: Some(std::process::id()),
+    }
+    .write(path)
+    .map_err(|source| LinkError::LinkFile {
         path: path.to_path_buf(),
         source,
-    };
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, format!("{pty}\n")).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(err)
+    })
 }
 
 /// Where ground truth goes: the shared-memory service (with an instance), a CSV file, or both.
 struct Truth {
     publisher: Option<iceoryx2::port::publisher::Publisher<ipc::Service, GroundTruth, ()>>,
-    csv: Option<(PathBuf, BufWriter<File>)>,
+    csv: Option<BackgroundFile>,
+    /// The CSV's path (for its errors).
+    csv_path: PathBuf,
     ledger: Option<WearFile>,
     published: u64,
     failures: u64,
 }
 
-/// The wear ledger's ground truth: each trial's segment appended as one JSON line, flushed
-/// to the disk when it closes (a killed simulator loses only the open trial).
+/// The wear ledger's ground truth: each trial's segment appended as one JSON line, made durable
+/// when it closes (a killed simulator loses only the open trial), on the writer's thread.
 struct WearFile {
     path: PathBuf,
-    file: File,
+    file: BackgroundFile,
     ledger: TruthLedger,
     session: u32,
     /// A write failed: said once, and the ledger is off (it is a side record: the run goes on).
@@ -166,7 +180,7 @@ impl WearFile {
         }
         Ok(Self {
             path: path.to_path_buf(),
-            file,
+            file: BackgroundFile::spawn(path, file, WEAR_QUEUE_LINES).map_err(err)?,
             ledger: TruthLedger::new(fall_up_z, recovery_s),
             session,
             failed: false,
@@ -182,11 +196,12 @@ impl WearFile {
             ..w
         };
         let result = serde_json::to_string(&w)
-            .map_err(std::io::Error::other)
+            .map_err(|e| e.to_string())
             .and_then(|mut line| {
                 line.push('\n');
-                self.file.write_all(line.as_bytes())?;
-                self.file.sync_data()
+                self.file
+                    .send(line.into_bytes(), true)
+                    .map_err(|e| e.message)
             });
         if let Err(e) = result {
             self.failed = true;
@@ -203,9 +218,19 @@ impl WearFile {
         }
     }
 
-    fn finish(&mut self) {
+    /// The last segment, then the file closed: what it wrote and dropped.
+    fn finish(mut self) -> WriterReport {
         if let Some(w) = self.ledger.finish() {
             self.write(w);
+        }
+        match self.file.close() {
+            Ok(r) => r,
+            Err(e) => {
+                if !self.failed {
+                    tracing::error!("slimdog-sim: cannot write the wear ledger {e}");
+                }
+                WriterReport::default()
+            }
         }
     }
 }
@@ -229,11 +254,13 @@ impl Truth {
                 self.failures += 1;
             }
         }
-        if let Some((path, w)) = &mut self.csv {
+        if let Some(w) = &mut self.csv {
+            let mut line = Vec::with_capacity(256);
             TruthRow::from_ground_truth(&sample)
-                .write_csv(w)
+                .write_csv(&mut line)
+                .and_then(|()| w.send(line, false).map_err(std::io::Error::other))
                 .map_err(|source| LinkError::TruthCsv {
-                    path: path.clone(),
+                    path: self.csv_path.clone(),
                     source,
                 })?;
         }
@@ -243,17 +270,20 @@ impl Truth {
         Ok(())
     }
 
-    fn finish(&mut self) -> Result<(), LinkError> {
-        if let Some(l) = &mut self.ledger {
-            l.finish();
+    /// Close the files (what is queued is written first); the lines dropped.
+    fn finish(&mut self) -> Result<u64, LinkError> {
+        let mut dropped = 0;
+        if let Some(l) = self.ledger.take() {
+            dropped += l.finish().dropped;
         }
-        if let Some((path, w)) = &mut self.csv {
-            w.flush().map_err(|source| LinkError::TruthCsv {
-                path: path.clone(),
-                source,
+        if let Some(w) = self.csv.take() {
+            let r = w.close().map_err(|e| LinkError::TruthCsv {
+                path: self.csv_path.clone(),
+                source: std::io::Error::other(e.message),
             })?;
+            dropped += r.dropped;
         }
-        Ok(())
+        Ok(dropped)
     }
 }
 
@@ -488,9 +518,9 @@ fn serve_with(
                 path: path.clone(),
                 source,
             };
-            let mut w = BufWriter::new(File::create(path).map_err(err)?);
-            writeln!(w, "{}", truth_csv_header()).map_err(err)?;
-            Some((path.clone(), w))
+            let mut file = File::create(path).map_err(err)?;
+            writeln!(file, "{}", truth_csv_header()).map_err(err)?;
+            Some(BackgroundFile::spawn(path, file, TRUTH_QUEUE_LINES).map_err(err)?)
         }
         None => None,
     };
@@ -506,6 +536,7 @@ fn serve_with(
     let mut truth = (publisher.is_some() || csv.is_some() || ledger.is_some()).then_some(Truth {
         publisher,
         csv,
+        csv_path: options.truth_csv.clone().unwrap_or_default(),
         ledger,
         published: 0,
         failures: 0,
@@ -607,13 +638,20 @@ fn serve_with(
     if let Some(path) = &options.link_file {
         let _ = std::fs::remove_file(path);
     }
-    if let Some(t) = truth.as_mut() {
-        t.finish()?;
+    let file_lines_dropped = match truth.as_mut() {
+        Some(t) => t.finish()?,
+        None => 0,
+    };
+    if file_lines_dropped > 0 {
+        tracing::warn!(
+            "slimdog-sim: {file_lines_dropped} lines of the ground-truth files were dropped: the disk did not keep up"
+        );
     }
     Ok(ServeReport {
         stats: device.stats(),
         simulated_s: device.simulated_s(),
         wall_s: start.elapsed().as_secs_f64(),
         truth_published: truth.map_or(0, |t| t.published),
+        file_lines_dropped,
     })
 }

@@ -25,13 +25,17 @@ impl Drop for Sim {
     }
 }
 
-fn wait_for_file(path: &Path) -> String {
+/// The port of the simulator's link file, once it is written (and its pid is the child's).
+fn wait_for_file(path: &Path, child: u32) -> String {
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs(30) {
-        if let Ok(text) = std::fs::read_to_string(path)
-            && !text.trim().is_empty()
-        {
-            return text.trim().to_string();
+        if let Ok(Some(link)) = slimdog_protocol::files::LinkFile::read(path) {
+            assert_eq!(
+                link.pid,
+                Some(child),
+                "the link file names the simulator's pid"
+            );
+            return link.port;
         }
         std::thread::sleep(Duration::from_millis(20));
     }
@@ -75,8 +79,9 @@ fn a_controller_drives_the_simulator_over_its_pseudo_terminal() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
+    let pid = child.id();
     let mut sim = Sim { child };
-    let path = wait_for_file(&link);
+    let path = wait_for_file(&link, pid);
     assert!(path.starts_with("/dev/pts/"), "{path}");
 
     let node = NodeBuilder::new().create::<ipc::Service>().unwrap();

@@ -146,9 +146,38 @@ fn the_simulator_killed_mid_run_makes_the_controller_stop_safely_and_the_run_say
     assert!(error.starts_with("sim exited"), "{error}");
     assert!(error.contains("the controller made a safe stop"), "{error}");
     assert_eq!(s["safe_stops"], 1, "{s}");
+    // Noticed by the port failing (or the pid gone), not by waiting out a timeout.
+    assert!(!error.contains("lockstep timeout"), "{error}");
     // Nothing of the finished trials is lost.
     let rows = csv(&out).lines().count() - 1;
     assert!(rows >= 2, "{rows} trials kept");
+}
+
+#[test]
+fn a_simulator_stopped_for_ten_seconds_in_lockstep_is_waited_for_and_the_run_is_unchanged() {
+    // Issue 27: a lockstep run died when its simulator did not answer for 5 s of wall time
+    // (the machine busy). The simulator's link file names its pid; a controller waiting for
+    // an answer from a live simulator waits (warning) instead of calling the link lost.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("stopped-sim");
+    let child = start(&out, false);
+    kill_after(&out, 3, "sim", libc::SIGSTOP);
+    std::thread::sleep(Duration::from_secs(10));
+    kill_after(&out, 0, "sim", libc::SIGCONT);
+    assert!(finish(child).success());
+    let s = summary(&out);
+    assert_eq!(s["complete"], true, "{s}");
+    assert_eq!(s["safe_stops"], 0, "{s}");
+    assert_eq!(
+        csv(&out),
+        reference(),
+        "the same trials as an uninterrupted run"
+    );
+    let log = std::fs::read_to_string(out.join("logs").join("controller.log")).unwrap();
+    assert!(
+        log.contains("is alive, stopped by a signal (T): lockstep waits for it"),
+        "the controller said why it waited: {log}"
+    );
 }
 
 #[test]

@@ -244,7 +244,10 @@ fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
         assert!(start.elapsed() < std::time::Duration::from_secs(30));
         std::thread::sleep(std::time::Duration::from_millis(10));
     }
-    let port = std::fs::read_to_string(&link).unwrap().trim().to_string();
+    let port = slimdog_protocol::files::LinkFile::read(&link)
+        .unwrap()
+        .expect("the simulator's link file")
+        .port;
     let out = dir.path().join("robot");
     let mut child = Command::new(slimdog_tests::bin("slimdog"))
         .args([

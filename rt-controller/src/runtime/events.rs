@@ -128,4 +128,15 @@ pub enum Event {
         /// The tick.
         tick: u64,
     },
+    /// Lockstep: the answer is late, and the process that owes it is alive: waited for.
+    AwaitingPeer {
+        /// The tick.
+        tick: u64,
+        /// Its pid.
+        pid: u32,
+        /// Its scheduler state letter (`/proc/<pid>/stat`).
+        state: char,
+        /// How long it has been waited for, ms.
+        waited_ms: u64,
+    },
 }

@@ -14,7 +14,28 @@ use slimdog_protocol::wire::{
 
 use super::{Bus, Event, Fault, Runtime};
 use crate::clock::{Clock, Micros};
-use crate::device::{Device, LinkError};
+use crate::device::{Device, LinkError, Peer};
+
+/// How a lockstep wait for an answer ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) enum Awaited {
+    /// The answer came.
+    Answered,
+    /// No answer within the timeout, and nothing is known of the peer: link loss.
+    Silent,
+    /// The peer process is alive but did not answer within the patience: it is hung.
+    Unanswered {
+        /// Its pid.
+        pid: u32,
+        /// How long it was waited for, s.
+        waited_s: f64,
+    },
+    /// The peer process is gone.
+    PeerGone {
+        /// Its pid.
+        pid: u32,
+    },
+}
 
 /// Slots of the send log: more commands than this in flight are not expected (a second at
 /// 200 Hz would be 200; 64 cover 320 ms, past the link-loss limit).
@@ -113,21 +134,51 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         Ok(())
     }
 
-    /// Lockstep: wait for the answer to the last command, up to `timeout` of the stopwatch (wall
-    /// time in lockstep). Whether it came.
-    pub(super) fn await_answer(&mut self, timeout: Duration) -> Result<bool, LinkError> {
-        let limit = timeout.as_micros().min(u128::from(u64::MAX)) as Micros;
+    /// Lockstep: wait for the answer to the last command (wall time, the stopwatch). At every
+    /// `timeout` without it, the process on the other end is looked at: unknown ends the wait
+    /// ([`Awaited::Silent`]), gone ends it ([`Awaited::PeerGone`]), alive is waited for (an event
+    /// says so each time) up to `cfg.lockstep_patience_us` ([`Awaited::Unanswered`]).
+    pub(super) fn await_answer(&mut self, timeout: Duration) -> Result<Awaited, LinkError> {
+        let interval = (timeout.as_micros().min(u128::from(u64::MAX)) as Micros).max(1);
         let start = self.clock.stopwatch_us();
-        while !self.fresh {
-            let waited = self.clock.stopwatch_us().saturating_sub(start);
-            if waited >= limit {
-                break;
+        let mut next_look = interval;
+        loop {
+            if self.fresh {
+                return Ok(Awaited::Answered);
             }
-            // Short polls, so that a lockstep clock's wall time is read again soon.
-            let step = (limit - waited).min(10_000);
-            self.drain(Duration::from_micros(step))?;
+            let waited = self.clock.stopwatch_us().saturating_sub(start);
+            if waited < next_look {
+                // Short polls, so that a lockstep clock's wall time is read again soon.
+                let step = (next_look - waited).min(10_000);
+                self.drain(Duration::from_micros(step))?;
+                continue;
+            }
+            // One look at the port first: this thread may itself have been descheduled past the
+            // limit while the answer was arriving.
+            self.drain(Duration::ZERO)?;
+            if self.fresh {
+                return Ok(Awaited::Answered);
+            }
+            match self.device.peer() {
+                Peer::Unknown => return Ok(Awaited::Silent),
+                Peer::Gone { pid } => return Ok(Awaited::PeerGone { pid }),
+                Peer::Alive { pid, state } => {
+                    if waited >= self.cfg.lockstep_patience_us {
+                        return Ok(Awaited::Unanswered {
+                            pid,
+                            waited_s: waited as f64 / 1e6,
+                        });
+                    }
+                    self.bus.event(Event::AwaitingPeer {
+                        tick: self.tick,
+                        pid,
+                        state,
+                        waited_ms: waited / 1000,
+                    });
+                    next_look = waited + interval;
+                }
+            }
         }
-        Ok(self.fresh)
     }
 
     /// Take every frame that has arrived, waiting up to `wait` when none has; each is stamped
@@ -247,9 +298,20 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 self.stats.rejected_samples += 1;
             }
         }
+        let force = (f64::from(s.gauge_raw) - self.cfg.gauge_offset_counts)
+            / self.cfg.gauge_counts_per_newton;
+        if let Some(trial) = &self.trial
+            && self.sensor_fault.is_none()
+        {
+            self.sensor_fault = self.sensors.on_frame(
+                self.device_time_us,
+                trial.phase(),
+                s.flags,
+                s.gauge_raw,
+                force,
+            );
+        }
         if s.flags & SENSOR_FLAG_GAUGE_NEW != 0 {
-            let force = (f64::from(s.gauge_raw) - self.cfg.gauge_offset_counts)
-                / self.cfg.gauge_counts_per_newton;
             self.gauge_force_n = force;
             if self.trial.is_some() {
                 self.proxy.add_gauge(force);

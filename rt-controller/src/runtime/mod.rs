@@ -19,8 +19,10 @@
 //! port disable the servos at once. Every other stop (the end of the run, SIGINT/SIGTERM, a
 //! refused plan) ramps to standing, holds it, then disables the servos.
 //!
-//! In lockstep the answer *is* the clock's tick: the runtime waits for it, and a wait longer
-//! than the configured wall-clock timeout is link loss.
+//! In lockstep the answer *is* the clock's tick: the runtime waits for it. A wait longer than the
+//! configured wall-clock timeout asks the device boundary about the process that answers (the
+//! simulator): gone is a failed link at once; alive is waited for, warning at each timeout, up to
+//! the configured patience; unknown (no pid) is link loss after the timeout.
 //!
 //! The parts: [`handshake`](self) (hello, probe, enabling), `link` (frames in, round trips,
 //! device health), `trial` (plans and summaries), `stop` (holds and stops), `telemetry`.
@@ -37,7 +39,9 @@ use std::time::Duration;
 pub use events::{Event, PlanRefusal};
 pub use handshake::{latency_timer_fix, latency_timer_ms};
 
-use slimdog_config::{ExperimentConfig, ParameterBounds, RobotConfig, SERVO_COUNT};
+use slimdog_config::{
+    ExperimentConfig, ParameterBounds, RobotConfig, SERVO_COUNT, StandingRopeLoad,
+};
 use slimdog_protocol::LinkBudget;
 use slimdog_protocol::shm::{
     ControlState, EpisodeSummary, StallCause, Telemetry, TrialEnd, TrialPhase, TrialPlan,
@@ -50,8 +54,9 @@ use crate::device::{Device, LinkError};
 use crate::episode::{FitnessMeter, LatencyHistogram, ProxyMeter};
 use crate::estimator::{Estimator, ImuScale};
 use crate::law::{RateLimiter, TrotLaw};
+use crate::sensors::{SensorFault, SensorLimits, SensorWatch};
 
-use link::SendLog;
+use link::{Awaited, SendLog};
 use trial::Trial;
 
 /// Where plans come from and telemetry, summaries and events go. In the product a bounded,
@@ -161,6 +166,21 @@ pub enum RuntimeError {
     /// The servo calibration is incomplete.
     #[error("rt-controller: {0}")]
     ServoMap(#[from] ServoMapError),
+    /// A sensor failed during a trial: the trial was not scored, the robot was brought to
+    /// standing and its servos disabled.
+    #[error(
+        "rt-controller: trial {trial} stopped at tick {tick}: {what} (the trial is not scored; the robot was brought to standing and its servos disabled; fix the sensor, then resume the run)"
+    )]
+    SensorFault {
+        /// The tick.
+        tick: u64,
+        /// The trial.
+        trial: u32,
+        /// The check that failed.
+        cause: TrialEnd,
+        /// What it saw and what to check, in words.
+        what: String,
+    },
 }
 
 /// How a run ended without error.
@@ -179,6 +199,8 @@ pub enum Stop {
 pub struct RunStats {
     /// Ticks run.
     pub ticks: u64,
+    /// Trials stopped by a failed sensor check.
+    pub sensor_faults: u64,
     /// Ticks whose answer had not arrived (last frame reused).
     pub stale: u64,
     /// Deadlines skipped because a tick overran or woke late.
@@ -233,6 +255,8 @@ pub struct RuntimeConfig {
     pub resume_after_fresh: u32,
     /// Silence that counts as a lost link (servos off), µs.
     pub link_loss_us: Micros,
+    /// Lockstep: the longest wait for one answer from a peer process known to be alive, µs.
+    pub lockstep_patience_us: Micros,
     /// The search box: plans outside it are refused.
     pub bounds: ParameterBounds,
     /// Robot weight, N.
@@ -278,6 +302,10 @@ pub struct RuntimeConfig {
     pub adapter_latency_timer_ms: Option<u32>,
     /// The command that sets that latency timer to 1 ms.
     pub port_fix: Option<String>,
+    /// The sensor checks' limits.
+    pub sensor_limits: SensorLimits,
+    /// The rope's load standing at a support height (the dead-gauge check).
+    pub rope_load: StandingRopeLoad,
 }
 
 impl RuntimeConfig {
@@ -291,6 +319,7 @@ impl RuntimeConfig {
             stale_limit: c.stale_limit_ticks,
             resume_after_fresh: c.resume_after_fresh,
             link_loss_us: (c.link_loss_s * 1e6).round() as Micros,
+            lockstep_patience_us: (c.lockstep_patience_s * 1e6).round() as Micros,
             bounds: experiment.bounds.clone(),
             weight_n: robot.weight_n(),
             gauge_offset_counts: robot.gauge.offset_counts,
@@ -313,6 +342,8 @@ impl RuntimeConfig {
             max_filter_dt_s: c.max_filter_dt_s,
             adapter_latency_timer_ms: None,
             port_fix: None,
+            sensor_limits: SensorLimits::new(robot),
+            rope_load: robot.standing_rope_load(),
         }
     }
 }
@@ -337,6 +368,10 @@ struct StallWatch {
     /// The cause of the current or last run of stale ticks.
     cause: StallCause,
 }
+
+/// Ticks after a long wake-up within which the device's watchdog going off is put down to it
+/// (the watchdog's flag comes in the answer to the first command after the stall).
+const LONG_WAKE_TICKS: u64 = 10;
 
 /// A device fault seen in a sensor frame, acted on at the next tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -377,6 +412,12 @@ pub struct Runtime<C, D, B> {
     servos_expected: bool,
     clamped_run: bool,
     fault: Option<Fault>,
+    /// The sensor checks of the running trial.
+    sensors: SensorWatch,
+    /// A sensor failure seen in a frame, acted on at the next tick.
+    sensor_fault: Option<SensorFault>,
+    /// The last tick that woke at least half the watchdog time late, and how late, µs.
+    long_wake: Option<(u64, Micros)>,
     tick: u64,
     next_deadline: Micros,
     stale_run: u32,
@@ -419,6 +460,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         bus: B,
         pacing: Pacing,
     ) -> Result<Self, RuntimeError> {
+        let sensor_limits = cfg.sensor_limits;
         let budget = LinkBudget::new(robot.serial.baud, robot.controller.rate_hz);
         if !budget.fits(cfg.link_share) {
             return Err(RuntimeError::LinkTooSlow {
@@ -465,6 +507,9 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             servos_expected: false,
             clamped_run: false,
             fault: None,
+            sensors: SensorWatch::new(sensor_limits),
+            sensor_fault: None,
+            long_wake: None,
             tick: 0,
             next_deadline: 0,
             stale_run: 0,
@@ -604,33 +649,83 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             }
             Pacing::Lockstep { timeout } => {
                 lateness = 0;
-                if self.sent_command && !self.await_answer(timeout)? {
-                    return Err(self.safe_stop(
-                        TrialEnd::LinkLoss,
-                        format!(
-                            "no sensor frame within the lockstep timeout of {:.1} s (link lost)",
-                            timeout.as_secs_f64()
-                        ),
-                    ));
+                if self.sent_command {
+                    match self.await_answer(timeout)? {
+                        Awaited::Answered => {}
+                        Awaited::Silent => {
+                            return Err(self.safe_stop(
+                                TrialEnd::LinkLoss,
+                                format!(
+                                    "no sensor frame within the lockstep timeout of {:.1} s (link lost)",
+                                    timeout.as_secs_f64()
+                                ),
+                            ));
+                        }
+                        Awaited::Unanswered { pid, waited_s } => {
+                            return Err(self.safe_stop(
+                                TrialEnd::LinkLoss,
+                                format!(
+                                    "the simulator (pid {pid}) is alive but has not answered for {waited_s:.0} s (controller.lockstep_patience_s): it is hung"
+                                ),
+                            ));
+                        }
+                        Awaited::PeerGone { pid } => {
+                            return Err(self.safe_stop(
+                                TrialEnd::LinkFailed,
+                                format!(
+                                    "the simulator (pid {pid}) is gone: the serial link failed"
+                                ),
+                            ));
+                        }
+                    }
                 }
             }
         }
         let start = self.clock.stopwatch_us();
         let now = self.clock.now_us();
 
-        // Device health first: these go limp at once.
-        if let Some(fault) = self.fault.take() {
-            return Err(self.safe_stop(fault.cause, fault.what.to_string()));
+        // Device health first: these go limp at once. The device's watchdog going off just
+        // after the loop woke far too late is the PC's stall, and is told as such.
+        if lateness >= self.cfg.link_loss_us / 2 {
+            self.long_wake = Some((self.tick, lateness));
         }
-        if self.pacing == Pacing::Realtime
-            && self.sent_command
-            && now.saturating_sub(self.last_answer_us) >= self.cfg.link_loss_us
+        if let Some(fault) = self.fault.take() {
+            return Err(match self.long_wake {
+                Some((at, late))
+                    if fault.cause == TrialEnd::DeviceWatchdog
+                        && self.tick.saturating_sub(at) <= LONG_WAKE_TICKS =>
+                {
+                    let what = self.pc_stall_reason(late);
+                    self.safe_stop(TrialEnd::HostStall, what)
+                }
+                _ => self.safe_stop(fault.cause, fault.what.to_string()),
+            });
+        }
+        // Then the sensors: a failed one ends the trial unscored and the run with a stop that
+        // leaves the robot standing.
+        if self.sensor_fault.is_none()
+            && self.trial.is_some()
+            && let Some(f) = self.sensors.check_time(self.device_time_us)
         {
+            self.sensor_fault = Some(f);
+        }
+        if let Some(f) = self.sensor_fault.take() {
+            return Err(self.sensor_stop(f)?);
+        }
+        let silent = now.saturating_sub(self.last_answer_us);
+        if self.pacing == Pacing::Realtime && self.sent_command && silent >= self.cfg.link_loss_us {
+            // Whose silence: when this tick itself woke late by (nearly) all of it, the PC did
+            // not run and sent no commands; otherwise the device stopped answering a loop that
+            // was on time.
+            if lateness + 2 * p >= silent {
+                let what = self.pc_stall_reason(lateness);
+                return Err(self.safe_stop(TrialEnd::HostStall, what));
+            }
             return Err(self.safe_stop(
                 TrialEnd::LinkLoss,
                 format!(
                     "the device has been silent for {} ms (controller.link_loss_s, its own watchdog time): the link is lost",
-                    now.saturating_sub(self.last_answer_us) / 1000
+                    silent / 1000
                 ),
             ));
         }
@@ -743,7 +838,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         if let Some(t) = &mut self.trial {
             t.ticks += 1;
             if t.done() {
-                self.finish_trial(TrialEnd::Completed);
+                let trot_s = t.plan.trot_s;
+                match self.sensors.trot_ended(trot_s) {
+                    Some(f) => self.sensor_fault = Some(f),
+                    None => self.finish_trial(TrialEnd::Completed),
+                }
             }
         }
 
@@ -752,6 +851,15 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             Pacing::Lockstep { .. } => deadline + p,
         };
         Ok(None)
+    }
+
+    /// The words for a PC stall of `lateness_us` past the device's watchdog.
+    fn pc_stall_reason(&self, lateness_us: Micros) -> String {
+        format!(
+            "the PC stalled: the loop woke {} ms late, past the device's watchdog time ({} ms, controller.link_loss_s), so the device has disabled its servos; give the controller real-time priority (docs/HARDWARE.md) or find what stalls the PC",
+            lateness_us / 1000,
+            self.cfg.link_loss_us / 1000
+        )
     }
 
     /// The next deadline after the tick of `deadline`: one period on, unless the tick ran (or

@@ -1,6 +1,7 @@
 //! Holds and stops. A hold freezes the gait and stands the robot through the rate limiter while
 //! the loop waits for the link; a stop ramps to standing, holds it, then disables the servos; a
-//! safe stop (the link dead, the device's watchdog, a device reset) disables them at once.
+//! safe stop (the link dead, the device's watchdog, a device reset) disables them at once; a
+//! sensor stop (a failed IMU or gauge) ends the trial unscored and stops as at the end of a run.
 
 use slimdog_protocol::shm::{StallCause, TrialEnd};
 use slimdog_protocol::wire::{EnableServos, Frame};
@@ -8,6 +9,7 @@ use slimdog_protocol::wire::{EnableServos, Frame};
 use super::{Bus, Event, Hold, Pacing, Runtime, RuntimeError};
 use crate::clock::Clock;
 use crate::device::{Device, LinkError};
+use crate::sensors::SensorFault;
 
 impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// The loop has had no on-time fresh answer for `gap_us`: hold. The stall is attributed to
@@ -64,7 +66,9 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                     self.drain(std::time::Duration::ZERO)?;
                 }
                 Pacing::Lockstep { timeout } => {
-                    if self.sent_command && !self.await_answer(timeout)? {
+                    if self.sent_command
+                        && self.await_answer(timeout)? != super::link::Awaited::Answered
+                    {
                         break;
                     }
                 }
@@ -86,6 +90,24 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         let seq = self.next_seq();
         self.device
             .send(&Frame::EnableServos(EnableServos { seq, enable: 0 }))
+    }
+
+    /// A sensor failed in the running trial: the trial ends unscored with the check's reason,
+    /// the robot is ramped to standing, held, its servos disabled; the error says which sensor
+    /// and what to check.
+    pub(super) fn sensor_stop(&mut self, f: SensorFault) -> Result<RuntimeError, LinkError> {
+        let trial = self.trial.as_ref().map_or(0, |t| t.plan.trial);
+        self.finish_trial(f.end);
+        self.stats.sensor_faults += 1;
+        let what = f.explain();
+        self.safe_stop_reason = Some(what.clone());
+        self.stand_then_disable()?;
+        Ok(RuntimeError::SensorFault {
+            tick: self.tick,
+            trial,
+            cause: f.end,
+            what,
+        })
     }
 
     /// A safe stop: standing pose, servos disabled at once, the trial cut short and reported.

@@ -174,6 +174,14 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         }
         self.meter.reset();
         self.proxy.reset();
+        let standing_load_n = if plan.has_support == 1 {
+            self.cfg.rope_load.at(plan.support_height_m)
+        } else {
+            0.0
+        };
+        self.sensors
+            .start_trial(self.device_time_us, standing_load_n);
+        self.sensor_fault = None;
         self.trial_lateness.reset();
         self.trial_compute.reset();
         self.trial = Some(Trial {
@@ -201,6 +209,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// End the trial: its summary (scored only when `end` is [`TrialEnd::Completed`]).
     pub(super) fn finish_trial(&mut self, end: TrialEnd) {
         let Some(t) = self.trial.take() else { return };
+        self.sensors.stop();
         let completed = end == TrialEnd::Completed;
         let f = self.meter.result();
         let lateness: Percentiles = self.trial_lateness.percentiles();

@@ -1,6 +1,9 @@
 //! `slimdog bench jitter`: the controller in real time against the real-time simulator over the
 //! pseudo-terminal, standing (no trials), for a number of seconds; one JSON object of the
 //! wake-up lateness, tick compute time, overruns and stale ticks, from the controller's report.
+//! `slimdog bench load` ([`load`]): the main job beside stress-ng.
+
+mod load;
 
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -24,6 +27,9 @@ pub enum Which {
         #[arg(long)]
         robot: Option<PathBuf>,
     },
+    /// The main job beside stress-ng loading every core, the memory and the disk: whether
+    /// every run completes with the quiet run's trials, and how much slower.
+    Load(load::LoadArgs),
 }
 
 /// Run a benchmark.
@@ -34,6 +40,7 @@ pub fn run(which: &Which) -> anyhow::Result<()> {
             controller_cpu,
             robot,
         } => jitter(*seconds, *controller_cpu, robot.as_ref()),
+        Which::Load(args) => load::load(args),
     }
 }
 

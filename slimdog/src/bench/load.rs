@@ -1,0 +1,234 @@
+//! `slimdog bench load`: the main job on a busy machine. One quiet `slimdog run` gives the
+//! reference; then `stress-ng` (Debian's) loads every core, the memory and the disk while the same
+//! run is made `--runs` times, each into its own directory. One JSON object: how many completed,
+//! each one's wall time and whether its `trials.csv` is byte-identical to the quiet run's (a
+//! lockstep run is deterministic: load may slow it, never change it), medians and the ratio.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+
+/// What `bench load` is asked.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LoadArgs {
+    /// The experiment (a shipped name or a file).
+    #[arg(default_value = "reducing-support")]
+    pub experiment: String,
+    /// Loaded runs.
+    #[arg(long, default_value_t = 10)]
+    pub runs: u32,
+    /// The load: stress-ng's arguments (its workers; `--temp-path` and `--timeout` are added).
+    #[arg(
+        long,
+        default_value = "--cpu 2 --io 2 --vm 1 --hdd 1",
+        allow_hyphen_values = true
+    )]
+    pub stress: String,
+    /// Where the runs go (default: a new directory under the system's temporary directory,
+    /// removed at the end unless --keep).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Keep the runs' directories.
+    #[arg(long)]
+    pub keep: bool,
+    /// Options passed to every `slimdog run` as they are (e.g. `--trials 6 --trot-seconds 3
+    /// --no-viewer` for a short look; none: the main job itself).
+    #[arg(last = true)]
+    pub run_args: Vec<String>,
+}
+
+/// One `slimdog run`'s outcome.
+#[derive(Debug, Clone, serde::Serialize)]
+struct RunOutcome {
+    /// Its exit status was 0 and its summary says complete.
+    complete: bool,
+    /// Wall time, s.
+    wall_s: f64,
+    /// Its trials.csv equals the quiet run's, byte for byte.
+    identical_trials: bool,
+    /// Its summary's error, if any.
+    error: Option<String>,
+}
+
+/// A child process group that is ended when dropped (stress-ng and its workers).
+struct Stressor(Child);
+
+impl Drop for Stressor {
+    fn drop(&mut self) {
+        let pid = self.0.id() as libc::pid_t;
+        // SAFETY: a process group this command started (stress-ng leads its own), a standard signal.
+        unsafe {
+            libc::kill(-pid, libc::SIGTERM);
+        }
+        let _ = self.0.wait();
+    }
+}
+
+fn one_run(
+    exe: &Path,
+    args: &LoadArgs,
+    out: &Path,
+    quiet: Option<&str>,
+) -> anyhow::Result<RunOutcome> {
+    let start = Instant::now();
+    let status = Command::new(exe)
+        .arg("run")
+        .arg(&args.experiment)
+        .args(&args.run_args)
+        .arg("--out")
+        .arg(out)
+        .stdin(Stdio::null())
+        .stdout(std::fs::File::create(out.with_extension("out"))?)
+        .stderr(std::fs::File::create(out.with_extension("log"))?)
+        .status()
+        .context("slimdog bench load: cannot start slimdog run")?;
+    let wall_s = start.elapsed().as_secs_f64();
+    let summary: serde_json::Value = std::fs::read_to_string(out.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap_or_default();
+    Ok(RunOutcome {
+        complete: status.success() && summary["complete"] == true,
+        wall_s,
+        identical_trials: quiet.is_none_or(|q| q == trials),
+        error: summary["error"]
+            .as_str()
+            .map(String::from)
+            .or_else(|| (!status.success()).then(|| format!("slimdog run exited ({status})"))),
+    })
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// Run the benchmark; prints one JSON object. Fails (after printing it) unless every loaded
+/// run completed with the quiet run's trials.
+pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
+    if args.runs == 0 {
+        bail!("slimdog bench load: --runs 0: give at least one loaded run");
+    }
+    let stress_ng = which("stress-ng").context(
+        "slimdog bench load: stress-ng is not installed (Debian: apt-get install stress-ng)",
+    )?;
+    let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
+    let (dir, temporary) = match &args.out {
+        Some(d) => (d.clone(), false),
+        None => (
+            std::env::temp_dir().join(format!("slimdog-load-{}", std::process::id())),
+            true,
+        ),
+    };
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+
+    eprintln!(
+        "slimdog bench load: the quiet run ({})",
+        dir.join("quiet").display()
+    );
+    let quiet = one_run(&exe, args, &dir.join("quiet"), None)?;
+    if !quiet.complete {
+        bail!(
+            "slimdog bench load: the quiet run did not complete: {}",
+            quiet.error.as_deref().unwrap_or("(no error given)")
+        );
+    }
+    let reference = std::fs::read_to_string(dir.join("quiet").join("trials.csv"))?;
+
+    let scratch = dir.join("stress-scratch");
+    std::fs::create_dir_all(&scratch)?;
+    let mut cmd = Command::new(&stress_ng);
+    cmd.args(args.stress.split_whitespace())
+        .arg("--temp-path")
+        .arg(&scratch)
+        .args(["--timeout", "0"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("stress-ng.log"))?);
+    // Its own process group, so that its workers end with it.
+    std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+    let stressor = Stressor(
+        cmd.spawn()
+            .context("slimdog bench load: cannot start stress-ng")?,
+    );
+    eprintln!(
+        "slimdog bench load: stress-ng {} (pid {})",
+        args.stress,
+        stressor.0.id()
+    );
+
+    let mut runs = Vec::new();
+    for i in 0..args.runs {
+        let out = dir.join(format!("loaded-{i}"));
+        let r = one_run(&exe, args, &out, Some(&reference))?;
+        eprintln!(
+            "slimdog bench load: run {}/{}: {} in {:.1} s, trials {}",
+            i + 1,
+            args.runs,
+            if r.complete { "complete" } else { "FAILED" },
+            r.wall_s,
+            if r.identical_trials {
+                "identical"
+            } else {
+                "DIFFERENT"
+            }
+        );
+        runs.push(r);
+    }
+    drop(stressor);
+
+    let completed = runs.iter().filter(|r| r.complete).count();
+    let identical = runs.iter().filter(|r| r.identical_trials).count();
+    let loaded_median = median(runs.iter().map(|r| r.wall_s).collect());
+    let out = serde_json::json!({
+        "bench": "load",
+        "experiment": args.experiment,
+        "run_args": args.run_args,
+        "stress": args.stress,
+        "cores": std::thread::available_parallelism().map_or(0, |n| n.get()),
+        "quiet_wall_s": quiet.wall_s,
+        "runs": runs,
+        "completed": completed,
+        "identical_trials": identical,
+        "loaded_wall_s": {
+            "min": runs.iter().map(|r| r.wall_s).fold(f64::INFINITY, f64::min),
+            "median": loaded_median,
+            "max": runs.iter().map(|r| r.wall_s).fold(0.0, f64::max),
+        },
+        "slowdown_median": loaded_median / quiet.wall_s,
+        "dir": if args.keep || !temporary { Some(dir.display().to_string()) } else { None },
+    });
+    println!("{out}");
+    if temporary && !args.keep {
+        let _ = std::fs::remove_dir_all(&dir);
+    } else {
+        let _ = std::fs::remove_dir_all(&scratch);
+    }
+    if completed as u32 != args.runs || identical as u32 != args.runs {
+        bail!(
+            "slimdog bench load: {completed} of {} loaded runs completed, {identical} with the quiet run's trials",
+            args.runs
+        );
+    }
+    Ok(())
+}
+
+/// The path of program `name` on PATH.
+fn which(name: &str) -> Option<PathBuf> {
+    std::env::var_os("PATH").and_then(|paths| {
+        std::env::split_paths(&paths)
+            .map(|d| d.join(name))
+            .find(|p| p.is_file())
+    })
+}
