@@ -76,6 +76,28 @@ fn shipped_table<T: serde::de::DeserializeOwned>(name: &str) -> Option<T> {
     table.get(name)?.clone().try_into().ok()
 }
 
+/// A key of the shipped `[controller]` table, for a description written before it (NaN, which
+/// the validation refuses, only in a broken build).
+fn shipped_controller(key: fn(&ControllerConfig) -> f64) -> f64 {
+    shipped_table::<ControllerConfig>("controller").map_or(f64::NAN, |c| key(&c))
+}
+
+fn shipped_rest_height_m() -> f64 {
+    shipped_controller(|c| c.rest_height_m)
+}
+
+fn shipped_soft_start_hold_s() -> f64 {
+    shipped_controller(|c| c.soft_start_hold_s)
+}
+
+fn shipped_soft_start_ramp_s() -> f64 {
+    shipped_controller(|c| c.soft_start_ramp_s)
+}
+
+fn shipped_lockstep_patience_s() -> f64 {
+    shipped_controller(|c| c.lockstep_patience_s)
+}
+
 /// The sensor checks of every trial: a trial whose IMU or gauge failed is not scored, and the
 /// run stops saying which sensor and what to check.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -473,6 +495,16 @@ pub struct ControllerConfig {
     pub duty_factor: f64,
     /// Height of the hip-pitch axes above the ground in the standing pose, m.
     pub stance_height_m: f64,
+    /// The rest pose of the soft start: a crouch with the hip-pitch axes this high, m (a
+    /// description written before the soft start gets the shipped value, as for the next two).
+    #[serde(default = "shipped_rest_height_m")]
+    pub rest_height_m: f64,
+    /// The soft start holds the rest pose this long after enabling the servos, s ...
+    #[serde(default = "shipped_soft_start_hold_s")]
+    pub soft_start_hold_s: f64,
+    /// ... then takes the joints to the standing pose over this long, s.
+    #[serde(default = "shipped_soft_start_ramp_s")]
+    pub soft_start_ramp_s: f64,
     /// Largest joint speed the controller commands, rad/s (a rate limit on the setpoints).
     pub max_joint_speed_rad_s: f64,
     /// Time constant of the complementary attitude filter, s.
@@ -514,6 +546,7 @@ pub struct ControllerConfig {
     pub lockstep_timeout_s: f64,
     /// In lockstep, the longest wait for one answer from a simulator process that is alive
     /// (stopped, starved, waiting for the disk), s.
+    #[serde(default = "shipped_lockstep_patience_s")]
     pub lockstep_patience_s: f64,
     /// A stop (Ctrl-C, the end of a run) first brings the robot to its standing pose through the
     /// rate limiter over this long, s, ...
@@ -822,6 +855,26 @@ impl RobotConfig {
             leg_len,
         )?;
         check.positive("controller.max_joint_speed_rad_s", c.max_joint_speed_rad_s)?;
+        // The crouch must be lower than standing and no deeper than the standing pose's own
+        // lower bound (beyond it the knee runs into its stop).
+        check.within(
+            "controller.rest_height_m",
+            c.rest_height_m,
+            0.3 * leg_len,
+            c.stance_height_m,
+        )?;
+        check.within(
+            "controller.soft_start_hold_s",
+            c.soft_start_hold_s,
+            0.0,
+            10.0,
+        )?;
+        check.within(
+            "controller.soft_start_ramp_s",
+            c.soft_start_ramp_s,
+            0.1,
+            30.0,
+        )?;
         check.positive("controller.attitude_filter_tau_s", c.attitude_filter_tau_s)?;
         check.within_int("controller.rt_priority", u64::from(c.rt_priority), 1, 99)?;
         check.within_int(

@@ -171,6 +171,47 @@ impl RateLimiter {
     }
 }
 
+/// The soft start's joint targets: the rest pose held for `hold_ticks`, then a straight line in
+/// joint space to the standing pose over `ramp_ticks` (a pure function of the tick since the
+/// servos were enabled).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SoftStart {
+    /// The rest pose, rad.
+    pub rest: [f64; SERVO_COUNT],
+    /// The standing pose, rad.
+    pub standing: [f64; SERVO_COUNT],
+    /// Ticks the rest pose is held after enabling.
+    pub hold_ticks: u64,
+    /// Ticks of the ramp to standing.
+    pub ramp_ticks: u64,
+}
+
+impl SoftStart {
+    /// For `robot`: the rest pose is the standing IK at `controller.rest_height_m`.
+    pub fn new(robot: &RobotConfig) -> Self {
+        let c = &robot.controller;
+        let geometry = Geometry::new(robot);
+        let ticks = |s: f64| (s * c.rate_hz).round() as u64;
+        Self {
+            rest: geometry.standing_pose(c.rest_height_m),
+            standing: geometry.standing_pose(c.stance_height_m),
+            hold_ticks: ticks(c.soft_start_hold_s),
+            ramp_ticks: ticks(c.soft_start_ramp_s).max(1),
+        }
+    }
+
+    /// The target `tick` ticks after enabling, and whether the soft start is over.
+    pub fn target(&self, tick: u64) -> ([f64; SERVO_COUNT], bool) {
+        let k = tick.saturating_sub(self.hold_ticks);
+        let a = (k as f64 / self.ramp_ticks as f64).min(1.0);
+        let mut q = self.rest;
+        for (q, s) in q.iter_mut().zip(&self.standing) {
+            *q += a * (s - *q);
+        }
+        (q, tick >= self.hold_ticks + self.ramp_ticks)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

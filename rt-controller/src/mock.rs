@@ -148,6 +148,8 @@ pub struct MockLink {
     pub record_pulses: bool,
     /// The pulses of every command, when `record_pulses` is on.
     pub pulses: Vec<[u16; 12]>,
+    /// Every EnableServos received: the commands received before it, and whether it enabled.
+    pub enables: Vec<(u64, bool)>,
     pending: VecDeque<(Micros, [u8; MAX_WIRE_LEN], usize)>,
     rx: Decoder,
     commands: u64,
@@ -193,6 +195,7 @@ impl MockLink {
             stall: None,
             write_time: None,
             record_pulses: false,
+            enables: Vec::new(),
             pulses: Vec::new(),
             pending: VecDeque::with_capacity(64),
             rx: Decoder::new(),
@@ -280,14 +283,17 @@ impl MockLink {
                     device_time_us: now as u32,
                 }),
             ),
-            Frame::EnableServos(e) => self.queue(
-                now,
-                &Frame::Ack(Ack {
-                    seq: e.seq,
-                    of_type: FrameType::EnableServos as u8,
-                    status: ACK_OK,
-                }),
-            ),
+            Frame::EnableServos(e) => {
+                self.enables.push((self.commands, e.enable != 0));
+                self.queue(
+                    now,
+                    &Frame::Ack(Ack {
+                        seq: e.seq,
+                        of_type: FrameType::EnableServos as u8,
+                        status: ACK_OK,
+                    }),
+                )
+            }
             Frame::SetSupport(s) => self.queue(
                 now,
                 &Frame::Ack(Ack {

@@ -114,8 +114,11 @@ fn the_loop_thread_does_not_allocate_after_warm_up_with_the_real_bus() {
     )
     .unwrap();
     rt.start().unwrap();
-    // Warm up through trial 0 (settle 10 ticks, trot 200, rest 10) into trial 1.
-    for _ in 0..300 {
+    // Warm up through the soft start (the servos woken in the rest pose and raised to standing)
+    // and trial 0 (settle 10 ticks, trot 200, rest 10) into trial 1.
+    let soft = rt_controller::law::SoftStart::new(&robot);
+    let warm_up = 300 + soft.hold_ticks + soft.ramp_ticks;
+    for _ in 0..warm_up {
         rt.tick().unwrap();
     }
     assert_eq!(rt.stats().trials, 1);
@@ -142,7 +145,7 @@ fn the_loop_thread_does_not_allocate_after_warm_up_with_the_real_bus() {
         allocations, 0,
         "allocations on the loop's thread in 10,000 ticks"
     );
-    assert_eq!(rt.stats().ticks, 10_300);
+    assert_eq!(rt.stats().ticks, warm_up + 10_000);
     assert_eq!(
         rt.stats().trials,
         6,

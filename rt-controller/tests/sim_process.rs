@@ -100,7 +100,9 @@ fn start(dir: &Path, patch: impl Fn(String) -> String) -> (Sim, RealRuntime, Rob
     )
     .unwrap();
     rt.start().unwrap();
-    for _ in 0..200 {
+    // Through the soft start (the servos woken in the rest pose, then standing) into the trial.
+    let soft = rt_controller::law::SoftStart::new(&robot);
+    for _ in 0..200 + soft.hold_ticks + soft.ramp_ticks {
         rt.tick().unwrap();
     }
     (sim, rt, robot)

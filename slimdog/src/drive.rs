@@ -409,7 +409,12 @@ fn console(
     let _raw = RawTerminal::enter();
     let mut last_t: Option<Telemetry> = None;
     let mut last_s: Option<EpisodeSummary> = None;
+    // Nothing moves until the operator asks: the servos are limp until the first plan (the
+    // controller's soft start), and the first plan is the operator's `s` or `t`.
+    let mut asked = false;
     let mut started = false;
+    crate::run::install_signal_handlers();
+    c.message = "servos limp: put the robot in its rest pose (crouched on its feet), then press s to stand it up or t to trot".to_string();
     let mut stopping = false;
     let mut keys = [0u8; 64];
     let mut last_send = Instant::now() - Duration::from_secs(1);
@@ -453,7 +458,7 @@ fn console(
         let _ = plans.update_connections();
         // Until the controller has taken the first plan, send it again now and then (it may
         // subscribe after the first one went out).
-        if !started && !stopping {
+        if asked && !started && !stopping {
             if last_t.is_some_and(|t| t.trial == c.trial as i32) {
                 started = true;
                 c.message = format!("trial {} trotting", c.trial);
@@ -477,16 +482,20 @@ fn console(
                 }
                 b's' if !stopping => {
                     send(c.plan(PlanKind::Stand))?;
-                    c.message = "standing (press t to trot again)".to_string();
+                    c.message = "standing (press t to trot)".to_string();
                 }
                 b't' if !stopping => {
-                    c.trial += 1;
+                    if asked {
+                        c.trial += 1;
+                    }
+                    asked = true;
                     started = false;
                     send(c.plan(PlanKind::Drive))?;
                     last_send = Instant::now();
                     c.message = format!("trial {} asked", c.trial);
                 }
-                b'x' | b'q' if !stopping => {
+                // Ctrl-C (and SIGTERM, a closed terminal) stops as `x` does.
+                b'x' | b'q' | 0x03 if !stopping => {
                     stopping = true;
                     send(c.plan(PlanKind::Stand))?;
                     send(TrialPlan {
@@ -497,6 +506,15 @@ fn console(
                 }
                 _ => {}
             }
+        }
+        if crate::run::stop_requested() && !stopping {
+            stopping = true;
+            send(c.plan(PlanKind::Stand))?;
+            send(TrialPlan {
+                trial: c.trial + 1,
+                ..c.plan(PlanKind::Done)
+            })?;
+            c.message = "Ctrl-C: stopping: ramp to standing, hold, then servos off".to_string();
         }
         if frame.elapsed() >= FRAME {
             print!("{}", view(&c, last_t.as_ref(), last_s.as_ref(), source));

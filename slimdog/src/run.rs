@@ -243,7 +243,7 @@ pub(crate) fn spawn(
     cmd.args(args).stderr(err);
     let cpu = pin.then(|| pinned_cpu(name));
     // SAFETY: getpid before the fork; between fork and exec the closure only makes
-    // async-signal-safe system calls (prctl, getppid, sched_setaffinity) with data on its own
+    // async-signal-safe system calls (prctl, signal, setpgid, getppid, sched_setaffinity) with data on its own
     // stack.
     let parent = unsafe { libc::getpid() };
     unsafe {
@@ -262,6 +262,12 @@ pub(crate) fn spawn(
             // (an ignored signal stays ignored across exec) and `slimdog`, which takes it as a
             // stop, stops them in order.
             libc::signal(libc::SIGHUP, libc::SIG_IGN);
+            // Ctrl-C at the terminal goes to its foreground process group: the children are
+            // in a group of their own, so that only `slimdog` gets it and stops them in order
+            // (the controller's ramp to standing before the simulator goes).
+            if libc::setpgid(0, 0) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
             // The parent died before the prctl: do not start an orphan.
             if libc::getppid() != parent {
                 // (No allocation after the fork: a plain errno.)

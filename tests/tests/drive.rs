@@ -40,7 +40,7 @@ fn wait_for(session: &str, what: &[&str], limit: Duration) -> String {
 }
 
 #[test]
-fn an_operator_trots_changes_a_gain_stands_and_stops_the_robot_from_a_terminal() {
+fn an_operator_trots_changes_a_gain_stands_and_stops_the_robot_with_ctrl_c_from_a_terminal() {
     if Command::new("tmux").arg("-V").output().is_err() {
         eprintln!("skipping: tmux is not installed (apt-get install tmux; CI installs it)");
         return;
@@ -68,8 +68,19 @@ fn an_operator_trots_changes_a_gain_stands_and_stops_the_robot_from_a_terminal()
         robot.display()
     );
     tmux(&["send-keys", "-t", s, &cmd, "Enter"]);
-    // Up and trotting (generous: the machine is shared and the simulator starts first).
+    // Up, with the servos limp until the operator asks (generous: the machine is shared and the
+    // simulator starts first); nothing trots on its own.
     let limit = Duration::from_secs(120);
+    let pane = wait_for(s, &["press s to stand it up or t to trot"], limit);
+    assert!(!pane.contains("phase trot"), "{pane}");
+    std::thread::sleep(Duration::from_secs(3));
+    let pane = tmux(&["capture-pane", "-t", s, "-p"]);
+    assert!(
+        !pane.contains("phase trot"),
+        "trotting without a key: {pane}"
+    );
+    // t: the soft start stands the robot up, then trial 0 trots.
+    tmux(&["send-keys", "-t", s, "t"]);
     let pane = wait_for(s, &["state  running", "phase trot", "trial 0"], limit);
     assert!(pane.contains("h      78.0000"), "{pane}");
     // Select kp1 and raise it by one step (5% of its range in Table 1).
@@ -82,8 +93,8 @@ fn an_operator_trots_changes_a_gain_stands_and_stops_the_robot_from_a_terminal()
     // Trot again: trial 1.
     tmux(&["send-keys", "-t", s, "t"]);
     wait_for(s, &["phase trot", "trial 1 "], limit);
-    // Stop: ramp to standing, hold, servos off, and the console ends.
-    tmux(&["send-keys", "-t", s, "x"]);
+    // Ctrl-C: ramp to standing, hold, servos off, and the console ends (as `x` does).
+    tmux(&["send-keys", "-t", s, "C-c"]);
     let pane = wait_for(s, &["drive-exit-"], limit);
     assert!(
         pane.contains("the controller stopped (done); servos off"),

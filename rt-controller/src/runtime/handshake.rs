@@ -1,16 +1,15 @@
 //! Opening the session: hello (retried), the version check, the round-trip probe, the servos
-//! enabled; and the USB adapter's latency timer, read from sysfs.
+//! enabled or left limp for the soft start (`arming`); and the USB adapter's latency timer, read from sysfs.
 
 use std::path::Path;
 use std::time::Duration;
 
-use slimdog_protocol::wire::{ACK_OK, EnableServos, Frame, Hello, PROTOCOL_VERSION};
+use slimdog_protocol::wire::{Frame, Hello, PROTOCOL_VERSION};
 
 use super::{Bus, Event, Runtime, RuntimeError, StallWatch};
 use crate::clock::Clock;
 use crate::device::Device;
 use crate::episode::LatencyHistogram;
-use crate::law::RateLimiter;
 
 /// The latency timer of the USB-serial adapter behind `port`, ms, when it is one (Linux:
 /// `/sys/bus/usb-serial/devices/<tty>/latency_timer`; FTDI's default is 16 ms, which delays
@@ -35,7 +34,7 @@ pub fn latency_timer_fix(port: &str) -> String {
 
 impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// Send `frame` and wait up to `wait` for its answer (matched by sequence number).
-    fn request(
+    pub(super) fn request(
         &mut self,
         frame: Frame,
         what: &'static str,
@@ -154,20 +153,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         if self.pacing == super::Pacing::Realtime {
             self.probe()?;
         }
-        let seq = self.next_seq();
-        match self.request(
-            Frame::EnableServos(EnableServos { seq, enable: 1 }),
-            "enable servos",
-            Duration::from_secs(1),
-        )? {
-            Frame::Ack(a) if a.status == ACK_OK => {}
-            _ => {
-                return Err(RuntimeError::NoAck {
-                    what: "enable servos",
-                });
-            }
-        }
-        self.servos_expected = true;
+        self.arm_at_start()?;
         let now = self.clock.now_us();
         let p = self.cfg.period_us;
         self.next_deadline = now.div_ceil(p) * p;
@@ -176,11 +162,6 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             last_good_us: now,
             ..StallWatch::default()
         };
-        self.limiter = RateLimiter::new(
-            self.law.standing(),
-            self.max_speed_rad_s,
-            self.cfg.period_us as f64 / 1e6,
-        );
         self.bus.event(Event::Started {
             firmware_version: hello.firmware_version,
             servo_count: hello.servo_count,

@@ -27,6 +27,7 @@
 //! The parts: [`handshake`](self) (hello, probe, enabling), `link` (frames in, round trips,
 //! device health), `trial` (plans and summaries), `stop` (holds and stops), `telemetry`.
 
+mod arming;
 mod events;
 mod handshake;
 mod link;
@@ -36,6 +37,7 @@ mod trial;
 
 use std::time::Duration;
 
+pub use arming::Arming;
 pub use events::{Event, PlanRefusal};
 pub use handshake::{latency_timer_fix, latency_timer_ms};
 
@@ -53,7 +55,7 @@ use crate::clock::{Clock, DeviceTimeUnwrapper, Micros};
 use crate::device::{Device, LinkError};
 use crate::episode::{FitnessMeter, LatencyHistogram, ProxyMeter};
 use crate::estimator::{Estimator, ImuScale};
-use crate::law::{RateLimiter, TrotLaw};
+use crate::law::{RateLimiter, SoftStart, TrotLaw};
 use crate::sensors::{SensorFault, SensorLimits, SensorWatch};
 
 use link::{Awaited, SendLog};
@@ -306,6 +308,8 @@ pub struct RuntimeConfig {
     pub sensor_limits: SensorLimits,
     /// The rope's load standing at a support height (the dead-gauge check).
     pub rope_load: StandingRopeLoad,
+    /// The soft start (None: the servos are enabled at the handshake, in the standing pose).
+    pub soft_start: Option<SoftStart>,
 }
 
 impl RuntimeConfig {
@@ -344,6 +348,7 @@ impl RuntimeConfig {
             port_fix: None,
             sensor_limits: SensorLimits::new(robot),
             rope_load: robot.standing_rope_load(),
+            soft_start: Some(SoftStart::new(robot)),
         }
     }
 }
@@ -418,6 +423,10 @@ pub struct Runtime<C, D, B> {
     sensor_fault: Option<SensorFault>,
     /// The last tick that woke at least half the watchdog time late, and how late, µs.
     long_wake: Option<(u64, Micros)>,
+    /// Where the servos are (the soft start).
+    arming: Arming,
+    /// The plan that woke the servos, run once the robot stands.
+    armed_plan: Option<TrialPlan>,
     tick: u64,
     next_deadline: Micros,
     stale_run: u32,
@@ -510,6 +519,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             sensors: SensorWatch::new(sensor_limits),
             sensor_fault: None,
             long_wake: None,
+            arming: Arming::Limp,
+            armed_plan: None,
             tick: 0,
             next_deadline: 0,
             stale_run: 0,
@@ -614,16 +625,19 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     }
 
     fn tick_inner(&mut self) -> Result<Option<Stop>, RuntimeError> {
-        // Lockstep idles in wall time while no trial runs (device time stands still).
+        // Lockstep idles in wall time while no trial runs (device time stands still), except
+        // while the soft start stands the robot up.
+        let rising = matches!(self.arming, Arming::Rising { .. });
         if let Pacing::Lockstep { .. } = self.pacing
             && self.trial.is_none()
+            && !rising
         {
             match self.bus.poll_plan() {
                 Some(plan) => {
                     if let Some(stop) = self.take_plan(plan)? {
                         return Ok(Some(stop));
                     }
-                    if self.trial.is_none() {
+                    if self.trial.is_none() && !matches!(self.arming, Arming::Rising { .. }) {
                         return Ok(None);
                     }
                 }
@@ -788,7 +802,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         // Plans (real time polls every tick; lockstep took its plan above). None while holding.
         // A plan that comes during a trial waits for its end, unless it is the operator's
         // change to the running drive trial.
-        if self.hold.is_none() && self.pacing == Pacing::Realtime {
+        if self.hold.is_none() && self.pacing == Pacing::Realtime && !rising {
             if self.pending_plan.is_none() {
                 self.pending_plan = self.bus.poll_plan();
             }
@@ -850,6 +864,13 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             Pacing::Realtime => self.deadline_after(deadline),
             Pacing::Lockstep { .. } => deadline + p,
         };
+        // The soft start is over: the plan that woke the servos runs.
+        if self.arming == Arming::Ready
+            && let Some(plan) = self.armed_plan.take()
+            && let Some(stop) = self.take_plan(plan)?
+        {
+            return Ok(Some(stop));
+        }
         Ok(None)
     }
 
@@ -898,7 +919,10 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                     (phase, self.law.standing(), 0x0f, 0.0)
                 }
             }
-            None => (TrialPhase::Idle, self.law.standing(), 0x0f, 0.0),
+            None => {
+                let q = self.arming_target().unwrap_or(self.law.standing());
+                (TrialPhase::Idle, q, 0x0f, 0.0)
+            }
         }
     }
 }

@@ -53,6 +53,10 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// then the servos disabled. A link that stops answering ends the ramp early (lockstep).
     pub(super) fn stand_then_disable(&mut self) -> Result<(), LinkError> {
         self.stopping = true;
+        if self.arming == super::Arming::Limp {
+            // Never enabled: nothing to bring down.
+            return self.shutdown_servos();
+        }
         self.bus.event(Event::Stopping { tick: self.tick });
         let stand = self.law.standing();
         let p = self.cfg.period_us;

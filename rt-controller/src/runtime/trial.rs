@@ -47,7 +47,12 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// A plan has arrived: `Done` ends the run (ramp, hold, servos off), a refused plan too
     /// (with its reason), a repeated one is answered with its summary, any other starts a trial.
     pub(super) fn take_plan(&mut self, plan: TrialPlan) -> Result<Option<Stop>, RuntimeError> {
-        match self.check_plan(&plan) {
+        // Limp (the soft start): a plan that moves the robot first stands it up.
+        let checked = self.check_plan(&plan);
+        if matches!(checked, Ok(Some(k)) if k != PlanKind::Done) && self.arm_for(plan)? {
+            return Ok(None);
+        }
+        match checked {
             Ok(Some(PlanKind::Done)) => {
                 self.stand_then_disable()?;
                 Ok(Some(Stop::Done))

@@ -51,6 +51,9 @@ pub fn runtime_unstarted(
         robot.gauge.offset_counts as i32 + (5.0 * robot.gauge.counts_per_newton) as i32;
     let link = adjust_link(link);
     let mut cfg = RuntimeConfig::new(&robot, &exp);
+    // The timing tests start standing with the servos on (the soft start has its own tests:
+    // `soft_start.rs`).
+    cfg.soft_start = None;
     adjust_cfg(&mut cfg);
     let bus = TestBus {
         plans: plans.into(),
