@@ -39,6 +39,11 @@ fn main() {
         .map(PathBuf::from)
         .unwrap_or_else(|_| root.join("config/slimdog.toml"));
     println!("cargo::rerun-if-changed={}", robot.display());
+    // The robot description the firmware is built for (its fingerprint is in the HelloAck).
+    println!(
+        "cargo::rustc-env=SLIMDOG_FIRMWARE_ROBOT_FILE={}",
+        robot.display()
+    );
     let no_avr = env::var("SLIMDOG_NO_AVR").is_ok_and(|v| v == "1");
 
     // The header: robot numbers the firmware bakes in. A description the firmware cannot carry

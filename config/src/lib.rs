@@ -13,6 +13,7 @@
 
 mod error;
 mod experiment;
+mod firmware;
 #[cfg(feature = "logging")]
 pub mod logging;
 mod mode;

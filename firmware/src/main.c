@@ -30,7 +30,10 @@
 /* ---------------------------------------------------------------- the AVR watchdog */
 
 /* After a watchdog reset the watchdog stays on at its shortest timeout: turn it off before
- * anything else, or the start-up would reset again. */
+ * anything else, or the start-up would reset again. MCUSR says why the chip reset (bit 0
+ * power-on, 1 external, 2 brown-out, 3 watchdog, 4 JTAG): kept for the HelloAck. (The Mega's
+ * stock stk500v2 bootloader reads and clears MCUSR before it starts the firmware: with it the
+ * firmware reads 0, "unknown".) */
 uint8_t reset_cause __attribute__((section(".noinit")));
 void early_wdt_off(void) __attribute__((naked, used, section(".init3")));
 void early_wdt_off(void) {
@@ -425,6 +428,12 @@ static void count_rx_error(void) {
 }
 
 static uint8_t answer_raw[MAX_RAW];
+
+/* The robot numbers this firmware was built with, one hash a key group (config.h): the
+ * controller refuses a firmware built for other numbers than its robot description's. */
+static const uint16_t robot_fingerprint[CFG_FINGERPRINT_GROUPS] = CFG_FINGERPRINT;
+_Static_assert(BODY_HELLO_ACK == 12u + 2u * CFG_FINGERPRINT_GROUPS,
+               "the HelloAck's body holds the header's fingerprint");
 static uint8_t answer_wire[MAX_WIRE];
 
 static void answer(uint8_t len) {
@@ -500,6 +509,10 @@ static void on_frame(const uint8_t *raw) {
         put_u16(answer_raw + 5, FIRMWARE_VERSION);
         answer_raw[7] = SERVO_COUNT;
         put_u32(answer_raw + 8, now_us());
+        answer_raw[12] = reset_cause;
+        for (uint8_t i = 0; i < CFG_FINGERPRINT_GROUPS; i++) {
+            put_u16(answer_raw + 13 + 2 * i, robot_fingerprint[i]);
+        }
         answer(1 + BODY_HELLO_ACK);
         break;
     case FT_COMMAND:

@@ -6,7 +6,7 @@
 
 #include <stdint.h>
 
-#define PROTOCOL_VERSION 1u
+#define PROTOCOL_VERSION 2u
 
 enum frame_type {
     FT_HELLO = 0x01,
@@ -22,7 +22,8 @@ enum frame_type {
 #define BODY_COMMAND 27u
 #define BODY_SET_SUPPORT 4u
 #define BODY_ENABLE_SERVOS 3u
-#define BODY_HELLO_ACK 11u
+/* seq, version, firmware version, servo count, time, reset cause, 7 fingerprint hashes */
+#define BODY_HELLO_ACK 26u
 #define BODY_SENSOR 24u
 #define BODY_ACK 4u
 #define MAX_BODY 27u

@@ -2,6 +2,8 @@
 //!
 //! - [`wire`]: the serial frames between the PC and the robot's microcontroller (or the
 //!   simulator standing in for it), specified in `docs/PROTOCOL.md`;
+//! - [`identity`]: what a device says of itself at the hello: the robot numbers its firmware
+//!   was built with (one hash per key group) and why it last reset;
 //! - [`files`]: how the files between processes are written (atomically);
 //! - [`link`]: whether a baud rate can carry the control loop;
 //! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names;
@@ -10,6 +12,7 @@
 //! - [`exit`]: the exit codes a parent reads from its children.
 
 pub mod files;
+pub mod identity;
 pub mod link;
 #[cfg(feature = "shm")]
 pub mod shm;

@@ -8,8 +8,15 @@
 
 use crc::{CRC_16_IBM_3740, Crc};
 
-/// Version of this wire format, exchanged in [`Hello`] and [`HelloAck`].
-pub const PROTOCOL_VERSION: u16 = 1;
+use crate::identity::{KEY_GROUP_COUNT, ResetCause, RobotFingerprint};
+
+/// Version of this wire format, exchanged in [`Hello`] and [`HelloAck`]. Version 2 added the
+/// reset cause and the robot fingerprint to [`HelloAck`].
+pub const PROTOCOL_VERSION: u16 = 2;
+
+/// Body bytes of the first fields of [`HelloAck`] (`seq`, `protocol_version`), the same in every
+/// protocol version: a receiver reads the version of a HelloAck of another length from them.
+pub const HELLO_ACK_VERSION_PREFIX_LEN: usize = 4;
 
 /// Number of servo pulses in a [`Command`].
 pub const SERVO_COUNT: usize = 12;
@@ -118,11 +125,15 @@ pub struct HelloAck {
     pub servo_count: u8,
     /// Device time, µs since the device started (wraps after 2^32 µs, about 71.6 minutes).
     pub device_time_us: u32,
+    /// Why the device last reset (the ATmega's MCUSR at start-up).
+    pub reset_cause: ResetCause,
+    /// The robot numbers the firmware was built with, one hash per key group.
+    pub robot_fingerprint: RobotFingerprint,
 }
 
 impl HelloAck {
     /// Body bytes.
-    pub const BODY_LEN: usize = 11;
+    pub const BODY_LEN: usize = 12 + 2 * KEY_GROUP_COUNT;
 }
 
 /// [`Command::flags`]: output no pulses for this frame (the servos go limp) while the link
@@ -330,6 +341,19 @@ pub enum DecodeError {
         /// The type byte received.
         type_byte: u8,
     },
+    /// A HelloAck of another protocol version (its body has another length, and its first
+    /// bytes name another version): the peer speaks `protocol_version`.
+    #[error(
+        "wire decode: a HelloAck of protocol version {protocol_version} ({got}-byte body; version {PROTOCOL_VERSION} has {expected})"
+    )]
+    OtherVersion {
+        /// The version the HelloAck names.
+        protocol_version: u16,
+        /// This version's body length.
+        expected: usize,
+        /// The body length received.
+        got: usize,
+    },
     /// The body length does not match the type.
     #[error("wire decode: {frame_type:?} frame has a {got}-byte body, expected {expected}")]
     BadLength {
@@ -429,6 +453,10 @@ impl Frame {
                 w.u16(f.firmware_version);
                 w.u8(f.servo_count);
                 w.u32(f.device_time_us);
+                w.u8(f.reset_cause.0);
+                for h in f.robot_fingerprint.0 {
+                    w.u16(h);
+                }
             }
             Frame::Command(f) => {
                 w.u16(f.seq);
@@ -474,13 +502,27 @@ impl Frame {
                 seq: r.u16(),
                 protocol_version: r.u16(),
             }),
-            FrameType::HelloAck => Frame::HelloAck(HelloAck {
-                seq: r.u16(),
-                protocol_version: r.u16(),
-                firmware_version: r.u16(),
-                servo_count: r.u8(),
-                device_time_us: r.u32(),
-            }),
+            FrameType::HelloAck => {
+                let seq = r.u16();
+                let protocol_version = r.u16();
+                let firmware_version = r.u16();
+                let servo_count = r.u8();
+                let device_time_us = r.u32();
+                let reset_cause = ResetCause(r.u8());
+                let mut hashes = [0u16; KEY_GROUP_COUNT];
+                for h in &mut hashes {
+                    *h = r.u16();
+                }
+                Frame::HelloAck(HelloAck {
+                    seq,
+                    protocol_version,
+                    firmware_version,
+                    servo_count,
+                    device_time_us,
+                    reset_cause,
+                    robot_fingerprint: RobotFingerprint(hashes),
+                })
+            }
             FrameType::Command => {
                 let seq = r.u16();
                 let flags = r.u8();
@@ -581,6 +623,19 @@ pub fn decode_frame(encoded: &mut [u8]) -> Result<Frame, DecodeError> {
         type_byte: content[0],
     })?;
     let body = &content[1..];
+    if frame_type == FrameType::HelloAck
+        && body.len() != frame_type.body_len()
+        && body.len() >= HELLO_ACK_VERSION_PREFIX_LEN
+    {
+        let protocol_version = u16::from_le_bytes([body[2], body[3]]);
+        if protocol_version != PROTOCOL_VERSION {
+            return Err(DecodeError::OtherVersion {
+                protocol_version,
+                expected: frame_type.body_len(),
+                got: body.len(),
+            });
+        }
+    }
     if body.len() != frame_type.body_len() {
         return Err(DecodeError::BadLength {
             frame_type,
@@ -610,6 +665,10 @@ pub struct DecoderStats {
     pub unknown_type: u64,
     /// Frames rejected for a body length that does not fit the type.
     pub bad_length: u64,
+    /// HelloAcks of another protocol version.
+    pub other_version: u64,
+    /// The protocol version the last of those named.
+    pub peer_version: Option<u16>,
 }
 
 impl DecoderStats {
@@ -621,6 +680,7 @@ impl DecoderStats {
             + self.bad_crc
             + self.unknown_type
             + self.bad_length
+            + self.other_version
     }
 
     fn count(&mut self, e: &DecodeError) {
@@ -631,6 +691,12 @@ impl DecoderStats {
             DecodeError::BadCrc { .. } => self.bad_crc += 1,
             DecodeError::UnknownType { .. } => self.unknown_type += 1,
             DecodeError::BadLength { .. } => self.bad_length += 1,
+            DecodeError::OtherVersion {
+                protocol_version, ..
+            } => {
+                self.other_version += 1;
+                self.peer_version = Some(*protocol_version);
+            }
         }
     }
 }
@@ -669,6 +735,8 @@ impl Decoder {
                 bad_crc: 0,
                 unknown_type: 0,
                 bad_length: 0,
+                other_version: 0,
+                peer_version: None,
             },
         }
     }

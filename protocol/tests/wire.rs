@@ -3,6 +3,7 @@
 #![allow(clippy::unwrap_used)] // test helpers panic on failure by design
 
 use proptest::prelude::*;
+use slimdog_protocol::identity::{KEY_GROUP_COUNT, ResetCause, RobotFingerprint};
 use slimdog_protocol::wire::*;
 
 fn arb_frame() -> impl Strategy<Value = Frame> {
@@ -16,16 +17,28 @@ fn arb_frame() -> impl Strategy<Value = Frame> {
             any::<u16>(),
             any::<u16>(),
             any::<u8>(),
-            any::<u32>()
+            any::<u32>(),
+            any::<u8>(),
+            any::<[u16; KEY_GROUP_COUNT]>()
         )
             .prop_map(
-                |(seq, protocol_version, firmware_version, servo_count, device_time_us)| {
+                |(
+                    seq,
+                    protocol_version,
+                    firmware_version,
+                    servo_count,
+                    device_time_us,
+                    reset_cause,
+                    hashes,
+                )| {
                     Frame::HelloAck(HelloAck {
                         seq,
                         protocol_version,
                         firmware_version,
                         servo_count,
                         device_time_us,
+                        reset_cause: ResetCause(reset_cause),
+                        robot_fingerprint: RobotFingerprint(hashes),
                     })
                 }
             ),
@@ -248,7 +261,7 @@ fn frame_sizes() {
     assert_eq!(FrameType::Command.wire_len(), 32);
     assert_eq!(FrameType::Sensor.wire_len(), 29);
     assert_eq!(FrameType::Hello.wire_len(), 9);
-    assert_eq!(FrameType::HelloAck.wire_len(), 16);
+    assert_eq!(FrameType::HelloAck.wire_len(), 31);
     assert_eq!(FrameType::SetSupport.wire_len(), 9);
     assert_eq!(FrameType::EnableServos.wire_len(), 8);
     assert_eq!(FrameType::Ack.wire_len(), 9);
@@ -273,7 +286,7 @@ fn spec_test_vectors() {
         protocol_version: PROTOCOL_VERSION,
     });
     let n = encode(&hello, &mut buf).unwrap();
-    assert_eq!(hex(&buf[..n]), "03 01 01 02 01 03 d8 fe 00");
+    assert_eq!(hex(&buf[..n]), "03 01 01 02 02 03 8b ab 00");
     let command = Frame::Command(Command {
         seq: 0x0102,
         flags: 0,
@@ -297,6 +310,22 @@ fn spec_test_vectors() {
     assert_eq!(
         hex(&buf[..n]),
         "06 82 02 01 88 13 01 01 01 01 01 01 03 20 01 03 ff ff 01 03 50 c3 01 02 07 03 09 27 00"
+    );
+    let hello_ack = Frame::HelloAck(HelloAck {
+        seq: 1,
+        protocol_version: PROTOCOL_VERSION,
+        firmware_version: 0x0101,
+        servo_count: 12,
+        device_time_us: 1500,
+        reset_cause: ResetCause(ResetCause::EXTERNAL),
+        robot_fingerprint: RobotFingerprint([
+            0xa1b2, 0xc3d4, 0xe5f6, 0x0718, 0x293a, 0x4b5c, 0x6d7e,
+        ]),
+    });
+    let n = encode(&hello_ack, &mut buf).unwrap();
+    assert_eq!(
+        hex(&buf[..n]),
+        "03 81 01 02 02 06 01 01 0c dc 05 01 12 02 b2 a1 d4 c3 f6 e5 18 07 3a 29 5c 4b 7e 6d 37 4d 00"
     );
 }
 
@@ -323,6 +352,57 @@ fn typed_errors() {
             frame_type: FrameType::Hello,
             expected: 4,
             got: 2
+        })
+    );
+    // A version 1 HelloAck (11 bytes: no reset cause, no fingerprint): the peer's version is
+    // named, not taken for a damaged frame.
+    let mut raw = vec![
+        FrameType::HelloAck as u8,
+        7,
+        0,
+        1,
+        0,
+        0x00,
+        0x01,
+        12,
+        0x10,
+        0x27,
+        0,
+        0,
+    ];
+    let crc = CRC16.checksum(&raw);
+    raw.extend(crc.to_le_bytes());
+    let n = cobs::encode(&raw, &mut enc);
+    let mut d = Decoder::new();
+    let mut stream = enc[..n].to_vec();
+    stream.push(0);
+    let r: Vec<_> = d.feed(&stream).collect();
+    assert_eq!(
+        r,
+        vec![Err(DecodeError::OtherVersion {
+            protocol_version: 1,
+            expected: 26,
+            got: 11
+        })]
+    );
+    assert_eq!(
+        (d.stats().other_version, d.stats().peer_version),
+        (1, Some(1))
+    );
+    assert_eq!(d.stats().errors(), 1);
+    // A HelloAck of this version with a wrong length is a bad length.
+    let mut raw = vec![FrameType::HelloAck as u8, 7, 0];
+    raw.extend(PROTOCOL_VERSION.to_le_bytes());
+    raw.extend([0u8; 8]);
+    let crc = CRC16.checksum(&raw);
+    raw.extend(crc.to_le_bytes());
+    let n = cobs::encode(&raw, &mut enc);
+    assert_eq!(
+        decode_frame(&mut enc[..n]),
+        Err(DecodeError::BadLength {
+            frame_type: FrameType::HelloAck,
+            expected: 26,
+            got: 12
         })
     );
     // A flipped CRC byte.

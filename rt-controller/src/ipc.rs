@@ -355,13 +355,23 @@ pub fn log_event(e: &Event) {
         Event::Started {
             firmware_version,
             servo_count,
+            reset_cause,
             probe_round_trip_us: p,
-        } => tracing::info!(
-            "rt-controller: device firmware {firmware_version:#06x}, {servo_count} servos; round trip p50 {} µs, p99 {} µs, max {} µs; servos enabled",
-            p[0],
-            p[1],
-            p[3]
-        ),
+        } => {
+            tracing::info!(
+                "rt-controller: device firmware {firmware_version:#06x} built for this robot description, {servo_count} servos, reset cause: {reset_cause}; round trip p50 {} µs, p99 {} µs, max {} µs; servos enabled",
+                p[0],
+                p[1],
+                p[3]
+            );
+            if reset_cause.is_alarming() {
+                tracing::warn!(
+                    "rt-controller: the device last reset by {}: {}",
+                    reset_cause.name(),
+                    reset_cause.meaning()
+                );
+            }
+        }
         Event::TrialStarted {
             trial,
             params,

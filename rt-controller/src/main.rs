@@ -151,6 +151,13 @@ fn run() -> anyhow::Result<()> {
     let device = FramedDevice::new(link);
     let mut cfg = RuntimeConfig::new(&robot, &experiment);
     cfg.adapter_latency_timer_ms = latency_timer_ms(&port);
+    // What to run when the device's firmware was built for other robot numbers: the
+    // simulator's port (its link file) runs an emulated firmware ELF, a robot's is flashed.
+    cfg.firmware = if cli.link_file.is_some() {
+        cfg.firmware.emulated(cli.robot.as_deref())
+    } else {
+        cfg.firmware.board(&port, cli.robot.as_deref())
+    };
     if let Some(ms) = cfg.adapter_latency_timer_ms {
         let fix = latency_timer_fix(&port);
         if ms > 1 {

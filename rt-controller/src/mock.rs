@@ -8,6 +8,7 @@ use std::collections::VecDeque;
 use std::rc::Rc;
 use std::time::Duration;
 
+use slimdog_protocol::identity::{ResetCause, RobotFingerprint};
 use slimdog_protocol::wire::{
     ACK_OK, Ack, Decoder, Frame, FrameType, HelloAck, MAX_WIRE_LEN, PROTOCOL_VERSION,
     SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_SERVOS_ENABLED, Sensor, encode,
@@ -136,6 +137,12 @@ impl SentLog {
     }
 }
 
+/// A HelloAck of protocol version 1 on the wire (seq 7, firmware 0x0100, 12 servos, device time
+/// 10000 µs; 11 body bytes: no reset cause, no robot fingerprint).
+const HELLO_ACK_V1: [u8; 16] = [
+    0x03, 0x81, 0x07, 0x02, 0x01, 0x01, 0x05, 0x01, 0x0c, 0x10, 0x27, 0x01, 0x03, 0xc9, 0x39, 0x00,
+];
+
 /// The scripted device's byte link.
 pub struct MockLink {
     clock: MockClockHandle,
@@ -159,6 +166,13 @@ pub struct MockLink {
     pub reply_latency_us: Micros,
     /// The status the device answers SetSupport with.
     pub support_status: u8,
+    /// The robot numbers its HelloAck says the firmware was built with (by default the
+    /// shipped robot description's).
+    pub robot_fingerprint: RobotFingerprint,
+    /// The reset cause its HelloAck gives (power-on by default).
+    pub reset_cause: ResetCause,
+    /// Answer hellos as a firmware of protocol version 1 does (an 11-byte HelloAck).
+    pub hello_ack_v1: bool,
     /// Raw gauge reading the device reports, counts.
     pub gauge_raw: i32,
     /// Raw accelerometer the device reports.
@@ -203,6 +217,11 @@ impl MockLink {
             hook: None,
             reply_latency_us: 0,
             support_status: ACK_OK,
+            robot_fingerprint: slimdog_config::RobotConfig::embedded_default()
+                .map(|r| r.firmware_numbers().fingerprint())
+                .unwrap_or_default(),
+            reset_cause: ResetCause(ResetCause::POWER_ON),
+            hello_ack_v1: false,
             gauge_raw: 0,
             // 1 g on z at ±4 g: 8192 counts.
             accel_raw: [0, 0, 8192],
@@ -273,6 +292,11 @@ impl MockLink {
     fn answer(&mut self, frame: Frame) {
         let now = self.clock.now_us() + self.reply_latency_us;
         match frame {
+            Frame::Hello(_) if self.hello_ack_v1 => {
+                let mut buf = [0u8; MAX_WIRE_LEN];
+                buf[..HELLO_ACK_V1.len()].copy_from_slice(&HELLO_ACK_V1);
+                self.pending.push_back((now, buf, HELLO_ACK_V1.len()));
+            }
             Frame::Hello(h) => self.queue(
                 now,
                 &Frame::HelloAck(HelloAck {
@@ -281,6 +305,8 @@ impl MockLink {
                     firmware_version: 0x4d00,
                     servo_count: 12,
                     device_time_us: now as u32,
+                    reset_cause: self.reset_cause,
+                    robot_fingerprint: self.robot_fingerprint,
                 }),
             ),
             Frame::EnableServos(e) => {
@@ -335,7 +361,7 @@ impl MockLink {
                             // A load cell's noise, one count either way and zero-mean over
                             // every two samples: a gauge that never moves is a stuck one.
                             gauge_raw: self.gauge_raw
-                                + if (index / self.gauge_every.max(1)) % 2 == 0 {
+                                + if (index / self.gauge_every.max(1)).is_multiple_of(2) {
                                     1
                                 } else {
                                     -1

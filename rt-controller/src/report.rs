@@ -42,6 +42,20 @@ pub struct Stalls {
     pub link_loss: u64,
 }
 
+/// What the device said of itself at the hello.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct DeviceReport {
+    /// Its firmware version.
+    pub firmware_version: u16,
+    /// Why it last reset, in words: `power-on`, `brown-out`, `watchdog`, `external`, `JTAG`
+    /// or `unknown` (`slimdog_protocol::identity::ResetCause::name`).
+    pub reset_cause: String,
+    /// The reset flags as the firmware read them (the ATmega's MCUSR).
+    pub reset_flags: u8,
+    /// A brown-out or watchdog reset (worth a look at the board).
+    pub reset_alarming: bool,
+}
+
 /// The controller's report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControllerReport {
@@ -99,6 +113,10 @@ pub struct ControllerReport {
     pub memory: String,
     /// The iceoryx2 bus's counts.
     pub bus: BusCounts,
+    /// What the device said of itself (none when it never answered a hello; a report written
+    /// before this field has none).
+    #[serde(default)]
+    pub device: Option<DeviceReport>,
 }
 
 /// Why the report could not be read or written.
@@ -173,6 +191,12 @@ impl ControllerReport {
             sched_fifo,
             memory,
             bus,
+            device: stats.device.map(|d| DeviceReport {
+                firmware_version: d.firmware_version,
+                reset_cause: d.reset_cause.name(),
+                reset_flags: d.reset_cause.0,
+                reset_alarming: d.reset_cause.is_alarming(),
+            }),
         }
     }
 

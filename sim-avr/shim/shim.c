@@ -8,6 +8,7 @@
  *   only while the bus is idle (the chip's burst-read guarantee).
  * - An HX711 on PA0 (DOUT) / PA1 (PD_SCK): shifts a 24-bit sample out MSB first on the clock's
  *   rising edges, the 25th edge ends the read-out.
+ * - A reset with given MCUSR flags (an external reset, a brown-out).
  * - The cycle at which each byte completed in the receiver (USART0 RX interrupt pending), for the
  *   answer latency.
  */
@@ -472,3 +473,10 @@ void sd_gauge_sample(sd_t *s, int32_t counts) {
 uint64_t sd_gauge_reads(const sd_t *s) { return s->hx_reads; }
 
 uint64_t sd_gauge_max_sck_high_cycles(const sd_t *s) { return s->hx_max_high_cycles; }
+
+/* Reset the chip (registers, I/O, the program counter; SRAM is kept, as on the chip) with the
+ * MCUSR flags `mcusr` (bit 0 power-on, 1 external, 2 brown-out, 3 watchdog). */
+void sd_reset(sd_t *s, uint8_t mcusr) {
+    avr_reset(s->avr);
+    s->avr->data[s->avr->reset_flags.porf.reg] = mcusr;
+}

@@ -3,11 +3,15 @@
 //! that header, and the flash and RAM use `avr-size` reports.
 //!
 //! One copy for both of its users: this crate's build script (which includes this file with
-//! `#[path]`, so it must need nothing but `std`, `toml` and `thiserror`) and `slimdog firmware`.
+//! `#[path]`, so it must need nothing but `std`, `toml`, `thiserror` and `slimdog-protocol`
+//! without its shared-memory feature, all of them build-dependencies too) and `slimdog
+//! firmware`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+
+use slimdog_protocol::identity::{FirmwareNumbers, KeyGroup};
 
 /// The board's clock the header's figures are computed for, Hz (an Arduino Mega 2560).
 pub const F_CPU_HZ: f64 = 16_000_000.0;
@@ -171,7 +175,9 @@ fn choice(
 /// `servo_model.refresh_hz`, `pulse_min_us`, `pulse_max_us` (0.5 µs timer ticks a period, the
 /// clamp), `sim.watchdog_ms` (the command watchdog, µs), `imu.sample_rate_hz`, `dlpf_hz`,
 /// `gyro_range_dps`, `accel_range_g` (the MPU6050's registers), `gauge.sample_rate_hz` (10 or 80
-/// samples/s, the HX711 board's RATE pin) and `rig.platform_height_m` (mm).
+/// samples/s, the HX711 board's RATE pin) and `rig.platform_height_m` (mm); and the robot
+/// fingerprint of these numbers (`CFG_FINGERPRINT`, one hash per
+/// [`KeyGroup`], which the firmware sends in its HelloAck).
 ///
 /// # Errors
 /// As [`header_for_file`], but never [`HeaderError::Read`].
@@ -301,6 +307,20 @@ pub fn header(text: &str, file: &Path, generated_by: &str) -> Result<String, Hea
         ));
     }
 
+    let numbers = FirmwareNumbers {
+        serial_baud: baud,
+        servo_refresh_hz: refresh,
+        servo_pulse_min_us: pmin,
+        servo_pulse_max_us: pmax,
+        watchdog_ms,
+        imu_gyro_range_dps: gyro,
+        imu_accel_range_g: accel,
+        imu_sample_rate_hz: rate,
+        imu_dlpf_hz: dlpf,
+        rig_platform_height_m: platform,
+    };
+    let fingerprint = numbers.fingerprint();
+
     let mut h = String::new();
     let _ = writeln!(
         h,
@@ -346,6 +366,23 @@ pub fn header(text: &str, file: &Path, generated_by: &str) -> Result<String, Hea
         "/* [rig] platform_height_m = {platform}: SetSupport heights at or above are refused */"
     );
     let _ = writeln!(h, "#define CFG_PLATFORM_HEIGHT_MM {}u", platform_mm as u32);
+    let _ = writeln!(
+        h,
+        "/* The robot fingerprint of these numbers (slimdog_protocol::identity), sent in the\n * HelloAck: one hash a key group, in this order:"
+    );
+    for g in KeyGroup::ALL {
+        let _ = writeln!(
+            h,
+            " *   {:#06x} {}: {}",
+            fingerprint.get(g),
+            g.name(),
+            numbers.describe(g)
+        );
+    }
+    let _ = writeln!(h, " */");
+    let _ = writeln!(h, "#define CFG_FINGERPRINT_GROUPS {}u", KeyGroup::ALL.len());
+    let hashes: Vec<String> = fingerprint.0.iter().map(|x| format!("{x:#06x}u")).collect();
+    let _ = writeln!(h, "#define CFG_FINGERPRINT {{{}}}", hashes.join(", "));
     let _ = writeln!(h, "#endif");
     Ok(h)
 }
@@ -500,6 +537,17 @@ mod tests {
         assert!(h.contains("#define CFG_UBRR 1u\n"), "{h}");
         // 50 Hz: 20 ms of 0.5 µs ticks.
         assert!(h.contains("#define CFG_SERVO_PERIOD_TICKS 40000u\n"), "{h}");
+        // The shipped robot's fingerprint (docs/PROTOCOL.md), in the HelloAck's order.
+        assert!(
+            h.contains(
+                "#define CFG_FINGERPRINT {0x20c8u, 0x947eu, 0x3d49u, 0x63f6u, 0x75b0u, 0xd0dcu, 0x8b66u}\n"
+            ),
+            "{h}"
+        );
+        assert!(
+            h.contains(" *   0x75b0 IMU ranges: imu.gyro_range_dps = 500, imu.accel_range_g = 4\n"),
+            "{h}"
+        );
     }
 
     #[test]

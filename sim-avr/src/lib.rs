@@ -2,7 +2,8 @@
 //! avr-gcc) and an emulated ATmega2560 to run it: [`Avr`] wraps simavr through a small C shim
 //! with what the robot's board wires to the microcontroller: the UART to the PC, the twelve servo
 //! pins (every pulse's edges, cycle-exact), an MPU6050 on the I2C bus and an HX711 on two pins,
-//! each answering from samples the caller gives.
+//! each answering from samples the caller gives; a test can reset the chip with given reset
+//! flags.
 //!
 //! The emulator and the firmware are optional at build time: without `gcc-avr`, `avr-libc` and
 //! `libsimavr-dev` the crate builds, [`firmware_elf`] is `None` and [`Avr::load`] returns
@@ -74,6 +75,12 @@ pub fn firmware_elf() -> Option<&'static Path> {
     }
 }
 
+/// The robot description this build's firmware was built for (`config/slimdog.toml`, or
+/// `SLIMDOG_FIRMWARE_ROBOT` at build time): the robot numbers its HelloAck's fingerprint names.
+pub fn firmware_robot() -> &'static Path {
+    Path::new(env!("SLIMDOG_FIRMWARE_ROBOT_FILE"))
+}
+
 /// Whether this build has the emulator.
 pub const fn emulator_built() -> bool {
     cfg!(slimdog_simavr)
@@ -140,6 +147,7 @@ mod ffi {
         pub fn sd_gauge_sample(s: *mut Sd, counts: i32);
         pub fn sd_gauge_reads(s: *const Sd) -> u64;
         pub fn sd_gauge_max_sck_high_cycles(s: *const Sd) -> u64;
+        pub fn sd_reset(s: *mut Sd, mcusr: u8);
     }
 }
 
@@ -312,6 +320,14 @@ impl Avr {
         // SAFETY: `sd` is live.
         unsafe { ffi::sd_gauge_max_sck_high_cycles(self.sd.as_ptr()) }
     }
+
+    /// Reset the chip (registers, I/O, the program counter; SRAM kept, as on the chip) with
+    /// the MCUSR flags `mcusr` (`slimdog_protocol::identity::ResetCause`'s bits), as an
+    /// external reset or a brown-out would leave them. The firmware starts again.
+    pub fn reset(&mut self, mcusr: u8) {
+        // SAFETY: `sd` is live.
+        unsafe { ffi::sd_reset(self.sd.as_ptr(), mcusr) }
+    }
 }
 
 #[cfg(not(slimdog_simavr))]
@@ -382,4 +398,7 @@ impl Avr {
     pub fn gauge_max_sck_high_cycles(&self) -> u64 {
         0
     }
+
+    /// Reset the chip.
+    pub fn reset(&mut self, _mcusr: u8) {}
 }

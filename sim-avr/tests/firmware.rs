@@ -1,13 +1,18 @@
 //! The firmware in the emulator: framing against PROTOCOL.md's test vectors and the Rust
-//! encoder, servo pulses, the command watchdog, bad frames, the sensors, the answer latency.
-//! Each test skips (with a message) where the build had no avr-gcc or simavr.
+//! encoder, the HelloAck's fingerprint and reset cause, servo pulses, the command watchdog, bad
+//! frames, the sensors, the answer latency. Each test skips (with a message) where the build
+//! had no avr-gcc or simavr.
 
+use std::path::Path;
+
+use slimdog_config::RobotConfig;
+use slimdog_protocol::identity::{KeyGroup, ResetCause};
 use slimdog_protocol::wire::{
-    Command, Decoder, EnableServos, Frame, Hello, MAX_WIRE_LEN, SENSOR_FLAG_GAUGE_NEW,
-    SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_PULSE_CLAMPED, SENSOR_FLAG_SERVOS_ENABLED,
-    SENSOR_FLAG_WATCHDOG, Sensor, SetSupport, encode,
+    Command, Decoder, EnableServos, Frame, Hello, HelloAck, MAX_WIRE_LEN, PROTOCOL_VERSION,
+    SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_PULSE_CLAMPED,
+    SENSOR_FLAG_SERVOS_ENABLED, SENSOR_FLAG_WATCHDOG, Sensor, SetSupport, encode,
 };
-use slimdog_sim_avr::{Avr, CYCLES_PER_US, Pulse, TimedByte};
+use slimdog_sim_avr::{Avr, CYCLES_PER_US, Pulse, TimedByte, firmware};
 
 /// The firmware in a fresh emulator, or `None` (skip) where this build has none.
 fn board(test: &str) -> Option<Bench> {
@@ -18,6 +23,11 @@ fn board(test: &str) -> Option<Bench> {
         );
         return None;
     };
+    board_with(test, elf)
+}
+
+/// The firmware `elf` in a fresh emulator, or `None` (skip) where this build has no emulator.
+fn board_with(test: &str, elf: &Path) -> Option<Bench> {
     if !slimdog_sim_avr::emulator_built() {
         eprintln!(
             "{test}: skipped: {}",
@@ -97,12 +107,19 @@ impl Bench {
             other => panic!("a sensor frame, got {other:?}"),
         }
     }
+
+    fn hello_ack(&mut self, seq: u16) -> HelloAck {
+        match self.ask(&hello(seq), 2000) {
+            Frame::HelloAck(h) => h,
+            other => panic!("a HelloAck, got {other:?}"),
+        }
+    }
 }
 
 fn hello(seq: u16) -> Frame {
     Frame::Hello(Hello {
         seq,
-        protocol_version: 1,
+        protocol_version: PROTOCOL_VERSION,
     })
 }
 
@@ -128,18 +145,78 @@ fn hex(s: &str) -> Vec<u8> {
 }
 
 #[test]
-fn hello_answered() {
-    let Some(mut b) = board("hello_answered") else {
+fn hello_answered_with_the_robot_fingerprint_and_the_reset_cause() {
+    let Some(mut b) = board("hello_answered_with_the_robot_fingerprint_and_the_reset_cause") else {
         return;
     };
-    match b.ask(&hello(7), 2000) {
-        Frame::HelloAck(h) => {
-            assert_eq!(h.seq, 7);
-            assert_eq!(h.protocol_version, 1);
-            assert_eq!(h.servo_count, 12);
-        }
-        other => panic!("{other:?}"),
+    let h = b.hello_ack(7);
+    assert_eq!(h.seq, 7);
+    assert_eq!(h.protocol_version, PROTOCOL_VERSION);
+    assert_eq!(h.servo_count, 12);
+    // The numbers of the robot description the firmware was built for.
+    let robot = RobotConfig::load(slimdog_sim_avr::firmware_robot()).expect("the build's robot");
+    assert_eq!(h.robot_fingerprint, robot.firmware_numbers().fingerprint());
+    // simavr starts the chip as a power-on does (PORF).
+    assert_eq!(h.reset_cause, ResetCause(ResetCause::POWER_ON));
+    // A brown-out reset, then an external one (the reset pin): the firmware reads MCUSR at its
+    // start and says so at every hello until the next reset.
+    for cause in [ResetCause::BROWN_OUT, ResetCause::EXTERNAL] {
+        b.avr.reset(cause);
+        b.run_us(2000);
+        assert!(b.answers().is_empty(), "nothing said before a hello");
+        let h = b.hello_ack(8);
+        assert_eq!(h.reset_cause, ResetCause(cause));
+        assert_eq!(b.hello_ack(9).reset_cause, ResetCause(cause));
+        assert_eq!(h.robot_fingerprint, robot.firmware_numbers().fingerprint());
     }
+}
+
+/// The firmware built for a robot description with another gyro range answers with a
+/// fingerprint that differs from the shipped robot's in the IMU ranges' hash only.
+#[test]
+fn a_firmware_built_for_another_gyro_range_says_so() {
+    if slimdog_sim_avr::firmware_elf().is_none() || !slimdog_sim_avr::emulator_built() {
+        eprintln!(
+            "a_firmware_built_for_another_gyro_range_says_so: skipped: {}",
+            slimdog_sim_avr::missing().unwrap_or("no firmware or emulator")
+        );
+        return;
+    }
+    let dir = tempfile::tempdir().expect("a temporary directory");
+    let text = slimdog_config::DEFAULT_ROBOT_TOML.replacen(
+        "gyro_range_dps = 500.0",
+        "gyro_range_dps = 1000.0",
+        1,
+    );
+    assert_ne!(text, slimdog_config::DEFAULT_ROBOT_TOML);
+    let file = dir.path().join("fast-gyro.toml");
+    let header = firmware::header(&text, &file, "a test").expect("a header");
+    let config_h = dir.path().join(firmware::HEADER_NAME);
+    std::fs::write(&config_h, header).expect("the header written");
+    let made = firmware::MakeRequest {
+        firmware_dir: &firmware::source_dir(),
+        build_dir: dir.path(),
+        config_h: &config_h,
+        targets: &["all"],
+    };
+    made.run().expect("the firmware builds");
+    let Some(mut b) = board_with(
+        "a_firmware_built_for_another_gyro_range_says_so",
+        &made.elf(),
+    ) else {
+        return;
+    };
+    let h = b.hello_ack(1);
+    let shipped = RobotConfig::embedded_default().expect("the shipped robot");
+    assert_eq!(
+        h.robot_fingerprint
+            .differing(&shipped.firmware_numbers().fingerprint()),
+        [KeyGroup::ImuRanges]
+    );
+    let fast = RobotConfig::from_toml_str(&file, &text).expect("the robot with the fast gyro");
+    assert_eq!(h.robot_fingerprint, fast.firmware_numbers().fingerprint());
+    // And it set the chip up for it: FS_SEL 2 is +-1000 dps.
+    assert_eq!((b.avr.mpu_registers()[0x1B] >> 3) & 3, 2);
 }
 
 #[test]
@@ -148,11 +225,11 @@ fn protocol_test_vectors_and_rust_frames() {
         return;
     };
     // PROTOCOL.md's Hello vector.
-    b.send_bytes(&hex("03 01 01 02 01 03 d8 fe 00"));
+    b.send_bytes(&hex("03 01 01 02 02 03 8b ab 00"));
     b.run_us(2000);
     let a = b.answers();
     assert!(
-        matches!(a.as_slice(), [(Frame::HelloAck(h), _)] if h.seq == 1 && h.protocol_version == 1),
+        matches!(a.as_slice(), [(Frame::HelloAck(h), _)] if h.seq == 1 && h.protocol_version == PROTOCOL_VERSION),
         "{a:?}"
     );
     // The device-to-host vector (a Sensor frame) is well formed but not for the device:

@@ -4,6 +4,7 @@
 
 use slimdog_config::MAX_ROPE_LINES;
 use slimdog_config::{RobotConfig, SERVO_COUNT};
+use slimdog_protocol::identity::{ResetCause, RobotFingerprint};
 use slimdog_protocol::shm::GroundTruth;
 use slimdog_protocol::wire::{
     ACK_OK, ACK_REFUSED, Ack, COMMAND_FLAG_LIMP, Command, Decoder, EncodeError, Frame, FrameType,
@@ -98,6 +99,9 @@ pub struct Device {
     standing_q: [f64; SERVO_COUNT],
     stance_height_m: f64,
     re_stand_each_trial: bool,
+    /// The robot numbers it answers a hello with: those of the robot it runs, so the
+    /// controller always finds the simulator built for its robot description.
+    robot_fingerprint: RobotFingerprint,
 }
 
 impl Device {
@@ -139,6 +143,7 @@ impl Device {
             standing_q: q0,
             stance_height_m: stance,
             re_stand_each_trial: true,
+            robot_fingerprint: robot.firmware_numbers().fingerprint(),
         })
     }
 
@@ -340,6 +345,9 @@ impl Device {
                     firmware_version: SIM_FIRMWARE_VERSION,
                     servo_count: SERVO_COUNT as u8,
                     device_time_us: self.device_time_us() as u32,
+                    // The simulated board was powered up with the simulator.
+                    reset_cause: ResetCause(ResetCause::POWER_ON),
+                    robot_fingerprint: self.robot_fingerprint,
                 }))
             }
             Frame::Command(c) => {

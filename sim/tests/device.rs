@@ -135,6 +135,36 @@ fn same_seed_and_commands_give_a_bit_identical_sensor_stream() {
     assert_ne!(a, c, "another seed gives other noise");
 }
 
+/// The simulated device is always built for the robot it runs: its HelloAck carries that
+/// robot's fingerprint (another gyro range: another IMU-ranges hash) and a power-on reset.
+#[test]
+fn the_hello_answer_names_the_robot_it_runs() {
+    let shipped = robot();
+    let mut fast = shipped.clone();
+    fast.imu.gyro_range_dps = 1000.0;
+    for r in [&shipped, &fast] {
+        let mut d = Driver::new(r, 1).unwrap();
+        let Some(Frame::HelloAck(a)) = d
+            .send(Frame::Hello(Hello {
+                seq: 3,
+                protocol_version: PROTOCOL_VERSION,
+            }))
+            .unwrap()
+        else {
+            panic!("a HelloAck")
+        };
+        assert_eq!(a.protocol_version, PROTOCOL_VERSION);
+        assert_eq!(a.robot_fingerprint, r.firmware_numbers().fingerprint());
+        assert_eq!(a.reset_cause.name(), "power-on");
+    }
+    assert_eq!(
+        fast.firmware_numbers()
+            .fingerprint()
+            .differing(&shipped.firmware_numbers().fingerprint()),
+        [slimdog_protocol::identity::KeyGroup::ImuRanges]
+    );
+}
+
 #[test]
 fn answers_echo_sequence_numbers_and_device_time_advances_one_period() {
     let robot = robot();

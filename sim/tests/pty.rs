@@ -106,7 +106,7 @@ fn a_controller_drives_the_simulator_over_its_pseudo_terminal() {
             ack,
             Frame::HelloAck(HelloAck {
                 seq: 1,
-                protocol_version: 1,
+                protocol_version: PROTOCOL_VERSION,
                 ..
             })
         ),

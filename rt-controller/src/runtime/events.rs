@@ -4,6 +4,7 @@
 //!
 //! [`Bus`]: super::Bus
 
+use slimdog_protocol::identity::ResetCause;
 use slimdog_protocol::shm::{PARAM_COUNT, StallCause, TrialEnd};
 
 /// Why a plan was refused.
@@ -46,6 +47,8 @@ pub enum Event {
         firmware_version: u16,
         /// Its servo count.
         servo_count: u8,
+        /// Why it last reset.
+        reset_cause: ResetCause,
         /// The probe's round trips, µs: p50, p99, p99.9, max (zeros without a probe).
         probe_round_trip_us: [u32; 4],
     },

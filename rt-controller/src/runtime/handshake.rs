@@ -1,4 +1,5 @@
-//! Opening the session: hello (retried), the version check, the round-trip probe, the servos
+//! Opening the session: hello (retried), the version check, the firmware's robot numbers
+//! (`identity`), the round-trip probe, the servos
 //! enabled or left limp for the soft start (`arming`); and the USB adapter's latency timer, read from sysfs.
 
 use std::path::Path;
@@ -143,13 +144,19 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 Err(e) => return Err(e),
             }
         }
-        let hello = hello.ok_or(RuntimeError::NoHello { tries })?;
+        let Some(hello) = hello else {
+            return Err(self
+                .other_version()
+                .unwrap_or(RuntimeError::NoHello { tries }));
+        };
         if hello.protocol_version != PROTOCOL_VERSION {
             return Err(RuntimeError::Version {
                 device: hello.protocol_version,
                 host: PROTOCOL_VERSION,
+                fix: self.cfg.firmware.fix.clone(),
             });
         }
+        self.check_identity(&hello)?;
         if self.pacing == super::Pacing::Realtime {
             self.probe()?;
         }
@@ -165,6 +172,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.bus.event(Event::Started {
             firmware_version: hello.firmware_version,
             servo_count: hello.servo_count,
+            reset_cause: hello.reset_cause,
             probe_round_trip_us: self.stats.probe.percentiles(),
         });
         Ok(())

@@ -30,6 +30,7 @@
 mod arming;
 mod events;
 mod handshake;
+mod identity;
 mod link;
 mod stop;
 mod telemetry;
@@ -40,6 +41,7 @@ use std::time::Duration;
 pub use arming::Arming;
 pub use events::{Event, PlanRefusal};
 pub use handshake::{latency_timer_fix, latency_timer_ms};
+pub use identity::{DeviceIdentity, FirmwareCheck};
 
 use slimdog_config::{
     ExperimentConfig, ParameterBounds, RobotConfig, SERVO_COUNT, StandingRopeLoad,
@@ -111,12 +113,30 @@ pub enum RuntimeError {
         tries: u32,
     },
     /// The device speaks another protocol version.
-    #[error("rt-controller: the device speaks protocol version {device}, this controller {host}")]
+    #[error(
+        "rt-controller: the device speaks protocol version {device}, this controller {host}; {fix}"
+    )]
     Version {
         /// The device's version.
         device: u16,
         /// Ours.
         host: u16,
+        /// What gives it this controller's firmware.
+        fix: String,
+    },
+    /// The device's firmware was built for other robot numbers than the robot description's.
+    #[error(
+        "rt-controller: the device's firmware was built for other robot numbers than {robot}: {keys} differ ({robot} has {ours}); {fix}"
+    )]
+    FirmwareMismatch {
+        /// The robot description.
+        robot: String,
+        /// The keys of the groups whose hashes differ.
+        keys: String,
+        /// Their values in the robot description.
+        ours: String,
+        /// What gives the device the right firmware.
+        fix: String,
     },
     /// The device refused or did not acknowledge a request.
     #[error("rt-controller: the device did not acknowledge {what}")]
@@ -243,6 +263,8 @@ pub struct RunStats {
     pub round_trip: LatencyHistogram,
     /// The start-up probe's round trips, µs.
     pub probe: LatencyHistogram,
+    /// What the device said of itself at the hello.
+    pub device: Option<DeviceIdentity>,
 }
 
 /// What the runtime needs from the configuration (all of it from `controller.*` and the
@@ -308,6 +330,8 @@ pub struct RuntimeConfig {
     pub sensor_limits: SensorLimits,
     /// The rope's load standing at a support height (the dead-gauge check).
     pub rope_load: StandingRopeLoad,
+    /// The robot numbers the device's firmware must have been built for.
+    pub firmware: FirmwareCheck,
     /// The soft start (None: the servos are enabled at the handshake, in the standing pose).
     pub soft_start: Option<SoftStart>,
 }
@@ -348,6 +372,7 @@ impl RuntimeConfig {
             port_fix: None,
             sensor_limits: SensorLimits::new(robot),
             rope_load: robot.standing_rope_load(),
+            firmware: FirmwareCheck::new(robot),
             soft_start: Some(SoftStart::new(robot)),
         }
     }
