@@ -36,7 +36,7 @@ pub use robot::{
     ChecksConfig, ControllerConfig, GRAVITY_M_S2, GaugeConfig, HX711_MAX_COUNTS, ImuConfig, Joint,
     Leg, LegGeometry, MAX_ROPE_LINES, RigConfig, RobotBody, RobotConfig, RopeConfig, RopeLine,
     SERVO_COUNT, SerialConfig, ServoCalibration, ServoModel, SimConfig, StandingRopeLoad,
-    WearConfig,
+    Transport, TransportUse, WearConfig,
 };
 
 pub use sweep::{

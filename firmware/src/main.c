@@ -1,7 +1,7 @@
 /* Slimdog's firmware for an Arduino Mega 2560 (ATmega2560 at 16 MHz): the device side of
  * docs/PROTOCOL.md. Plain avr-libc, no Arduino core (firmware/README.md says why).
  *
- * One foreground loop, never blocking, polled as fast as it runs (about 20 us a turn, see
+ * One foreground loop, never blocking, polled as fast as it runs (about 23 us a turn, see
  * docs/ARCHITECTURE.md "Firmware"); three interrupts: UART receive, UART transmit, timer 1
  * overflow (the clock).
  *
@@ -9,7 +9,7 @@
  *          drain the receive ring into the frame decoder; act on each frame, queue its answer
  *          command watchdog: 100 ms without a command while enabled -> limp, WATCHDOG flag
  *          servo outputs: connect or disconnect the timers' compare outputs (glitch-free window)
- *          one step of the MPU6050's TWI transaction
+ *          one step of the MPU6050's TWI transaction (or of the bus recovery after a timeout)
  *          one bit of the HX711's read-out
  *
  * Servo pulses are made by the hardware: timers 1, 3, 4 and 5 in fast PWM (mode 14, TOP in ICRn,
@@ -25,7 +25,7 @@
 #include "wire.h"
 
 #define SERVO_COUNT 12u
-#define FIRMWARE_VERSION 0x0100u
+#define FIRMWARE_VERSION 0x0101u
 
 /* ---------------------------------------------------------------- the AVR watchdog */
 
@@ -232,6 +232,7 @@ enum twi_step {
     TWS_REP_START,
     TWS_SLA_R,
     TWS_READ,
+    TWS_RECOVER,
 };
 static struct {
     uint8_t step;
@@ -241,10 +242,15 @@ static struct {
     uint8_t got;
     uint8_t buf[MPU_READ_N];
     uint32_t retry_at_us;
+    uint8_t recovery; /* TWS_RECOVER: edges done */
+    uint32_t edge_us; /* TWS_RECOVER: the last edge */
 } twi;
 
 static int16_t accel_raw[3], gyro_raw[3];
 static uint8_t imu_new;
+/* The last transaction timed out or was not acknowledged; cleared by the next read that
+ * completes. Sent as SENSOR_FLAG_IMU_FAULT (the IMU fields keep the last good sample). */
+static uint8_t imu_fault;
 
 static void twi_init(void) {
     TWSR = 0;                                        /* prescaler 1 */
@@ -263,16 +269,94 @@ static void twi_cmd(uint8_t extra) {
     twi_issued_us = now_us();
 }
 
+/* After a failure the transaction starts again this much later. */
+#define TWI_RETRY_US 10000u
+
 static void twi_fail(uint32_t now) {
     twi_cmd(_BV(TWSTO));
     twi.step = TWS_IDLE;
     twi.setup_done = 0; /* a sensor that went away is set up again when it answers */
-    twi.retry_at_us = now + 10000u;
+    twi.retry_at_us = now + TWI_RETRY_US;
+    imu_fault = 1;
+}
+
+/* A step not done this long after it was issued (a byte takes 22.5 us, the MPU6050 does not
+ * stretch the clock) is a hung bus: a slave holding SDA (or SCL) low, typically one that was
+ * glitched or reset in the middle of a byte; the TWI unit would wait for it for good. */
+#define TWI_TIMEOUT_US 1000u
+
+/* Bus recovery, one edge a loop turn and at least TWI_EDGE_US apart (100 kHz at most): the TWI
+ * unit off (SCL on PD0, SDA on PD1 are port pins again, released to their pull-ups), up to nine
+ * clocks on SCL with SDA released until the slave lets SDA go (it finishes the byte it was
+ * sending), a STOP (SDA rising while SCL is high), then the TWI unit and the MPU6050's set-up
+ * from the start. The lines are driven open-drain: low, or released (input with pull-up). */
+#define TWI_SCL _BV(PD0)
+#define TWI_SDA _BV(PD1)
+#define TWI_RECOVERY_CLOCKS 9u
+#define TWI_EDGE_US 5u
+
+static void line_low(uint8_t line) {
+    PORTD &= (uint8_t)~line;
+    DDRD |= line;
+}
+
+static void line_release(uint8_t line) {
+    DDRD &= (uint8_t)~line;
+    PORTD |= line;
+}
+
+static void twi_hung(uint32_t now) {
+    TWCR = 0;
+    twi.step = TWS_RECOVER;
+    twi.recovery = 0;
+    twi.edge_us = now;
+    imu_fault = 1;
+}
+
+static void twi_recover(uint32_t now) {
+    if (now - twi.edge_us < TWI_EDGE_US) {
+        return;
+    }
+    twi.edge_us = now;
+    uint8_t r = twi.recovery;
+    if (r < 2u * TWI_RECOVERY_CLOCKS) {
+        if (r & 1u) {
+            line_release(TWI_SCL);
+            twi.recovery = (uint8_t)(r + 1u);
+            return;
+        }
+        if (!(PIND & TWI_SDA)) {
+            line_low(TWI_SCL);
+            twi.recovery = (uint8_t)(r + 1u);
+            return;
+        }
+        r = 2u * TWI_RECOVERY_CLOCKS; /* SDA is free: the STOP */
+    }
+    switch (r - 2u * TWI_RECOVERY_CLOCKS) {
+    case 0:
+        line_low(TWI_SCL);
+        break;
+    case 1:
+        line_low(TWI_SDA);
+        break;
+    case 2:
+        line_release(TWI_SCL);
+        break;
+    default:
+        line_release(TWI_SDA);
+        twi_init();
+        twi.step = TWS_IDLE;
+        twi.setup_done = 0;
+        twi.retry_at_us = now + TWI_RETRY_US;
+        return;
+    }
+    twi.recovery = (uint8_t)(r + 1u);
 }
 
 /* The sensor frame's axes are the body's (x forward, y left, z up): the board is mounted with
  * its x axis forward and its z axis up (firmware/README.md). */
 static void imu_take(void) {
+    imu_fault = 0; /* the bus and the sensor answer */
     if (!(twi.buf[0] & 0x01)) {
         return; /* no new sample since the last read */
     }
@@ -285,9 +369,8 @@ static void imu_take(void) {
 
 /* One step of the current transaction, when the TWI unit is done with the last one. */
 static void twi_poll(void) {
-    uint32_t now;
+    uint32_t now = now_us();
     if (twi.step == TWS_IDLE) {
-        now = now_us();
         if ((int32_t)(now - twi.retry_at_us) < 0) {
             return;
         }
@@ -304,7 +387,18 @@ static void twi_poll(void) {
         twi_cmd(_BV(TWSTA));
         return;
     }
-    if (now_us() - twi_issued_us < TWI_BYTE_US || !(TWCR & _BV(TWINT))) {
+    if (twi.step == TWS_RECOVER) {
+        twi_recover(now);
+        return;
+    }
+    uint32_t waited = now - twi_issued_us;
+    if (waited < TWI_BYTE_US) {
+        return;
+    }
+    if (!(TWCR & _BV(TWINT))) {
+        if (waited > TWI_TIMEOUT_US) {
+            twi_hung(now);
+        }
         return;
     }
     uint8_t status = TWSR & 0xF8u;
@@ -365,7 +459,7 @@ static void twi_poll(void) {
     default:
         break;
     }
-    twi_fail(now_us());
+    twi_fail(now);
 }
 
 /* ---------------------------------------------------------------- HX711, bit-banged */
@@ -477,6 +571,7 @@ static void on_command(const uint8_t *b) {
     if (dev.enabled) flags |= SENSOR_FLAG_SERVOS_ENABLED;
     if (dev.watchdog) flags |= SENSOR_FLAG_WATCHDOG;
     if (dev.clamped) flags |= SENSOR_FLAG_PULSE_CLAMPED;
+    if (imu_fault) flags |= SENSOR_FLAG_IMU_FAULT;
     imu_new = 0;
     gauge_new = 0;
     uint8_t *s = answer_raw;

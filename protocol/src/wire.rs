@@ -217,8 +217,9 @@ pub const SENSOR_FLAG_SERVOS_ENABLED: u8 = 0x04;
 pub const SENSOR_FLAG_WATCHDOG: u8 = 0x08;
 /// [`Sensor::flags`]: a pulse of the answered command was outside the servo range and clamped.
 pub const SENSOR_FLAG_PULSE_CLAMPED: u8 = 0x10;
-/// [`Sensor::flags`]: the IMU is failing: its last read timed out on the I²C bus (the device is
-/// recovering the bus and retrying); the IMU fields hold the last good sample.
+/// [`Sensor::flags`]: the IMU is failing: its last transaction on the I²C bus timed out or was
+/// not acknowledged (the device is recovering the bus and retrying); the IMU fields hold the
+/// last good sample and [`SENSOR_FLAG_IMU_NEW`] is clear until a read succeeds again.
 pub const SENSOR_FLAG_IMU_FAULT: u8 = 0x20;
 
 /// Device -> host: one set of sensor readings, sent in answer to each [`Command`].

@@ -226,6 +226,13 @@ impl SerialLink {
         })
     }
 
+    /// Drop whatever has arrived and not been read (a bootloader's bytes after a reset).
+    pub fn discard_input(&mut self) -> Result<(), LinkError> {
+        self.port
+            .clear(serialport::ClearBuffer::Input)
+            .map_err(|e| self.error(std::io::Error::other(e)))
+    }
+
     /// The process that serves the port (the simulator's pid from its link file).
     pub fn with_peer_pid(mut self, pid: Option<u32>) -> Self {
         self.peer_pid = pid;

@@ -144,12 +144,30 @@ fn run() -> anyhow::Result<()> {
             status.pinned_cpu
         );
     }
-    let link = SerialLink::open(&port, robot.serial.baud, write_timeout)?.with_peer_pid(peer_pid);
-    if robot.serial.open_settle_ms > 0 {
-        std::thread::sleep(Duration::from_millis(robot.serial.open_settle_ms));
+    let transport = robot.serial.transport_for(&port);
+    let mut link =
+        SerialLink::open(&port, robot.serial.baud, write_timeout)?.with_peer_pid(peer_pid);
+    if transport.settle_ms > 0 {
+        tracing::info!(
+            "rt-controller: {port} is a {} link: waiting {} ms after opening it{}",
+            transport.transport.name(),
+            transport.settle_ms,
+            if transport.flush_input {
+                " (the board resets when the port opens; what its bootloader sends is dropped)"
+            } else {
+                ""
+            }
+        );
+        std::thread::sleep(Duration::from_millis(transport.settle_ms));
+    }
+    if transport.flush_input {
+        link.discard_input()?;
     }
     let device = FramedDevice::new(link);
     let mut cfg = RuntimeConfig::new(&robot, &experiment);
+    if cli.mode == Mode::Realtime {
+        cfg.answer_lag = transport.answer_lag_periods;
+    }
     cfg.adapter_latency_timer_ms = latency_timer_ms(&port);
     // What to run when the device's firmware was built for other robot numbers: the
     // simulator's port (its link file) runs an emulated firmware ELF, a robot's is flashed.

@@ -881,3 +881,64 @@ fn a_pc_stall_past_the_device_watchdog_is_told_as_the_pcs_stall() {
     );
     assert!(rt.stats().servos_disabled);
 }
+
+#[test]
+fn a_megas_own_usb_link_answers_a_period_late_and_its_transport_takes_that_as_fresh() {
+    // A genuine Mega's ATmega16U2 flushes its USB-CDC buffer about every 4 ms: the round trip
+    // measured through such a link (emulated) was 4.1 ms at p50, 4.6 ms at p99.
+    let latency = 4_600;
+    // Taken as a pseudo-terminal (answers due within the period): the probe refuses and says
+    // why.
+    let (mut rt, _clock) = runtime_unstarted(
+        Box::new(move |_| Some(latency)),
+        |mut l| {
+            l.reply_latency_us = latency;
+            l
+        },
+        |_| {},
+        vec![],
+        Pacing::Realtime,
+    );
+    let err = rt.start().unwrap_err().to_string();
+    assert!(err.contains("serial.transport = \"mega-usb\""), "{err}");
+    // As mega-usb (an answer a period late is fresh): the probe passes, and a trial's answers,
+    // each arriving 6 ms after its command (a flush late in the next period), i.e. after the
+    // next tick's deadline, are fresh every tick.
+    let (mut rt, _clock) = runtime_unstarted(
+        Box::new(|_| Some(6_000)),
+        |mut l| {
+            l.reply_latency_us = latency;
+            l
+        },
+        |cfg| cfg.answer_lag = 1,
+        vec![plan(0, 2.0)],
+        Pacing::Realtime,
+    );
+    rt.start().unwrap();
+    for _ in 0..500 {
+        rt.tick().unwrap();
+    }
+    let st = rt.stats();
+    assert_eq!((st.holds, st.safe_stops), (0, 0));
+    // Only the ticks right after the plan's SetSupport (whose sequence number sits between
+    // two commands) may find no fresh answer.
+    assert!(st.stale <= 2, "stale ticks: {}", st.stale);
+    let s = rt.bus().summaries[0];
+    assert_eq!((s.trial, s.completed), (0, 1));
+    // The same answers without the lag: every tick is stale and the loop holds.
+    let (mut rt, _clock) = runtime_unstarted(
+        Box::new(|_| Some(6_000)),
+        |mut l| {
+            l.reply_latency_us = 1000;
+            l
+        },
+        |_| {},
+        vec![plan(0, 2.0)],
+        Pacing::Realtime,
+    );
+    rt.start().unwrap();
+    for _ in 0..100 {
+        rt.tick().unwrap();
+    }
+    assert!(rt.stats().holds >= 1, "{:?}", rt.stats().holds);
+}

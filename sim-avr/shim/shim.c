@@ -5,10 +5,14 @@
  * - The twelve servo pins (the compare outputs of timers 1, 3, 4, 5): every pulse's rising and
  *   falling edge cycle, from the port pins' IRQs.
  * - An MPU6050 on the TWI bus (address 0x68): a register file, a data-ready flag, samples applied
- *   only while the bus is idle (the chip's burst-read guarantee).
+ *   only while the bus is idle (the chip's burst-read guarantee). A test can hang it: it holds
+ *   SDA low and answers nothing (no TWI step of the firmware completes: TWINT never reads set),
+ *   until the firmware's bus recovery has clocked SCL enough times or the test lets it go.
+ * - The I2C lines as port pins (SCL PD0, SDA PD1, pulled up on the GY-521 board): the clocks
+ *   and STOPs the firmware makes by hand while its TWI unit is off.
+ * - A reset with given MCUSR flags (an external reset, a brown-out).
  * - An HX711 on PA0 (DOUT) / PA1 (PD_SCK): shifts a 24-bit sample out MSB first on the clock's
  *   rising edges, the 25th edge ends the read-out.
- * - A reset with given MCUSR flags (an external reset, a brown-out).
  * - The cycle at which each byte completed in the receiver (USART0 RX interrupt pending), for the
  *   answer latency.
  */
@@ -76,6 +80,16 @@ struct sd {
     int mpu_pending;
     uint8_t mpu_pending_data[14];
     uint64_t mpu_reads;
+    int mpu_hung;               /* holds SDA low, answers nothing */
+    uint32_t mpu_hang_clocks;   /* SCL clocks until it lets SDA go; UINT32_MAX: until released */
+    /* the I2C lines as port pins */
+    avr_irq_t *scl_pin, *sda_pin;
+    int scl, sda;               /* their levels */
+    int own_raise;              /* the pin change is the model's own, not the firmware's */
+    int sda_driven;             /* the firmware drives SDA low (DDRD bit 1) */
+    uint64_t recovery_clocks;   /* SCL rising edges with SDA released while the TWI unit is off */
+    uint64_t recovery_sda_pulls; /* the firmware pulled SDA low while it is off (a STOP's start) */
+    uint64_t recovery_stops;    /* STOPs on the bus (SDA rising while SCL is high) while it is off */
     /* HX711 */
     avr_irq_t *hx_dout;
     int hx_sck;
@@ -188,6 +202,9 @@ static void mpu_apply_pending(sd_t *s) {
 static void on_twi(struct avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq;
     sd_t *s = param;
+    if (s->mpu_hung) {
+        return; /* it answers nothing */
+    }
     avr_twi_msg_irq_t v;
     v.u.v = value;
     if (v.u.twi.msg & TWI_COND_STOP) {
@@ -226,6 +243,82 @@ static void on_twi(struct avr_irq_t *irq, uint32_t value, void *param) {
         }
         avr_raise_irq(s->twi_in, avr_twi_irq_msg(TWI_COND_READ, s->mpu_selected, data));
         s->mpu_ptr++;
+    }
+}
+
+/* TWCR (data address 0xBC on the ATmega2560) and its TWINT and TWEN bits. */
+#define TWCR_ADDR 0xBCu
+#define TWCR_TWINT 0x80u
+#define TWCR_TWEN 0x04u
+
+/* While the sensor is hung no TWI step ends: TWINT never reads set. */
+static uint8_t on_twcr_read(struct avr_t *avr, avr_io_addr_t addr, void *param) {
+    sd_t *s = param;
+    uint8_t v = avr->data[addr];
+    if (s->mpu_hung) {
+        v &= (uint8_t)~TWCR_TWINT;
+    }
+    return v;
+}
+
+static int twi_enabled(const sd_t *s) { return (s->avr->data[TWCR_ADDR] & TWCR_TWEN) != 0; }
+
+/* The level the bus gives a released line: the board's pull-ups, SDA low while the sensor holds
+ * it. Applied to the pin now if the firmware is not driving it. */
+static void i2c_set_external(sd_t *s) {
+    uint8_t sda = s->mpu_hung ? 0u : 1u;
+    avr_ioport_external_t ext = {.name = 'D', .mask = 0x03, .value = (uint8_t)(0x01u | (sda << 1))};
+    avr_ioctl(s->avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('D'), &ext);
+    avr_ioport_state_t st;
+    if (avr_ioctl(s->avr, AVR_IOCTL_IOPORT_GETSTATE('D'), &st) == 0 && !(st.ddr & 0x02u)) {
+        s->own_raise = 1;
+        avr_raise_irq(s->sda_pin, sda);
+        s->own_raise = 0;
+    }
+}
+
+static void on_scl_pin(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    sd_t *s = param;
+    int v = value ? 1 : 0;
+    if (v == s->scl) {
+        return;
+    }
+    s->scl = v;
+    if (!v || twi_enabled(s)) {
+        return;
+    }
+    if (s->sda_driven) {
+        return; /* the rise of a STOP the firmware makes, not a clock */
+    }
+    s->recovery_clocks++;
+    /* A sensor stuck in a byte shifts a bit out on each clock and lets SDA go at its end. */
+    if (s->mpu_hung && s->mpu_hang_clocks != UINT32_MAX && --s->mpu_hang_clocks == 0) {
+        s->mpu_hung = 0;
+        i2c_set_external(s);
+    }
+}
+
+static void on_port_d_direction(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    sd_t *s = param;
+    int driven = (value & 0x02u) != 0;
+    if (driven && !s->sda_driven && !twi_enabled(s)) {
+        s->recovery_sda_pulls++;
+    }
+    s->sda_driven = driven;
+}
+
+static void on_sda_pin(struct avr_irq_t *irq, uint32_t value, void *param) {
+    (void)irq;
+    sd_t *s = param;
+    int v = value ? 1 : 0;
+    if (v == s->sda) {
+        return;
+    }
+    s->sda = v;
+    if (v && s->scl && !s->own_raise && !twi_enabled(s)) {
+        s->recovery_stops++;
     }
 }
 
@@ -353,6 +446,17 @@ sd_t *sd_new(const char *elf_path, uint32_t frequency, char *err, size_t err_len
     avr_irq_register_notify(s->twi_irq + 1, on_twi, s);
     s->mpu_regs[0x75] = 0x68; /* WHO_AM_I */
     s->mpu_regs[0x6B] = 0x40; /* sleeping after power-up */
+    avr_register_io_read(avr, TWCR_ADDR, on_twcr_read, s);
+
+    /* the I2C lines */
+    s->scl_pin = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 0);
+    s->sda_pin = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), 1);
+    s->scl = s->sda = 1;
+    avr_irq_register_notify(s->scl_pin, on_scl_pin, s);
+    avr_irq_register_notify(s->sda_pin, on_sda_pin, s);
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), IOPORT_IRQ_DIRECTION_ALL),
+                            on_port_d_direction, s);
+    i2c_set_external(s);
 
     /* HX711 */
     s->hx_dout = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('A'), 0);
@@ -474,9 +578,41 @@ uint64_t sd_gauge_reads(const sd_t *s) { return s->hx_reads; }
 
 uint64_t sd_gauge_max_sck_high_cycles(const sd_t *s) { return s->hx_max_high_cycles; }
 
+/* Hang the MPU6050 (clocks > 0): it holds SDA low and answers nothing, as a chip glitched in the
+ * middle of a byte; its registers are back at their power-up values (it must be set up again).
+ * It lets go after `clocks` SCL clocks of the firmware's recovery (UINT32_MAX: only when
+ * released); clocks = 0 releases it now. */
+void sd_mpu_hang(sd_t *s, uint32_t clocks) {
+    if (clocks == 0) {
+        s->mpu_hung = 0;
+    } else {
+        s->mpu_hung = 1;
+        s->mpu_hang_clocks = clocks;
+        s->mpu_selected = 0;
+        memset(s->mpu_regs, 0, sizeof s->mpu_regs);
+        s->mpu_regs[0x75] = 0x68;
+        s->mpu_regs[0x6B] = 0x40;
+    }
+    i2c_set_external(s);
+}
+
+int sd_mpu_hung(const sd_t *s) { return s->mpu_hung; }
+
+/* What the firmware did by hand on the I2C lines while its TWI unit was off: clocks on SCL with
+ * SDA released, the times it pulled SDA low (to make a STOP), and the STOPs the bus showed (none
+ * while the sensor holds SDA low). */
+void sd_i2c_recovery(const sd_t *s, uint64_t *clocks, uint64_t *sda_pulls, uint64_t *stops) {
+    *clocks = s->recovery_clocks;
+    *sda_pulls = s->recovery_sda_pulls;
+    *stops = s->recovery_stops;
+}
+
 /* Reset the chip (registers, I/O, the program counter; SRAM is kept, as on the chip) with the
  * MCUSR flags `mcusr` (bit 0 power-on, 1 external, 2 brown-out, 3 watchdog). */
 void sd_reset(sd_t *s, uint8_t mcusr) {
     avr_reset(s->avr);
     s->avr->data[s->avr->reset_flags.porf.reg] = mcusr;
+    s->scl = s->sda = 1;
+    s->sda_driven = 0;
+    i2c_set_external(s);
 }

@@ -2,8 +2,8 @@
 //! avr-gcc) and an emulated ATmega2560 to run it: [`Avr`] wraps simavr through a small C shim
 //! with what the robot's board wires to the microcontroller: the UART to the PC, the twelve servo
 //! pins (every pulse's edges, cycle-exact), an MPU6050 on the I2C bus and an HX711 on two pins,
-//! each answering from samples the caller gives; a test can reset the chip with given reset
-//! flags.
+//! each answering from samples the caller gives; a test can hang the MPU6050 (it holds SDA low
+//! and answers nothing) and reset the chip with given reset flags.
 //!
 //! The emulator and the firmware are optional at build time: without `gcc-avr`, `avr-libc` and
 //! `libsimavr-dev` the crate builds, [`firmware_elf`] is `None` and [`Avr::load`] returns
@@ -108,6 +108,19 @@ pub struct Pulse {
     pub width_cycles: u64,
 }
 
+/// What the firmware did by hand on the I2C lines (SCL on PD0, SDA on PD1) while its TWI unit
+/// was off: the bus recovery.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct I2cRecovery {
+    /// SCL clocks (rising edges with SDA released).
+    pub clocks: u64,
+    /// Times it pulled SDA low (the start of a STOP): one a recovery.
+    pub sda_pulls: u64,
+    /// STOP conditions on the bus (SDA rising while SCL is high): none while a slave holds SDA
+    /// low.
+    pub stops: u64,
+}
+
 impl Pulse {
     /// The width, µs.
     pub fn width_us(&self) -> f64 {
@@ -147,6 +160,14 @@ mod ffi {
         pub fn sd_gauge_sample(s: *mut Sd, counts: i32);
         pub fn sd_gauge_reads(s: *const Sd) -> u64;
         pub fn sd_gauge_max_sck_high_cycles(s: *const Sd) -> u64;
+        pub fn sd_mpu_hang(s: *mut Sd, clocks: u32);
+        pub fn sd_mpu_hung(s: *const Sd) -> i32;
+        pub fn sd_i2c_recovery(
+            s: *const Sd,
+            clocks: *mut u64,
+            sda_pulls: *mut u64,
+            stops: *mut u64,
+        );
         pub fn sd_reset(s: *mut Sd, mcusr: u8);
     }
 }
@@ -321,6 +342,43 @@ impl Avr {
         unsafe { ffi::sd_gauge_max_sck_high_cycles(self.sd.as_ptr()) }
     }
 
+    /// Hang the MPU6050 as a chip glitched in the middle of a byte: it holds SDA low and
+    /// answers nothing (no TWI step completes), and its registers are back at their power-up
+    /// values. It lets go after `release_after_clocks` SCL clocks of the firmware's bus
+    /// recovery, or with `None` only at [`Avr::mpu_release`].
+    pub fn mpu_hang(&mut self, release_after_clocks: Option<u32>) {
+        let clocks = release_after_clocks.map_or(u32::MAX, |n| n.clamp(1, u32::MAX - 1));
+        // SAFETY: `sd` is live.
+        unsafe { ffi::sd_mpu_hang(self.sd.as_ptr(), clocks) }
+    }
+
+    /// The MPU6050 lets SDA go and answers again.
+    pub fn mpu_release(&mut self) {
+        // SAFETY: `sd` is live.
+        unsafe { ffi::sd_mpu_hang(self.sd.as_ptr(), 0) }
+    }
+
+    /// Whether the MPU6050 is hung.
+    pub fn mpu_hung(&self) -> bool {
+        // SAFETY: `sd` is live.
+        unsafe { ffi::sd_mpu_hung(self.sd.as_ptr()) != 0 }
+    }
+
+    /// The clocks and STOPs the firmware made by hand on the I2C lines so far.
+    pub fn i2c_recovery(&self) -> I2cRecovery {
+        let mut r = I2cRecovery::default();
+        // SAFETY: `sd` is live; three u64s to write.
+        unsafe {
+            ffi::sd_i2c_recovery(
+                self.sd.as_ptr(),
+                &mut r.clocks,
+                &mut r.sda_pulls,
+                &mut r.stops,
+            )
+        };
+        r
+    }
+
     /// Reset the chip (registers, I/O, the program counter; SRAM kept, as on the chip) with
     /// the MCUSR flags `mcusr` (`slimdog_protocol::identity::ResetCause`'s bits), as an
     /// external reset or a brown-out would leave them. The firmware starts again.
@@ -397,6 +455,22 @@ impl Avr {
     /// The longest PD_SCK high time.
     pub fn gauge_max_sck_high_cycles(&self) -> u64 {
         0
+    }
+
+    /// Hang the MPU6050.
+    pub fn mpu_hang(&mut self, _release_after_clocks: Option<u32>) {}
+
+    /// Release the MPU6050.
+    pub fn mpu_release(&mut self) {}
+
+    /// Whether the MPU6050 is hung.
+    pub fn mpu_hung(&self) -> bool {
+        false
+    }
+
+    /// The bus recovery's clocks and STOPs.
+    pub fn i2c_recovery(&self) -> I2cRecovery {
+        I2cRecovery::default()
     }
 
     /// Reset the chip.

@@ -1,7 +1,7 @@
 //! The firmware in the emulator: framing against PROTOCOL.md's test vectors and the Rust
 //! encoder, the HelloAck's fingerprint and reset cause, servo pulses, the command watchdog, bad
-//! frames, the sensors, the answer latency. Each test skips (with a message) where the build
-//! had no avr-gcc or simavr.
+//! frames, the sensors, a hung I2C bus, the answer latency. Each test skips (with a message)
+//! where the build had no avr-gcc or simavr.
 
 use std::path::Path;
 
@@ -9,7 +9,7 @@ use slimdog_config::RobotConfig;
 use slimdog_protocol::identity::{KeyGroup, ResetCause};
 use slimdog_protocol::wire::{
     Command, Decoder, EnableServos, Frame, Hello, HelloAck, MAX_WIRE_LEN, PROTOCOL_VERSION,
-    SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_PULSE_CLAMPED,
+    SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_FAULT, SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_PULSE_CLAMPED,
     SENSOR_FLAG_SERVOS_ENABLED, SENSOR_FLAG_WATCHDOG, Sensor, SetSupport, encode,
 };
 use slimdog_sim_avr::{Avr, CYCLES_PER_US, Pulse, TimedByte, firmware};
@@ -113,6 +113,20 @@ impl Bench {
             Frame::HelloAck(h) => h,
             other => panic!("a HelloAck, got {other:?}"),
         }
+    }
+
+    /// Send a command and run a control period: its answer, and the cycles from the command's
+    /// last byte in the receiver to the answer's first byte written to the UART.
+    fn timed_sensor(&mut self, c: &Command) -> (Sensor, u64) {
+        self.rx.clear();
+        self.send(&Frame::Command(*c));
+        self.run_us(5000);
+        let last_rx = *self.rx.last().expect("bytes received");
+        let a = self.answers();
+        let [(Frame::Sensor(s), first)] = a.as_slice() else {
+            panic!("one sensor frame, got {a:?}")
+        };
+        (*s, first - last_rx)
     }
 }
 
@@ -575,6 +589,145 @@ fn answer_latency_in_cycles() {
     let (min, med, max) = (lat[0], lat[lat.len() / 2], lat[lat.len() - 1]);
     eprintln!(
         "answer latency, cycles: min {min} median {med} max {max} ({:.1} / {:.1} / {:.1} us)",
+        min as f64 / 16.0,
+        med as f64 / 16.0,
+        max as f64 / 16.0
+    );
+    assert!(max < 5000 * CYCLES_PER_US / 10, "max {max} cycles");
+}
+
+/// The MPU6050 hangs holding SDA low: the firmware goes on answering every command on time,
+/// flags IMU_FAULT with the last good sample and no IMU_NEW, tries to free the bus every
+/// ~11 ms (nine clocks with SDA released, then a STOP), and reads the sensor again (set up
+/// from its power-up state) once it lets go; a sensor that lets go after three clocks is freed
+/// by the recovery itself.
+#[test]
+fn a_hung_imu_bus_is_flagged_recovered_and_never_delays_an_answer() {
+    let Some(mut b) = board("a_hung_imu_bus_is_flagged_recovered_and_never_delays_an_answer")
+    else {
+        return;
+    };
+    b.ask(&hello(1), 2000);
+    b.ask(&enable(2, true), 2000);
+    let mut seq = 10u16;
+    // A new sample, 2.5 ms for the firmware to read it (a burst read takes about 1.1 ms, and
+    // the sample waits for the one under way to end), then the command: 7.5 ms a turn.
+    let mut next = |b: &mut Bench, k: i16| {
+        b.avr.imu_sample([k, -k, 8192], [k, 0, -k]);
+        b.run_us(2500);
+        seq += 1;
+        b.timed_sensor(&command(seq, [1500; 12]))
+    };
+    let mut latency = Vec::new();
+    for k in 0..10 {
+        let (s, lat) = next(&mut b, k);
+        latency.push(lat);
+        assert_eq!(s.flags & SENSOR_FLAG_IMU_FAULT, 0, "healthy: {s:?}");
+        assert_ne!(s.flags & SENSOR_FLAG_IMU_NEW, 0, "healthy: {s:?}");
+        assert_eq!(s.accel_raw, [k, -k, 8192], "this turn's sample");
+    }
+    let good = ([9i16, -9, 8192], [9i16, 0, -9]);
+    assert_eq!(b.avr.i2c_recovery().clocks, 0);
+
+    // Hung until released: 300 ms (40 commands).
+    b.avr.mpu_hang(None);
+    let mut faulted_at = None;
+    for k in 100..140 {
+        let (s, lat) = next(&mut b, k);
+        latency.push(lat);
+        if s.flags & SENSOR_FLAG_IMU_FAULT != 0 {
+            faulted_at.get_or_insert(k);
+        }
+        if faulted_at.is_some() {
+            assert_ne!(
+                s.flags & SENSOR_FLAG_IMU_FAULT,
+                0,
+                "flagged while hung: {s:?}"
+            );
+            assert_eq!(
+                s.flags & SENSOR_FLAG_IMU_NEW,
+                0,
+                "nothing new while hung: {s:?}"
+            );
+            assert_eq!((s.accel_raw, s.gyro_raw), good, "the last good sample");
+        }
+    }
+    // The first step that hangs times out after 1 ms: flagged in the first or second answer.
+    let faulted_at = faulted_at.expect("IMU_FAULT while the sensor is hung");
+    assert!(faulted_at <= 101, "flagged from command {faulted_at}");
+    let r = b.avr.i2c_recovery();
+    eprintln!(
+        "hung 300 ms: {} recoveries ({} clocks) by the firmware",
+        r.sda_pulls, r.clocks
+    );
+    // Each recovery: nine clocks (SDA stays low), a STOP (which the held line swallows), the
+    // next try 10 ms later and its timeout 1 ms after that: about 26 in 300 ms. The test may
+    // stop in the middle of one.
+    assert!(
+        r.clocks.abs_diff(9 * r.sda_pulls) < 9,
+        "nine clocks a recovery: {r:?}"
+    );
+    assert_eq!(r.stops, 0, "no STOP gets through a held SDA: {r:?}");
+    assert!((22..=30).contains(&r.sda_pulls), "{r:?}");
+
+    // Released: read again within a retry period (and set up again from power-up).
+    b.avr.mpu_release();
+    let mut back = None;
+    for k in 200..210 {
+        let (s, lat) = next(&mut b, k);
+        latency.push(lat);
+        if s.flags & SENSOR_FLAG_IMU_NEW != 0 {
+            assert_eq!(s.flags & SENSOR_FLAG_IMU_FAULT, 0, "{s:?}");
+            assert_eq!(s.accel_raw, [k, -k, 8192]);
+            back = Some(k);
+            break;
+        }
+    }
+    let back = back.expect("the IMU read again after its release");
+    assert!(back <= 203, "back at command {back}");
+    let regs = b.avr.mpu_registers();
+    assert_eq!(
+        (regs[0x6B], regs[0x1A] & 7, (regs[0x1B] >> 3) & 3),
+        (0x01, 3, 1)
+    );
+
+    // Stuck for three clocks only: the recovery frees it, the test does nothing.
+    let before = b.avr.i2c_recovery();
+    b.avr.mpu_hang(Some(3));
+    let mut freed = None;
+    for k in 300..320 {
+        let (s, lat) = next(&mut b, k);
+        latency.push(lat);
+        if s.flags & SENSOR_FLAG_IMU_FAULT != 0 {
+            freed = Some(k);
+        } else if freed.is_some() && s.flags & SENSOR_FLAG_IMU_NEW != 0 {
+            break;
+        }
+    }
+    assert!(freed.is_some(), "the hang was seen");
+    assert!(!b.avr.mpu_hung(), "the recovery's clocks freed the sensor");
+    let after = b.avr.i2c_recovery();
+    assert_eq!(
+        (
+            after.clocks - before.clocks,
+            after.sda_pulls - before.sda_pulls,
+            after.stops - before.stops
+        ),
+        (3, 1, 1),
+        "three clocks until SDA went high, then the STOP"
+    );
+    let (s, _) = next(&mut b, 400);
+    assert_eq!(s.flags & SENSOR_FLAG_IMU_FAULT, 0, "{s:?}");
+
+    latency.sort_unstable();
+    let (min, med, max) = (
+        latency[0],
+        latency[latency.len() / 2],
+        latency[latency.len() - 1],
+    );
+    eprintln!(
+        "answer latency with the bus hung and recovered, cycles over {} commands: min {min} median {med} max {max} ({:.1} / {:.1} / {:.1} us)",
+        latency.len(),
         min as f64 / 16.0,
         med as f64 / 16.0,
         max as f64 / 16.0

@@ -65,6 +65,8 @@ pub struct DeviceStats {
     pub clamped_pulses: u64,
     /// Times the watchdog went off.
     pub watchdog_trips: u64,
+    /// Times the board reset (`--reset-on-open`).
+    pub reboots: u64,
     /// Hello frames received.
     pub hellos: u64,
     /// Times the robot was stood up again (`re_stand`).
@@ -99,6 +101,8 @@ pub struct Device {
     standing_q: [f64; SERVO_COUNT],
     stance_height_m: f64,
     re_stand_each_trial: bool,
+    /// World time of the last boot's end, s (the device's clock counts from it).
+    boot_s: f64,
     /// The robot numbers it answers a hello with: those of the robot it runs, so the
     /// controller always finds the simulator built for its robot description.
     robot_fingerprint: RobotFingerprint,
@@ -130,6 +134,7 @@ impl Device {
             rx_errors: 0,
             last_command_s: 0.0,
             watchdog_s: robot.sim.watchdog_ms / 1000.0,
+            boot_s: 0.0,
             refresh_period_s: 1.0 / robot.servo_model.refresh_hz,
             next_refresh_s: 0.0,
             steps_per_period: steps.max(1),
@@ -208,9 +213,30 @@ impl Device {
         self.enabled
     }
 
-    /// Device time, µs (64-bit; the wire carries its low 32 bits).
+    /// Device time, µs (64-bit; the wire carries its low 32 bits): since the last boot.
     pub fn device_time_us(&self) -> u64 {
-        (self.world.time_s() * 1e6).round() as u64
+        ((self.world.time_s() - self.boot_s) * 1e6).round() as u64
+    }
+
+    /// The board resets (a USB-serial board whose DTR line resets the microcontroller when the
+    /// port opens): the servos go off, the receive state and counts are cleared, the device's
+    /// clock starts again from 0 (the robot and its world go on), and for `bootloader_s` every
+    /// received byte goes to the bootloader (dropped).
+    pub fn reboot(&mut self, bootloader_s: f64) {
+        self.enabled = false;
+        self.pulses = None;
+        self.limp_command = false;
+        self.clamped = false;
+        self.watchdog_tripped = false;
+        self.rx_errors = 0;
+        self.decoder = Decoder::new();
+        self.boot_s = self.world.time_s() + bootloader_s;
+        self.stats.reboots += 1;
+    }
+
+    /// Whether the bootloader still holds the board (bytes received now are not the firmware's).
+    pub fn in_bootloader(&self) -> bool {
+        self.world.time_s() < self.boot_s
     }
 
     /// Control periods the world has advanced in lockstep (or, in real time, physics steps over
@@ -416,6 +442,9 @@ impl Device {
         on_period: &mut dyn FnMut(&Device),
     ) -> Result<u64, DeviceError> {
         let before = self.control_periods;
+        if self.in_bootloader() {
+            return Ok(0);
+        }
         let mut pos = 0;
         while pos < bytes.len() {
             let byte = bytes[pos];

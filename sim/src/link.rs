@@ -79,6 +79,92 @@ pub enum LinkError {
     /// The ground-truth publisher could not be created.
     #[error("slimdog-sim: cannot create the ground-truth publisher: {0}")]
     Publisher(String),
+    /// The options ask for something this device or mode cannot do.
+    #[error("slimdog-sim: {0}")]
+    Unsupported(&'static str),
+    /// The pseudo-terminal's opens cannot be watched (`--reset-on-open`).
+    #[error("slimdog-sim: cannot watch {path} for opens (inotify): {source}")]
+    Watch {
+        /// The pty's path.
+        path: String,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+/// Opens of the pseudo-terminal's serial end by other programs, seen through inotify (a
+/// genuine Mega resets when its port is opened: DTR).
+struct OpenWatch {
+    fd: libc::c_int,
+}
+
+impl OpenWatch {
+    fn new(path: &str) -> Result<Self, LinkError> {
+        let err = |source| LinkError::Watch {
+            path: path.to_string(),
+            source,
+        };
+        let c_path = std::ffi::CString::new(path)
+            .map_err(|_| err(std::io::Error::from(ErrorKind::InvalidInput)))?;
+        // SAFETY: inotify_init1 takes flags only; inotify_add_watch a valid fd and a
+        // NUL-terminated path that outlives the call.
+        unsafe {
+            let fd = libc::inotify_init1(libc::IN_NONBLOCK | libc::IN_CLOEXEC);
+            if fd < 0 {
+                return Err(err(std::io::Error::last_os_error()));
+            }
+            if libc::inotify_add_watch(fd, c_path.as_ptr(), libc::IN_OPEN) < 0 {
+                let e = std::io::Error::last_os_error();
+                libc::close(fd);
+                return Err(err(e));
+            }
+            Ok(Self { fd })
+        }
+    }
+
+    /// Whether the port was opened since the last call.
+    fn opened(&mut self) -> bool {
+        let mut buf = [0u8; 1024];
+        let mut any = false;
+        loop {
+            // SAFETY: read into a buffer we own, of its length, from our inotify fd.
+            let n = unsafe { libc::read(self.fd, buf.as_mut_ptr().cast(), buf.len()) };
+            if n <= 0 {
+                return any;
+            }
+            // Every event in it is an IN_OPEN of the one watched path.
+            any = true;
+        }
+    }
+}
+
+impl Drop for OpenWatch {
+    fn drop(&mut self) {
+        // SAFETY: our own fd, closed once.
+        unsafe {
+            libc::close(self.fd);
+        }
+    }
+}
+
+/// The device's answers held and released on a USB-CDC flush timer (`--usb-cdc-latency-ms`).
+struct UsbCdc {
+    period_s: f64,
+    held: Vec<u8>,
+    next_flush_s: f64,
+}
+
+impl UsbCdc {
+    /// Whether the flush has come at `now_s` (the serve loop's clock); the timer runs free, so
+    /// the next one is the first tick of its grid after now.
+    fn due(&mut self, now_s: f64) -> bool {
+        if now_s < self.next_flush_s {
+            return false;
+        }
+        self.next_flush_s = ((now_s / self.period_s).floor() + 1.0) * self.period_s;
+        !self.held.is_empty()
+    }
 }
 
 /// How to serve.
@@ -103,6 +189,14 @@ pub struct ServeOptions {
     /// Stop when this flag is set (for running the simulator on a thread, e.g. in tests);
     /// SIGINT/SIGTERM stop it in any case.
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Real time: hold the device's answers and release them on a free-running timer of this
+    /// period, ms (a genuine Mega's USB link: its ATmega16U2's USB-CDC firmware sends what the
+    /// 2560's UART gave it when its buffer fills or its ~4 ms flush timer fires).
+    pub usb_cdc_latency_ms: Option<f64>,
+    /// Real time: each time a program opens the port, the board resets (DTR, as a genuine
+    /// Mega's does) and its bootloader holds it for this long, s (answering nothing, its clock
+    /// starting again after).
+    pub reset_on_open_s: Option<f64>,
 }
 
 /// What a serve run did.
@@ -310,6 +404,8 @@ trait Served {
     fn stats(&self) -> DeviceStats;
     fn decoder_stats(&self) -> slimdog_protocol::wire::DecoderStats;
     fn simulated_s(&self) -> f64;
+    /// The board resets, its bootloader holding it for `bootloader_s` (`--reset-on-open`).
+    fn reboot(&mut self, bootloader_s: f64) -> Result<(), LinkError>;
 }
 
 /// Where the ground truth of the periods a device steps goes while it steps (its callbacks
@@ -391,6 +487,11 @@ impl Served for Device {
     fn simulated_s(&self) -> f64 {
         self.world().time_s()
     }
+
+    fn reboot(&mut self, bootloader_s: f64) -> Result<(), LinkError> {
+        Device::reboot(self, bootloader_s);
+        Ok(())
+    }
 }
 
 #[cfg(feature = "firmware")]
@@ -435,6 +536,12 @@ impl Served for crate::firmware::FirmwareDevice {
 
     fn simulated_s(&self) -> f64 {
         self.world().time_s()
+    }
+
+    fn reboot(&mut self, _bootloader_s: f64) -> Result<(), LinkError> {
+        Err(LinkError::Unsupported(
+            "--reset-on-open runs with the Rust device model only (not --firmware)",
+        ))
     }
 }
 
@@ -542,6 +649,23 @@ fn serve_with(
         failures: 0,
     });
 
+    if options.clocking == Clocking::Lockstep
+        && (options.usb_cdc_latency_ms.is_some() || options.reset_on_open_s.is_some())
+    {
+        return Err(LinkError::Unsupported(
+            "--usb-cdc-latency-ms and --reset-on-open model a real-time link: use --mode realtime",
+        ));
+    }
+    let mut usb = options.usb_cdc_latency_ms.map(|ms| UsbCdc {
+        period_s: ms / 1000.0,
+        held: Vec::with_capacity(512),
+        next_flush_s: 0.0,
+    });
+    let mut opens = match options.reset_on_open_s {
+        Some(_) => Some(OpenWatch::new(&pty)?),
+        None => None,
+    };
+
     println!("slimdog-sim: serial link at {pty}");
     tracing::info!(
         "slimdog-sim: {:?} mode, serial link at {pty}, ground truth {}",
@@ -588,16 +712,31 @@ fn serve_with(
             );
             break;
         }
+        if let (Some(w), Some(bootloader_s)) = (opens.as_mut(), options.reset_on_open_s)
+            && w.opened()
+        {
+            tracing::info!(
+                "slimdog-sim: the port was opened: the board resets (its bootloader holds it {bootloader_s:.1} s)"
+            );
+            device.reboot(bootloader_s)?;
+            if let Some(u) = usb.as_mut() {
+                u.held.clear();
+            }
+        }
         match master.read(&mut buf) {
             Ok(0) => {}
             Ok(n) => {
                 out.clear();
                 device.answer_bytes(&buf[..n], &mut out, options.clocking, truth.as_mut())?;
-                if !out.is_empty() {
-                    master.write_all(&out).map_err(|source| LinkError::Write {
-                        path: pty.clone(),
-                        source,
-                    })?;
+                match usb.as_mut() {
+                    Some(u) => u.held.extend_from_slice(&out),
+                    None if !out.is_empty() => {
+                        master.write_all(&out).map_err(|source| LinkError::Write {
+                            path: pty.clone(),
+                            source,
+                        })?;
+                    }
+                    None => {}
                 }
             }
             Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock => {}
@@ -611,11 +750,19 @@ fn serve_with(
             let now = start.elapsed().as_secs_f64();
             out.clear();
             device.advance_realtime(now, &mut out, &mut next_truth_s, period_s, truth.as_mut())?;
+            if let Some(u) = usb.as_mut() {
+                u.held.extend_from_slice(&out);
+                out.clear();
+                if u.due(now) {
+                    std::mem::swap(&mut out, &mut u.held);
+                }
+            }
             if !out.is_empty() {
                 master.write_all(&out).map_err(|source| LinkError::Write {
                     path: pty.clone(),
                     source,
                 })?;
+                out.clear();
             }
         }
         let bad = device.stats().bad_frames;

@@ -3,6 +3,7 @@
 //! ```text
 //! slimdog-sim [--mode lockstep|realtime] [--seed N] [--instance NAME] [--link-file PATH] [--robot PATH]
 //!             [--truth-csv FILE] [--wear-file FILE] [--carry-over] [--firmware ELF]
+//!             [--usb-cdc-latency-ms 4] [--reset-on-open [--bootloader-s 1.5]]
 //! slimdog-sim selftest [--json] [--seed N] [--robot PATH] [--rig NAME|PATH]
 //! ```
 
@@ -55,6 +56,17 @@ struct Cli {
     /// emulated ATmega2560 instead of the Rust device model (needs the `firmware` feature).
     #[arg(long)]
     firmware: Option<PathBuf>,
+    /// Real time: release the answers on a USB-CDC flush timer of this period, ms (a genuine
+    /// Mega's own USB: its ATmega16U2 flushes about every 4 ms).
+    #[arg(long)]
+    usb_cdc_latency_ms: Option<f64>,
+    /// Real time: the board resets whenever the port is opened (a genuine Mega's DTR), its
+    /// bootloader holding it for --bootloader-s before the firmware answers, its clock new.
+    #[arg(long)]
+    reset_on_open: bool,
+    /// How long the bootloader holds the board after a reset, s (with --reset-on-open).
+    #[arg(long, default_value_t = 1.5)]
+    bootloader_s: f64,
 }
 
 #[derive(Debug, Subcommand)]
@@ -136,6 +148,8 @@ fn main() -> anyhow::Result<()> {
                 re_stand_each_trial: !cli.carry_over,
                 instance: cli.instance,
                 stop: None,
+                usb_cdc_latency_ms: cli.usb_cdc_latency_ms,
+                reset_on_open_s: cli.reset_on_open.then_some(cli.bootloader_s),
             };
             let report = match &cli.firmware {
                 None => serve(&robot, &options)?,

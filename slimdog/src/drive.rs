@@ -36,6 +36,8 @@ pub struct DriveArgs {
     pub support_m: Option<f64>,
     /// The robot description.
     pub robot: Option<PathBuf>,
+    /// Drive a real robot with the shipped placeholder servo table.
+    pub uncalibrated: bool,
 }
 
 /// The names and units of the five parameters, as the view shows them.
@@ -250,6 +252,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         Some(p) => RobotConfig::load(p)?,
         None => RobotConfig::embedded_default()?,
     };
+    crate::run::refuse_placeholder_servos(&robot, args.serial.as_deref(), args.uncalibrated)?;
     let text = slimdog_config::embedded_experiment_text("reducing-support")
         .context("slimdog drive: the shipped reducing-support experiment is missing")?;
     let exp = ExperimentConfig::embedded("reducing-support", &robot)

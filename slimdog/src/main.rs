@@ -71,6 +71,18 @@ enum Command {
         /// given again with --resume it replaces the kept one).
         #[arg(long, conflicts_with = "serial")]
         firmware: Option<PathBuf>,
+        /// The simulator's link releases its answers on a USB-CDC flush timer of this period,
+        /// ms, as a genuine Mega's own USB port does (about 4; real time only).
+        #[arg(long, conflicts_with = "serial")]
+        sim_usb_cdc_latency_ms: Option<f64>,
+        /// The simulated board resets whenever its port is opened, as a genuine Mega's does
+        /// (DTR; its bootloader holds it 1.5 s; real time only).
+        #[arg(long, conflicts_with = "serial")]
+        sim_reset_on_open: bool,
+        /// With --serial: run even though the robot description's servo table is the shipped
+        /// placeholder (not calibrated for any real robot).
+        #[arg(long)]
+        uncalibrated: bool,
     },
     /// Run one parameter set of a run's best.toml once (the paper's P3 evaluation, and the runs
     /// behind Fig. 3 and 4), with the simulator's ground truth in ground_truth.csv.
@@ -125,6 +137,10 @@ enum Command {
         /// A robot's serial port (e.g. /dev/ttyUSB0); default: the real-time simulator.
         #[arg(long)]
         serial: Option<String>,
+        /// With --serial: drive even though the robot description's servo table is the shipped
+        /// placeholder (not calibrated for any real robot).
+        #[arg(long)]
+        uncalibrated: bool,
         /// Take the parameters from a run's best.toml ...
         #[arg(long, conflicts_with = "params")]
         best: Option<PathBuf>,
@@ -273,6 +289,9 @@ fn main() -> anyhow::Result<()> {
             serial,
             pin,
             firmware,
+            sim_usb_cdc_latency_ms,
+            sim_reset_on_open,
+            uncalibrated,
         } => {
             let firmware = firmware.map(absolute);
             let args = match resume {
@@ -340,6 +359,11 @@ fn main() -> anyhow::Result<()> {
                         truth_csv: false,
                         pin,
                         firmware,
+                        sim_link: run::SimLink {
+                            usb_cdc_latency_ms: sim_usb_cdc_latency_ms,
+                            reset_on_open: sim_reset_on_open,
+                        },
+                        uncalibrated,
                     }
                 }
             };
@@ -347,6 +371,7 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Drive {
             serial,
+            uncalibrated,
             best,
             which,
             params,
@@ -360,6 +385,7 @@ fn main() -> anyhow::Result<()> {
                 params: params.as_deref().map(drive::parse_params).transpose()?,
                 support_m: drive::parse_support(&support)?,
                 robot: robot.map(absolute),
+                uncalibrated,
             };
             std::process::exit(drive::drive(&args)?);
         }

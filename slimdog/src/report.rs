@@ -140,6 +140,8 @@ pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
         pin: false,
         // Replays run on the Rust device model (the fast default).
         firmware: None,
+        sim_link: Default::default(),
+        uncalibrated: false,
     })
 }
 

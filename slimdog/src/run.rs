@@ -124,6 +124,60 @@ pub struct RunArgs {
     /// device model (`slimdog-sim --firmware`); kept, so a resume runs it too.
     #[serde(default)]
     pub firmware: Option<PathBuf>,
+    /// How the simulator's link behaves (a Mega's own USB link modelled); kept for a resume.
+    #[serde(default)]
+    pub sim_link: SimLink,
+    /// Run a real robot with the shipped placeholder servo table.
+    #[serde(default)]
+    pub uncalibrated: bool,
+}
+
+/// A real robot (`--serial`) with the shipped placeholder servo table is refused unless
+/// `uncalibrated`: every servo at 1500 µs and 636.6 µs/rad with guessed directions and limits
+/// would drive a real joint into its stop.
+pub(crate) fn refuse_placeholder_servos(
+    robot: &RobotConfig,
+    serial: Option<&str>,
+    uncalibrated: bool,
+) -> anyhow::Result<()> {
+    let Some(port) = serial else { return Ok(()) };
+    let shipped = RobotConfig::embedded_default()?;
+    if robot.servos == shipped.servos && !uncalibrated {
+        bail!(
+            "slimdog: --serial {port}: the robot description's servo table ([[servos]]) is the shipped placeholder (every servo at 1500 µs, 636.6 µs/rad, guessed directions and limits), which would drive a real joint into its stop: calibrate your robot first (docs/HARDWARE.md, \"Calibration\"; `slimdog calibrate` is not built yet) and give it with --robot, or pass --uncalibrated to run with the placeholder anyway"
+        );
+    }
+    if robot.gauge == shipped.gauge {
+        eprintln!(
+            "slimdog: warning: the gauge's tare and scale (gauge.offset_counts, counts_per_newton) are the shipped placeholders: the fitness will be wrong until they are measured (docs/HARDWARE.md, \"Calibration\")"
+        );
+    }
+    Ok(())
+}
+
+/// How the simulator's serial link behaves: as a pseudo-terminal (the default), or like a
+/// genuine Mega's own USB port (real time only): `slimdog-sim --usb-cdc-latency-ms`,
+/// `--reset-on-open`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SimLink {
+    /// Answers released on a USB-CDC flush timer of this period, ms.
+    pub usb_cdc_latency_ms: Option<f64>,
+    /// The board resets when the port is opened (its bootloader holds it 1.5 s).
+    pub reset_on_open: bool,
+}
+
+impl SimLink {
+    /// The simulator's arguments for it.
+    fn args(&self) -> Vec<String> {
+        let mut args = Vec::new();
+        if let Some(ms) = self.usb_cdc_latency_ms {
+            args.extend(["--usb-cdc-latency-ms".to_string(), ms.to_string()]);
+        }
+        if self.reset_on_open {
+            args.push("--reset-on-open".to_string());
+        }
+        args
+    }
 }
 
 impl RunArgs {
@@ -513,6 +567,7 @@ pub(crate) fn die_with_parent(cmd: &mut Command) {
 pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
     install_signal_handlers();
     let robot = RobotConfig::load_or_default(args.robot.as_deref())?;
+    refuse_placeholder_servos(&robot, args.serial.as_deref(), args.uncalibrated)?;
     let experiment = ExperimentConfig::load(&args.experiment, &robot)?;
     let dir = &args.out;
     // The first invocation writes logs/ and recording.rrd; each resumption its own logs/N/ and
@@ -604,6 +659,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<i32> {
         if let Some(elf) = &args.firmware {
             sim_args.extend(["--firmware".into(), elf.display().to_string()]);
         }
+        sim_args.extend(args.sim_link.args());
         procs.push(spawn(
             "sim",
             "slimdog-sim",

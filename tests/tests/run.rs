@@ -142,12 +142,17 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
         std::fs::read_to_string(r.join("ground_truth.csv")).unwrap(),
         truth
     );
-    // settle 2 s + trot 2 s + rest 1 s at 200 Hz, one row a period, then the stop (1 s of ramp
-    // and 0.5 s of hold to standing, controller.stop_*, and the standing command sent with the
-    // disable), and the header.
+    // The soft start first (controller.soft_start_hold_s and soft_start_ramp_s at 200 Hz, and
+    // the period that reaches standing), settle 2 s + trot 2 s + rest 1 s, one row a period,
+    // then the stop (1 s of ramp and 0.5 s of hold to standing, controller.stop_*, and the
+    // standing command sent with the disable), and the header.
+    let c = slimdog_config::RobotConfig::embedded_default()
+        .unwrap()
+        .controller;
+    let soft = ((c.soft_start_hold_s + c.soft_start_ramp_s) * c.rate_hz).round() as usize + 1;
     assert_eq!(
         truth.lines().count(),
-        1 + 1000 + 300 + 1,
+        1 + soft + 1000 + 300 + 1,
         "{}",
         truth.lines().count()
     );
@@ -260,6 +265,8 @@ fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
             "--no-viewer",
             "--serial",
             &port,
+            // The test's robot has the shipped placeholder servo table.
+            "--uncalibrated",
             "--out",
         ])
         .arg(&out)
@@ -303,4 +310,97 @@ fn a_real_robot_run_over_serial_asks_the_operator_for_each_support_height() {
         serde_json::Value::Null,
         "{summary}"
     );
+}
+
+#[test]
+fn a_run_over_a_megas_own_usb_link_with_its_reset_on_open_and_4ms_flush_completes() {
+    // The simulator as a genuine Mega on its own USB port: it resets when the controller opens
+    // the port (its bootloader silent for 1.5 s, its clock new) and its answers leave on a 4 ms
+    // flush timer. The robot file says `serial.transport = "mega-usb"`: the controller waits
+    // out the reset, drops the bootloader's bytes and takes answers a period late as fresh.
+    // The shared machine's own stalls are tolerated as in the serial test above.
+    let dir = tempfile::tempdir().unwrap();
+    let robot = slimdog_tests::tolerant_robot(dir.path());
+    let text = std::fs::read_to_string(&robot).unwrap();
+    assert!(text.contains("transport = \"auto\""));
+    std::fs::write(
+        &robot,
+        text.replace("transport = \"auto\"", "transport = \"mega-usb\""),
+    )
+    .unwrap();
+    let out = dir.path().join("mega-usb");
+    let output = Command::new(slimdog_tests::bin("slimdog"))
+        .args([
+            "run",
+            "reducing-support",
+            "--trials",
+            "1",
+            "--trot-seconds",
+            "2",
+            "--no-viewer",
+            "--mode",
+            "realtime",
+            "--sim-usb-cdc-latency-ms",
+            "4",
+            "--sim-reset-on-open",
+            "--out",
+        ])
+        .arg(&out)
+        .arg("--robot")
+        .arg(&robot)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["complete"], true, "{summary}");
+    assert_eq!(summary["trials"], 2, "{summary}");
+    let sim_log = std::fs::read_to_string(out.join("logs").join("sim.log")).unwrap();
+    assert!(
+        sim_log.contains("the port was opened: the board resets"),
+        "{sim_log}"
+    );
+    let ctl_log = std::fs::read_to_string(out.join("logs").join("controller.log")).unwrap();
+    assert!(
+        ctl_log.contains("is a mega-usb link: waiting 2000 ms after opening it"),
+        "{ctl_log}"
+    );
+    let report: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("controller-report.json")).unwrap(),
+    )
+    .unwrap();
+    // Answers a period late are the design here, not stale ticks: a pseudo-terminal-style
+    // rule would find nearly every tick stale (each answer comes 4-8 ms after its command).
+    let ticks = report["ticks"].as_u64().unwrap();
+    let stale = report["stale_ticks"].as_u64().unwrap();
+    assert!(ticks > 1000, "{report}");
+    assert!(stale * 4 < ticks, "{stale} stale of {ticks} ticks: {report}");
+}
+
+#[test]
+fn a_real_robot_with_the_placeholder_servo_table_is_refused_unless_told_uncalibrated() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("refused");
+    let output = Command::new(slimdog_tests::bin("slimdog"))
+        .args([
+            "run",
+            "reducing-support",
+            "--serial",
+            "/dev/ttyACM0",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        stderr.contains("servo table ([[servos]]) is the shipped placeholder")
+            && stderr.contains("--uncalibrated")
+            && stderr.contains("docs/HARDWARE.md"),
+        "{stderr}"
+    );
+    // Refused before anything was started: no controller log.
+    assert!(!out.join("logs").join("controller.log").exists());
 }

@@ -100,7 +100,9 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             }
         }
         let p99 = hist.percentiles()[1];
-        let limit = (self.cfg.probe_max_share * self.cfg.period_us as f64).round() as u64;
+        let limit = ((self.cfg.probe_max_share + f64::from(self.cfg.answer_lag))
+            * self.cfg.period_us as f64)
+            .round() as u64;
         self.stats.probe = hist;
         // A lost ping or two is a lossy link the decoder copes with; most of them lost is not.
         if answered * 2 < n || u64::from(p99) > limit {
@@ -116,7 +118,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                     "Only {answered} of {n} pings were answered within {} ms: a lossy link or a busy device.",
                     self.cfg.hello_wait.as_millis()
                 ),
-                _ => "Likely a USB adapter's latency timer (FTDI: 16 ms by default; docs/PROTOCOL.md) or a loaded PC.".to_string(),
+                _ if self.cfg.answer_lag == 0 => "Likely a USB adapter's latency timer (FTDI: 16 ms by default; docs/PROTOCOL.md), a Mega's own USB port run without serial.transport = \"mega-usb\" (its ATmega16U2 flushes about every 4 ms: that transport takes answers a period late), or a loaded PC.".to_string(),
+                _ => "Even a period late the answers do not come: a loaded PC, or a USB link slower than the Mega's own.".to_string(),
             };
             return Err(RuntimeError::SlowRoundTrip {
                 p99_us: p99,

@@ -108,6 +108,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// the one the next tick waits for.
     pub(super) fn send_command(&mut self, pulses_us: [u16; SERVO_COUNT]) -> Result<(), LinkError> {
         let seq = self.next_seq();
+        self.prev_command_seq = self.last_command_seq;
         self.last_command_seq = seq;
         self.fresh = false;
         let at = self.clock.stopwatch_us();
@@ -212,7 +213,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             self.stats.round_trip.record(rtt);
             self.last_round_trip_us = rtt;
         }
-        if s.seq == self.last_command_seq {
+        // Fresh: the answer to the last command, or, on a transport whose answers come a
+        // period late by design (a Mega's own USB, `answer_lag`), to the one before it.
+        if s.seq == self.last_command_seq
+            || (self.cfg.answer_lag > 0 && self.sent_command && s.seq == self.prev_command_seq)
+        {
             self.fresh = true;
         } else {
             // The answer to an older command: its tick is past.

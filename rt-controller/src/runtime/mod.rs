@@ -334,6 +334,9 @@ pub struct RuntimeConfig {
     pub firmware: FirmwareCheck,
     /// The soft start (None: the servos are enabled at the handshake, in the standing pose).
     pub soft_start: Option<SoftStart>,
+    /// Real time: periods an answer may come late by design and still be fresh (0, or 1 on a
+    /// Mega's own USB link, `serial.transport = "mega-usb"`); the probe accepts that much more.
+    pub answer_lag: u32,
 }
 
 impl RuntimeConfig {
@@ -374,6 +377,7 @@ impl RuntimeConfig {
             rope_load: robot.standing_rope_load(),
             firmware: FirmwareCheck::new(robot),
             soft_start: Some(SoftStart::new(robot)),
+            answer_lag: 0,
         }
     }
 }
@@ -425,6 +429,8 @@ pub struct Runtime<C, D, B> {
     max_speed_rad_s: f64,
     seq: u16,
     last_command_seq: u16,
+    /// The command sent before the last one (a late-by-design transport's fresh answer).
+    prev_command_seq: u16,
     sent_command: bool,
     sent: SendLog,
     last_sensor: Option<Sensor>,
@@ -527,6 +533,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             max_speed_rad_s: robot.controller.max_joint_speed_rad_s,
             seq: 0,
             last_command_seq: 0,
+            prev_command_seq: 0,
             sent_command: false,
             sent: SendLog::default(),
             last_sensor: None,
