@@ -106,6 +106,10 @@ pub struct Device {
     /// The robot numbers it answers a hello with: those of the robot it runs, so the
     /// controller always finds the simulator built for its robot description.
     robot_fingerprint: RobotFingerprint,
+    /// Why the board last reset, as its hello answer says: power-on with the simulator, the
+    /// reset pin after a [`Device::reboot`] (the chip's MCUSR; a Mega's stock bootloader would
+    /// clear it before the firmware reads it).
+    reset_cause: ResetCause,
 }
 
 impl Device {
@@ -149,6 +153,7 @@ impl Device {
             stance_height_m: stance,
             re_stand_each_trial: true,
             robot_fingerprint: robot.firmware_numbers().fingerprint(),
+            reset_cause: ResetCause(ResetCause::POWER_ON),
         })
     }
 
@@ -232,6 +237,7 @@ impl Device {
         self.decoder = Decoder::new();
         self.boot_s = self.world.time_s() + bootloader_s;
         self.stats.reboots += 1;
+        self.reset_cause = ResetCause(ResetCause::EXTERNAL);
     }
 
     /// Whether the bootloader still holds the board (bytes received now are not the firmware's).
@@ -371,8 +377,7 @@ impl Device {
                     firmware_version: SIM_FIRMWARE_VERSION,
                     servo_count: SERVO_COUNT as u8,
                     device_time_us: self.device_time_us() as u32,
-                    // The simulated board was powered up with the simulator.
-                    reset_cause: ResetCause(ResetCause::POWER_ON),
+                    reset_cause: self.reset_cause,
                     robot_fingerprint: self.robot_fingerprint,
                 }))
             }

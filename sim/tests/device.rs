@@ -135,6 +135,34 @@ fn same_seed_and_commands_give_a_bit_identical_sensor_stream() {
     assert_ne!(a, c, "another seed gives other noise");
 }
 
+/// After a reboot (the DTR reset of `--reset-on-open`) the hello answer says the reset pin.
+#[test]
+fn a_reboot_is_an_external_reset() {
+    let robot = robot();
+    let mut d = Device::new(&robot, Clocking::Lockstep, 1).unwrap();
+    let hello = |d: &mut Device| {
+        let mut buf = [0u8; MAX_WIRE_LEN];
+        let n = encode(
+            &Frame::Hello(Hello {
+                seq: 1,
+                protocol_version: PROTOCOL_VERSION,
+            }),
+            &mut buf,
+        )
+        .unwrap();
+        let mut out = Vec::new();
+        d.on_bytes(&buf[..n], &mut out).unwrap();
+        let mut decoder = Decoder::new();
+        match decoder.feed(&out).next() {
+            Some(Ok(Frame::HelloAck(a))) => a.reset_cause,
+            other => panic!("a HelloAck, got {other:?}"),
+        }
+    };
+    assert_eq!(hello(&mut d).name(), "power-on");
+    d.reboot(0.0);
+    assert_eq!(hello(&mut d).name(), "external");
+}
+
 /// The simulated device is always built for the robot it runs: its HelloAck carries that
 /// robot's fingerprint (another gyro range: another IMU-ranges hash) and a power-on reset.
 #[test]
