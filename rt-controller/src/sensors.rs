@@ -303,7 +303,12 @@ mod tests {
     }
 
     fn healthy(i: u64) -> u8 {
-        SENSOR_FLAG_IMU_NEW | if i % 2 == 0 { SENSOR_FLAG_GAUGE_NEW } else { 0 }
+        SENSOR_FLAG_IMU_NEW
+            | if i.is_multiple_of(2) {
+                SENSOR_FLAG_GAUGE_NEW
+            } else {
+                0
+            }
     }
 
     /// A noisy gauge around `n` newtons (offset 50000 counts, 10000 counts/N, ±150 counts).
@@ -412,8 +417,14 @@ mod tests {
         // A trot whose gauge gave a sample every fourth frame (50 Hz of the promised 80 Hz).
         let mut w = SensorWatch::new(limits());
         w.start_trial(0, 0.0);
-        let flags =
-            |i: u64| SENSOR_FLAG_IMU_NEW | if i % 4 == 0 { SENSOR_FLAG_GAUGE_NEW } else { 0 };
+        let flags = |i: u64| {
+            SENSOR_FLAG_IMU_NEW
+                | if i.is_multiple_of(4) {
+                    SENSOR_FLAG_GAUGE_NEW
+                } else {
+                    0
+                }
+        };
         assert_eq!(
             feed(&mut w, 0, 3000, |_| TrialPhase::Trot, noisy(3.0), flags),
             None

@@ -294,7 +294,8 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
         rows.iter().all(|r| (0.1..0.6).contains(&r[1])),
         "CoG height in m"
     );
-    // The wear ledger: one segment, the trial's (from its support command, the first frame
+    // The wear ledger: the soft start before the first trial (its own segment, 501 periods
+    // from the first command), then the trial's (from its support command, the first frame
     // that steps nothing in lockstep, to the end: settle, trot, rest and the stop's ramp and
     // hold), which holds the trot; an upright Table 2 trot on the rope does not fall, and the
     // rope's impulse is its mean force times the time.
@@ -304,12 +305,26 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
             .lines()
             .map(|l| serde_json::from_str(l).unwrap())
             .collect();
-    assert_eq!(wear.len(), 1, "{wear:?}");
-    let w = &wear[0];
+    assert_eq!(wear.len(), 2, "{wear:?}");
+    let soft_us = (soft.hold_ticks + soft.ramp_ticks + 1) * 5000;
+    assert_eq!(
+        (wear[0].segment, wear[0].device_time_us),
+        (0, [5000, soft_us]),
+        "{wear:?}"
+    );
+    assert_eq!(
+        wear[0].falls, 0,
+        "standing up from the crouch does not fall"
+    );
+    let w = &wear[1];
     assert_eq!(w.segment, 1);
     let [t0, t1] = s.trot_device_time_us;
     assert!(w.holds(t0, t1), "{w:?} holds {t0}..{t1}");
-    assert_eq!(w.device_time_us, [5000, 4_005_000], "{w:?}");
+    assert_eq!(
+        w.device_time_us,
+        [soft_us + 5000, soft_us + 4_005_000],
+        "{w:?}"
+    );
     assert_eq!(w.falls, 0, "{w:?}");
     assert_eq!(w.first_fall_device_time_us, None);
     assert_eq!(w.link_impacts, 0);
@@ -332,9 +347,13 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
     );
     assert_eq!(p.tilted_s, 0.0);
     assert!(p.gauge_peak_n >= s.peak_force_n, "{p:?}");
+    // The trial spans its 500 ticks of device time. (Before the soft start the trial began
+    // before the device's first sensor frame, at device time 0, and this measured 499 periods;
+    // now it begins with the robot standing, from the last frame of the soft start.)
+    assert_eq!(s.ticks, 500);
     assert_eq!(
         s.trial_device_time_us[1] - s.trial_device_time_us[0],
-        499 * 5000,
+        500 * 5000,
         "{s:?}"
     );
 }

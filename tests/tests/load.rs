@@ -11,7 +11,9 @@ use std::process::Command;
 #[test]
 fn a_short_run_beside_stress_ng_completes_with_the_quiet_runs_trials() {
     if Command::new("stress-ng").arg("--version").output().is_err() {
-        eprintln!("skipping: stress-ng is not installed (apt-get install stress-ng; CI installs it)");
+        eprintln!(
+            "skipping: stress-ng is not installed (apt-get install stress-ng; CI installs it)"
+        );
         return;
     }
     let dir = tempfile::tempdir().unwrap();

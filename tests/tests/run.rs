@@ -366,16 +366,18 @@ fn a_run_over_a_megas_own_usb_link_with_its_reset_on_open_and_4ms_flush_complete
         ctl_log.contains("is a mega-usb link: waiting 2000 ms after opening it"),
         "{ctl_log}"
     );
-    let report: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join("controller-report.json")).unwrap(),
-    )
-    .unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("controller-report.json")).unwrap())
+            .unwrap();
     // Answers a period late are the design here, not stale ticks: a pseudo-terminal-style
     // rule would find nearly every tick stale (each answer comes 4-8 ms after its command).
     let ticks = report["ticks"].as_u64().unwrap();
     let stale = report["stale_ticks"].as_u64().unwrap();
     assert!(ticks > 1000, "{report}");
-    assert!(stale * 4 < ticks, "{stale} stale of {ticks} ticks: {report}");
+    assert!(
+        stale * 4 < ticks,
+        "{stale} stale of {ticks} ticks: {report}"
+    );
 }
 
 #[test]
