@@ -9,7 +9,7 @@
 //! (`slimdog_config::RobotConfig::firmware_numbers`). A group whose hash differs names the keys
 //! the firmware and the robot description disagree on.
 
-use crate::wire::CRC16;
+use crate::crc::CRC16;
 
 /// A group of the robot description's keys the firmware compiles in, hashed together.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

@@ -4,6 +4,7 @@
 //!   simulator standing in for it), specified in `docs/PROTOCOL.md`;
 //! - [`identity`]: what a device says of itself at the hello: the robot numbers its firmware
 //!   was built with (one hash per key group) and why it last reset;
+//! - [`crc`]: the one CRC of the frames and the fingerprint;
 //! - [`files`]: how the files between processes are written (atomically);
 //! - [`link`]: whether a baud rate can carry the control loop;
 //! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names;
@@ -11,6 +12,7 @@
 //!   ground truth;
 //! - [`exit`]: the exit codes a parent reads from its children.
 
+pub mod crc;
 pub mod files;
 pub mod identity;
 pub mod link;

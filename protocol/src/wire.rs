@@ -6,8 +6,6 @@
 //! over type and body. COBS removes every 0x00 from the frame, so 0x00 marks where frames end and
 //! a receiver finds the next frame after any garbage.
 
-use crc::{CRC_16_IBM_3740, Crc};
-
 use crate::identity::{KEY_GROUP_COUNT, ResetCause, RobotFingerprint};
 
 /// Version of this wire format, exchanged in [`Hello`] and [`HelloAck`]. Version 2 added the
@@ -24,9 +22,8 @@ pub const SERVO_COUNT: usize = 12;
 /// `SetSupport::height_mm` value that means "no rope".
 pub const NO_SUPPORT_MM: u16 = u16::MAX;
 
-/// The CRC of every frame: CRC-16/IBM-3740 (poly 0x1021, init 0xFFFF, no reflection, no xor-out;
-/// check value 0x29B1 for "123456789").
-pub const CRC16: Crc<u16> = Crc::<u16>::new(&CRC_16_IBM_3740);
+/// The CRC of every frame (defined in [`crate::crc`]).
+pub use crate::crc::CRC16;
 
 /// Bytes a frame takes before COBS: type byte, body, CRC.
 pub const fn raw_len(body_len: usize) -> usize {
