@@ -101,19 +101,6 @@ fn one_run(
     })
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
-}
-
 /// Run the benchmark; prints one JSON object. Fails (after printing it) unless every loaded
 /// run completed with the quiet run's trials.
 pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
@@ -190,7 +177,8 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
 
     let completed = runs.iter().filter(|r| r.complete).count();
     let identical = runs.iter().filter(|r| r.identical_trials).count();
-    let loaded_median = median(runs.iter().map(|r| r.wall_s).collect());
+    let walls: Vec<f64> = runs.iter().map(|r| r.wall_s).collect();
+    let loaded_median = crate::stats::median(&walls);
     let out = serde_json::json!({
         "bench": "load",
         "experiment": args.experiment,
