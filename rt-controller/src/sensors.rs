@@ -302,6 +302,15 @@ mod tests {
         })
     }
 
+    /// A trial's phase at frame `i`: 2 s of settle (400 frames), then the trot.
+    fn settle_2s(i: u64) -> TrialPhase {
+        if i < 400 {
+            TrialPhase::Settle
+        } else {
+            TrialPhase::Trot
+        }
+    }
+
     fn healthy(i: u64) -> u8 {
         SENSOR_FLAG_IMU_NEW
             | if i.is_multiple_of(2) {
@@ -320,14 +329,7 @@ mod tests {
     fn a_healthy_trial_raises_nothing() {
         let mut w = SensorWatch::new(limits());
         w.start_trial(0, 16.0);
-        let phase = |i| {
-            if i < 400 {
-                TrialPhase::Settle
-            } else {
-                TrialPhase::Trot
-            }
-        };
-        assert_eq!(feed(&mut w, 0, 3400, phase, noisy(15.0), healthy), None);
+        assert_eq!(feed(&mut w, 0, 3400, settle_2s, noisy(15.0), healthy), None);
         assert_eq!(w.trot_ended(15.0), None);
     }
 
@@ -350,20 +352,13 @@ mod tests {
     fn a_noisy_zero_while_the_rope_should_carry_16_n_is_a_dead_gauge_at_the_settles_end() {
         let mut w = SensorWatch::new(limits());
         w.start_trial(0, 16.0);
-        let phase = |i| {
-            if i < 400 {
-                TrialPhase::Settle
-            } else {
-                TrialPhase::Trot
-            }
-        };
-        let (i, f) = feed(&mut w, 0, 1000, phase, noisy(0.0), healthy).unwrap();
+        let (i, f) = feed(&mut w, 0, 1000, settle_2s, noisy(0.0), healthy).unwrap();
         assert_eq!((i, f.end), (400, TrialEnd::GaugeDead));
         assert!(f.observed.abs() < 0.1 && f.expected == 16.0, "{f:?}");
         // The same reading with a slack rope (a low support) is a trial like any.
         let mut w = SensorWatch::new(limits());
         w.start_trial(0, 2.5);
-        assert_eq!(feed(&mut w, 0, 1000, phase, noisy(0.0), healthy), None);
+        assert_eq!(feed(&mut w, 0, 1000, settle_2s, noisy(0.0), healthy), None);
     }
 
     #[test]
