@@ -11,8 +11,10 @@
 //!
 //! The default files are embedded in the binary too, so the programs run from any directory.
 
+mod bench;
 mod error;
 mod experiment;
+mod falls;
 mod firmware;
 #[cfg(feature = "logging")]
 pub mod logging;
@@ -25,12 +27,14 @@ use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
 
+pub use bench::{BenchConfig, CalibrationRecord};
 pub use error::ConfigError;
 pub use experiment::{
     Acquisition, Evaluation, ExperimentConfig, InitialDesign, KappaSchedule, Kernel,
     OptimizerSettings, OutputWarping, PARAM_COUNT, PARAM_NAMES, ParameterBounds, ScheduleBlock,
     Support, SupportWord, TrialTiming,
 };
+pub use falls::{FallPolicy, FallsConfig};
 pub use mode::Mode;
 pub use robot::{
     ChecksConfig, ControllerConfig, GRAVITY_M_S2, GaugeConfig, HX711_MAX_COUNTS, ImuConfig, Joint,

@@ -5,6 +5,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::bench::{BenchConfig, CalibrationRecord};
+use crate::falls::FallsConfig;
+
 use crate::ConfigError;
 use crate::validate::Check;
 
@@ -43,6 +46,16 @@ pub struct RobotConfig {
     /// ones).
     #[serde(default = "ChecksConfig::shipped")]
     pub checks: ChecksConfig,
+    /// When a trial's robot has fallen, and how such a trial is scored (a description written
+    /// before it gets the shipped one).
+    #[serde(default = "FallsConfig::shipped")]
+    pub falls: FallsConfig,
+    /// The calibration bench (a description written before it gets the shipped one).
+    #[serde(default = "BenchConfig::shipped")]
+    pub bench: BenchConfig,
+    /// What `slimdog calibrate` measured into this description, and when (None: never).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<CalibrationRecord>,
 }
 
 /// The load the rig carries, N, while the robot stands level at the rig's centre: every line is
@@ -71,7 +84,7 @@ impl StandingRopeLoad {
 
 /// A table of the embedded shipped `config/slimdog.toml`, for descriptions written before the
 /// table existed (`None` only in a broken build, whose NaNs the validation then refuses).
-fn shipped_table<T: serde::de::DeserializeOwned>(name: &str) -> Option<T> {
+pub(crate) fn shipped_table<T: serde::de::DeserializeOwned>(name: &str) -> Option<T> {
     let table: toml::Table = toml::from_str(crate::DEFAULT_ROBOT_TOML).ok()?;
     table.get(name)?.clone().try_into().ok()
 }
@@ -92,6 +105,18 @@ fn shipped_soft_start_hold_s() -> f64 {
 
 fn shipped_soft_start_ramp_s() -> f64 {
     shipped_controller(|c| c.soft_start_ramp_s)
+}
+
+fn shipped_gyro_bias_tau_s() -> f64 {
+    shipped_controller(|c| c.gyro_bias_tau_s)
+}
+
+fn shipped_accel_lowpass_s() -> f64 {
+    shipped_controller(|c| c.accel_lowpass_s)
+}
+
+fn shipped_soft_start_leg_interval_s() -> f64 {
+    shipped_controller(|c| c.soft_start_leg_interval_s)
 }
 
 fn shipped_lockstep_patience_s() -> f64 {
@@ -315,6 +340,15 @@ impl Joint {
             Joint::Knee => 2,
         }
     }
+
+    /// Its name in the robot description (`hip_roll`, `hip_pitch`, `knee`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Joint::HipRoll => "hip_roll",
+            Joint::HipPitch => "hip_pitch",
+            Joint::Knee => "knee",
+        }
+    }
 }
 
 /// Number of servos (and joints) of the robot: the protocol's, defined once there.
@@ -364,6 +398,15 @@ pub struct ImuConfig {
     pub accel_bias_m_s2: f64,
     /// Standard deviation of the constant gyro bias drawn per run, rad/s.
     pub gyro_bias_rad_s: f64,
+    /// This IMU's gyro reading at rest, body x/y/z, rad/s, as `slimdog calibrate` measured it:
+    /// the controller subtracts it from every sample (0: not measured).
+    #[serde(default)]
+    pub gyro_offset_rad_s: [f64; 3],
+    /// The roll and pitch the IMU reads while the body is level, rad (its mounting), as `slimdog
+    /// calibrate` measured it: the controller's attitude is taken relative to it (0: not
+    /// measured).
+    #[serde(default)]
+    pub level_rad: [f64; 2],
 }
 
 impl ImuConfig {
@@ -603,9 +646,19 @@ pub struct ControllerConfig {
     /// ... then takes the joints to the standing pose over this long, s.
     #[serde(default = "shipped_soft_start_ramp_s")]
     pub soft_start_ramp_s: f64,
+    /// The soft start enables the legs one at a time (FL, RR, FR, RL), this far apart, s; the
+    /// hold starts once the last is on.
+    #[serde(default = "shipped_soft_start_leg_interval_s")]
+    pub soft_start_leg_interval_s: f64,
     /// Largest joint speed the controller commands, rad/s (a rate limit on the setpoints).
     pub max_joint_speed_rad_s: f64,
-    /// Time constant of the complementary attitude filter, s.
+    /// The attitude filter learns the gyro's residual bias over about this long, s.
+    #[serde(default = "shipped_gyro_bias_tau_s")]
+    pub gyro_bias_tau_s: f64,
+    /// The accelerometer is low-passed with this time constant before the filter uses it, s.
+    #[serde(default = "shipped_accel_lowpass_s")]
+    pub accel_lowpass_s: f64,
+    /// Time constant of the attitude filter's pull towards the accelerometer, s.
     pub attitude_filter_tau_s: f64,
     /// SCHED_FIFO priority of the loop thread, 1..99.
     pub rt_priority: u8,
@@ -848,6 +901,14 @@ impl RobotConfig {
         check.non_negative("imu.gyro_noise_rad_s", i.gyro_noise_rad_s)?;
         check.non_negative("imu.accel_bias_m_s2", i.accel_bias_m_s2)?;
         check.non_negative("imu.gyro_bias_rad_s", i.gyro_bias_rad_s)?;
+        for (k, v) in i.gyro_offset_rad_s.iter().enumerate() {
+            check.within(&format!("imu.gyro_offset_rad_s[{k}]"), *v, -0.5, 0.5)?;
+        }
+        for (k, v) in i.level_rad.iter().enumerate() {
+            check.within(&format!("imu.level_rad[{k}]"), *v, -0.5, 0.5)?;
+        }
+        self.bench.validate(check)?;
+        self.falls.validate(check)?;
 
         let ga = &self.gauge;
         check.one_of("gauge.sample_rate_hz", ga.sample_rate_hz, &[10.0, 80.0])?;
@@ -984,6 +1045,14 @@ impl RobotConfig {
             c.soft_start_ramp_s,
             0.1,
             30.0,
+        )?;
+        check.within("controller.gyro_bias_tau_s", c.gyro_bias_tau_s, 1.0, 3600.0)?;
+        check.within("controller.accel_lowpass_s", c.accel_lowpass_s, 0.0, 1.0)?;
+        check.within(
+            "controller.soft_start_leg_interval_s",
+            c.soft_start_leg_interval_s,
+            0.0,
+            5.0,
         )?;
         check.positive("controller.attitude_filter_tau_s", c.attitude_filter_tau_s)?;
         check.within_int("controller.rt_priority", u64::from(c.rt_priority), 1, 99)?;

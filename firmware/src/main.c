@@ -25,7 +25,7 @@
 #include "wire.h"
 
 #define SERVO_COUNT 12u
-#define FIRMWARE_VERSION 0x0101u
+#define FIRMWARE_VERSION 0x0102u
 
 /* ---------------------------------------------------------------- the AVR watchdog */
 
@@ -131,7 +131,10 @@ static volatile uint16_t *const ocr[SERVO_COUNT] = {
 static volatile uint8_t *const tccra[4] = {&TCCR1A, &TCCR3A, &TCCR4A, &TCCR5A};
 static volatile uint16_t *const tcnt[4] = {&TCNT1, &TCNT3, &TCNT4, &TCNT5};
 #define COM_ALL (_BV(COM1A1) | _BV(COM1B1) | _BV(COM1C1)) /* same bits in every timer */
+/* A timer's channel k (A, B, C) -> its compare-output bit. */
+static const uint8_t com_bit[3] = {_BV(COM1A1), _BV(COM1B1), _BV(COM1C1)};
 
+/* Bit k of outputs_on[t]: channel 3t + k is connected to its pin (pulsing). */
 static uint8_t outputs_on[4];
 /* Compare values of the last command, written to a timer in its window (below). */
 static uint16_t ocr_next[SERVO_COUNT];
@@ -172,9 +175,10 @@ static void servo_init(void) {
  * simavr 1.6 does not, and a write while a pin is high would change that pulse). */
 #define SAFE_FROM (2u * CFG_PULSE_MAX_US + 64u)
 #define SAFE_TO (CFG_SERVO_PERIOD_TICKS - 256u)
-static void servo_outputs(uint8_t want) {
+static void servo_outputs(uint16_t want_mask) {
     for (uint8_t t = 0; t < 4; t++) {
         uint8_t bit = (uint8_t)(1u << t);
+        uint8_t want = (uint8_t)((want_mask >> (3u * t)) & 0x07u);
         if (outputs_on[t] == want && !(ocr_pending & bit)) {
             continue;
         }
@@ -187,11 +191,11 @@ static void servo_outputs(uint8_t want) {
                     }
                     ocr_pending &= (uint8_t)~bit;
                 }
-                if (want) {
-                    *tccra[t] |= COM_ALL;
-                } else {
-                    *tccra[t] &= (uint8_t)~COM_ALL;
+                uint8_t com = 0;
+                for (uint8_t k = 0; k < 3; k++) {
+                    if (want & (1u << k)) com |= com_bit[k];
                 }
+                *tccra[t] = (uint8_t)((*tccra[t] & (uint8_t)~COM_ALL) | com);
                 outputs_on[t] = want;
             }
         }
@@ -506,7 +510,7 @@ static void hx711_poll(void) {
 /* ---------------------------------------------------------------- the protocol */
 
 static struct {
-    uint8_t enabled;     /* EnableServos(1) and no watchdog since */
+    uint16_t enabled;    /* EnableServos's mask (bit i: channel i), no watchdog since */
     uint8_t have_pulses; /* a command since the last Hello */
     uint8_t limp_cmd;    /* the last command had LIMP */
     uint8_t clamped;     /* a pulse of the last command was clamped */
@@ -621,15 +625,17 @@ static void on_frame(const uint8_t *raw) {
         answer_ack(seq, FT_SET_SUPPORT, ok ? ACK_OK : ACK_REFUSED);
         break;
     }
-    case FT_ENABLE_SERVOS:
-        if (b[2]) {
-            dev.enabled = 1;
+    case FT_ENABLE_SERVOS: {
+        uint16_t mask = (uint16_t)(get_u16(b + 2) & SERVO_MASK_ALL);
+        if (mask) {
+            dev.enabled = mask;
             dev.last_command_us = now_us();
         } else {
             go_limp();
         }
         answer_ack(seq, FT_ENABLE_SERVOS, ACK_OK);
         break;
+    }
     default:
         /* A device-to-host frame: well formed, not for us; ignored (not a receive error). */
         break;
@@ -691,7 +697,7 @@ int main(void) {
             go_limp();
             dev.watchdog = 1;
         }
-        servo_outputs(dev.enabled && dev.have_pulses && !dev.limp_cmd);
+        servo_outputs((dev.have_pulses && !dev.limp_cmd) ? dev.enabled : 0u);
         twi_poll();
         hx711_poll();
     }

@@ -6,7 +6,7 @@
 
 #include <stdint.h>
 
-#define PROTOCOL_VERSION 2u
+#define PROTOCOL_VERSION 3u
 
 enum frame_type {
     FT_HELLO = 0x01,
@@ -21,7 +21,8 @@ enum frame_type {
 #define BODY_HELLO 4u
 #define BODY_COMMAND 27u
 #define BODY_SET_SUPPORT 4u
-#define BODY_ENABLE_SERVOS 3u
+#define BODY_ENABLE_SERVOS 4u
+#define SERVO_MASK_ALL 0x0FFFu /* EnableServos: every channel */
 /* seq, version, firmware version, servo count, time, reset cause, 7 fingerprint hashes */
 #define BODY_HELLO_ACK 26u
 #define BODY_SENSOR 24u

@@ -584,6 +584,10 @@ fn figures_of(s: &EpisodeSummary) -> Figures {
         trot_device_time_us: s.trot_device_time_us,
         trial_device_time_us: s.trial_device_time_us,
         proxy_wear: s.proxy_wear,
+        end_reason: TrialEnd::from_code(s.end_reason)
+            .filter(|e| e.fall())
+            .map_or_else(crate::journal::completed_name, |e| e.name().to_string()),
+        fall_trot_s: (s.fall_trot_s >= 0.0).then_some(s.fall_trot_s),
         ..Figures::default()
     }
 }

@@ -40,7 +40,7 @@ pub struct Header {
     pub trials: u32,
 }
 
-fn completed_name() -> String {
+pub(crate) fn completed_name() -> String {
     "completed".to_string()
 }
 
@@ -78,8 +78,9 @@ pub struct Figures {
     /// The wear the robot's own sensors showed over the trial. Absent in older journals.
     #[serde(default)]
     pub proxy_wear: slimdog_protocol::shm::ProxyWear,
-    /// How the trial ended (`TrialEnd::name`): "completed", or for a parameter set told as a
-    /// failure after `max_cut_short` runs cut short in a row, the last run's reason.
+    /// How the trial ended (`TrialEnd::name`): "completed", a fall ("fall-tilted", ...: scored
+    /// by the fall policy), or for a parameter set told as a failure after `max_cut_short` runs
+    /// cut short in a row, the last run's reason.
     #[serde(default = "completed_name")]
     pub end_reason: String,
     /// Runs of this trial cut short before this record (a failure: all of them).
@@ -88,6 +89,9 @@ pub struct Figures {
     /// The fitted model behind the trial's parameters (search trials past the initial design).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model: Option<ModelSummary>,
+    /// When the robot fell, s into the trot (a fall's `end_reason`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fall_trot_s: Option<f64>,
 }
 
 impl Default for Figures {
@@ -109,6 +113,7 @@ impl Default for Figures {
             end_reason: completed_name(),
             cut_short: 0,
             model: None,
+            fall_trot_s: None,
         }
     }
 }

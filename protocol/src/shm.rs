@@ -89,11 +89,20 @@ pub enum TrialEnd {
     /// The IMU gave no new sample for `[checks] imu_stale_s`, or the device flagged it failed
     /// (its I²C bus timed out).
     ImuSilent = 13,
+    /// The robot fell: tilted past `[falls] tilt_deg` for `tilt_s`. Scored by the fall policy.
+    FallTilted = 14,
+    /// The robot fell: turned upside down. Scored by the fall policy.
+    FallInverted = 15,
+    /// The robot fell into its rope: the gauge held most of the weight where standing would
+    /// not. Scored by the fall policy.
+    FallOnRope = 16,
+    /// The robot fell: its stance corrections stayed at their bound. Scored by the fall policy.
+    FallSaturated = 17,
 }
 
 impl TrialEnd {
     /// Every reason, in code order.
-    pub const ALL: [TrialEnd; 14] = [
+    pub const ALL: [TrialEnd; 18] = [
         TrialEnd::Completed,
         TrialEnd::HostStall,
         TrialEnd::SlowTransport,
@@ -108,6 +117,10 @@ impl TrialEnd {
         TrialEnd::GaugeDead,
         TrialEnd::GaugeSaturated,
         TrialEnd::ImuSilent,
+        TrialEnd::FallTilted,
+        TrialEnd::FallInverted,
+        TrialEnd::FallOnRope,
+        TrialEnd::FallSaturated,
     ];
 
     /// The reason of a code, if it is one.
@@ -132,7 +145,27 @@ impl TrialEnd {
             TrialEnd::GaugeDead => "gauge-dead",
             TrialEnd::GaugeSaturated => "gauge-saturated",
             TrialEnd::ImuSilent => "imu-silent",
+            TrialEnd::FallTilted => "fall-tilted",
+            TrialEnd::FallInverted => "fall-inverted",
+            TrialEnd::FallOnRope => "fall-on-rope",
+            TrialEnd::FallSaturated => "fall-saturated",
         }
+    }
+
+    /// Whether the robot fell: the trial is scored (by the fall policy) and learnt from.
+    pub fn fall(self) -> bool {
+        matches!(
+            self,
+            TrialEnd::FallTilted
+                | TrialEnd::FallInverted
+                | TrialEnd::FallOnRope
+                | TrialEnd::FallSaturated
+        )
+    }
+
+    /// Whether the trial is scored: it ran its time, or the robot fell.
+    pub fn scored(self) -> bool {
+        self == TrialEnd::Completed || self.fall()
     }
 
     /// Whether a sensor failed: the trial says nothing about its parameters (it is not scored,
@@ -408,7 +441,7 @@ pub struct TrialPlan {
 
 /// The outcome of one trial, published by the controller at the end of the trial.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("slimdog.EpisodeSummary.v3")]
+#[type_name("slimdog.EpisodeSummary.v4")]
 #[repr(C)]
 pub struct EpisodeSummary {
     /// Trial index, as in the plan.
@@ -461,6 +494,8 @@ pub struct EpisodeSummary {
     pub trial_device_time_us: [u64; 2],
     /// The wear a real robot's own sensors show over the whole trial.
     pub proxy_wear: ProxyWear,
+    /// When the robot fell, s into the trot (`end_reason` a fall), or -1 (it did not).
+    pub fall_trot_s: f64,
 }
 
 /// The wear of a trial as a real robot's own sensors show it (IMU and gauge, over the whole

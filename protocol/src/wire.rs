@@ -9,8 +9,9 @@
 use crate::identity::{KEY_GROUP_COUNT, ResetCause, RobotFingerprint};
 
 /// Version of this wire format, exchanged in [`Hello`] and [`HelloAck`]. Version 2 added the
-/// reset cause and the robot fingerprint to [`HelloAck`].
-pub const PROTOCOL_VERSION: u16 = 2;
+/// reset cause and the robot fingerprint to [`HelloAck`]; version 3 made [`EnableServos`] a
+/// per-servo mask.
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Body bytes of the first fields of [`HelloAck`] (`seq`, `protocol_version`), the same in every
 /// protocol version: a receiver reads the version of a HelloAck of another length from them.
@@ -169,18 +170,46 @@ impl SetSupport {
     pub const BODY_LEN: usize = 4;
 }
 
-/// Host -> device: enable (1) or disable (0) the servos.
+/// [`EnableServos::mask`] of every servo channel.
+pub const SERVO_MASK_ALL: u16 = (1 << SERVO_COUNT) - 1;
+
+/// Host -> device: which servos are powered: bit i of the mask enables channel i (its pulses
+/// are output); a clear bit leaves that servo limp. 0 disables them all; bits above the last
+/// channel are reserved and sent as 0 (the device ignores them).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct EnableServos {
     /// Sequence number, echoed in the [`Ack`].
     pub seq: u16,
-    /// 1 to enable, 0 to disable (go limp).
-    pub enable: u8,
+    /// Bit i: channel i enabled.
+    pub mask: u16,
 }
 
 impl EnableServos {
     /// Body bytes.
-    pub const BODY_LEN: usize = 3;
+    pub const BODY_LEN: usize = 4;
+
+    /// Every servo enabled.
+    pub fn all(seq: u16) -> Self {
+        Self {
+            seq,
+            mask: SERVO_MASK_ALL,
+        }
+    }
+
+    /// Every servo limp.
+    pub fn none(seq: u16) -> Self {
+        Self { seq, mask: 0 }
+    }
+
+    /// Whether any servo is enabled.
+    pub fn any(&self) -> bool {
+        self.mask & SERVO_MASK_ALL != 0
+    }
+
+    /// Whether channel `channel` is enabled.
+    pub fn channel(&self, channel: usize) -> bool {
+        channel < SERVO_COUNT && self.mask & (1 << channel) != 0
+    }
 }
 
 /// [`Ack::status`]: the request was carried out.
@@ -469,7 +498,7 @@ impl Frame {
             }
             Frame::EnableServos(f) => {
                 w.u16(f.seq);
-                w.u8(f.enable);
+                w.u16(f.mask);
             }
             Frame::Ack(f) => {
                 w.u16(f.seq);
@@ -540,7 +569,7 @@ impl Frame {
             }),
             FrameType::EnableServos => Frame::EnableServos(EnableServos {
                 seq: r.u16(),
-                enable: r.u8(),
+                mask: r.u16(),
             }),
             FrameType::Ack => Frame::Ack(Ack {
                 seq: r.u16(),

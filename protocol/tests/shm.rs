@@ -115,7 +115,7 @@ fn payload_layouts_are_fixed() {
     // version in the payload's type name.
     assert_eq!(std::mem::size_of::<Telemetry>(), 208);
     assert_eq!(std::mem::size_of::<TrialPlan>(), 96);
-    assert_eq!(std::mem::size_of::<EpisodeSummary>(), 248);
+    assert_eq!(std::mem::size_of::<EpisodeSummary>(), 256);
     assert_eq!(std::mem::size_of::<ProxyWear>(), 56);
     assert_eq!(std::mem::size_of::<WearCounters>(), 288);
     assert_eq!(std::mem::size_of::<GroundTruth>(), 520);

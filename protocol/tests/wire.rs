@@ -51,8 +51,8 @@ fn arb_frame() -> impl Strategy<Value = Frame> {
         ),
         (any::<u16>(), any::<u16>())
             .prop_map(|(seq, height_mm)| Frame::SetSupport(SetSupport { seq, height_mm })),
-        (any::<u16>(), any::<u8>())
-            .prop_map(|(seq, enable)| Frame::EnableServos(EnableServos { seq, enable })),
+        (any::<u16>(), any::<u16>())
+            .prop_map(|(seq, mask)| Frame::EnableServos(EnableServos { seq, mask })),
         (any::<u16>(), any::<u8>(), any::<u8>()).prop_map(|(seq, of_type, status)| Frame::Ack(
             Ack {
                 seq,
@@ -263,7 +263,7 @@ fn frame_sizes() {
     assert_eq!(FrameType::Hello.wire_len(), 9);
     assert_eq!(FrameType::HelloAck.wire_len(), 31);
     assert_eq!(FrameType::SetSupport.wire_len(), 9);
-    assert_eq!(FrameType::EnableServos.wire_len(), 8);
+    assert_eq!(FrameType::EnableServos.wire_len(), 9);
     assert_eq!(FrameType::Ack.wire_len(), 9);
     assert_eq!(MAX_WIRE_LEN, 32);
 }
@@ -286,7 +286,7 @@ fn spec_test_vectors() {
         protocol_version: PROTOCOL_VERSION,
     });
     let n = encode(&hello, &mut buf).unwrap();
-    assert_eq!(hex(&buf[..n]), "03 01 01 02 02 03 8b ab 00");
+    assert_eq!(hex(&buf[..n]), "03 01 01 02 03 03 ba 98 00");
     let command = Frame::Command(Command {
         seq: 0x0102,
         flags: 0,
@@ -297,6 +297,12 @@ fn spec_test_vectors() {
         hex(&buf[..n]),
         "04 02 02 01 1b dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 dc 05 e8 9d 00"
     );
+    let enable = Frame::EnableServos(EnableServos {
+        seq: 0x0103,
+        mask: 0x0007,
+    });
+    let n = encode(&enable, &mut buf).unwrap();
+    assert_eq!(hex(&buf[..n]), "05 04 03 01 07 03 71 ad 00");
     let sensor = Frame::Sensor(Sensor {
         seq: 0x0102,
         device_time_us: 5000,
@@ -325,7 +331,7 @@ fn spec_test_vectors() {
     let n = encode(&hello_ack, &mut buf).unwrap();
     assert_eq!(
         hex(&buf[..n]),
-        "03 81 01 02 02 06 01 01 0c dc 05 01 12 02 b2 a1 d4 c3 f6 e5 18 07 3a 29 5c 4b 7e 6d 37 4d 00"
+        "03 81 01 02 03 06 01 01 0c dc 05 01 12 02 b2 a1 d4 c3 f6 e5 18 07 3a 29 5c 4b 7e 6d 34 7a 00"
     );
 }
 

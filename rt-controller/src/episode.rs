@@ -133,6 +133,21 @@ impl FitnessMeter {
 
     /// The window's figures. With no samples the robot is scored 0: nothing shows it carried
     /// its weight.
+    /// The robot fell with `samples` of the trot window's gauge samples still to come: they
+    /// count as the rope carrying all of its weight (a collapsed robot carries nothing of
+    /// itself), so a fall never scores above standing (`[falls] policy =
+    /// "fallen-carries-nothing"`).
+    pub fn fill_fallen(&mut self, samples: u32) {
+        let n = f64::from(samples);
+        self.sum += n * self.weight_n;
+        self.inverse_sum += n / self.weight_n.max(self.floor_n);
+        if samples > 0 {
+            self.peak = self.peak.max(self.weight_n);
+        }
+        self.samples += samples;
+    }
+
+    /// The fitness of the window so far.
     pub fn result(&self) -> Fitness {
         if self.samples == 0 {
             return Fitness::default();

@@ -440,6 +440,23 @@ pub fn log_event(e: &Event) {
         Event::DeviceRxErrors { count, new } => tracing::warn!(
             "rt-controller: the device counted {new} more bad frames from the PC ({count} in all, mod 256)"
         ),
+        Event::Fell {
+            trial,
+            end,
+            trot_s,
+            acted,
+        } => tracing::warn!(
+            "rt-controller: trial {trial}: the robot fell ({}) {trot_s:.2} s into the trot{}",
+            end.name(),
+            if acted {
+                ": the trot ends, the rest of it scored as the rope carrying the whole weight"
+            } else {
+                " (fall policy paper-literal: the trot goes on)"
+            }
+        ),
+        Event::EnableResent { mask } => tracing::warn!(
+            "rt-controller: the device did not acknowledge the soft start's enabling of servos {mask:#06x}: asked again"
+        ),
         Event::PulseClamped { tick } => tracing::warn!(
             "rt-controller: the device clamped a pulse to its calibrated range at tick {tick} (servo calibration differs between PC and device?)"
         ),

@@ -14,6 +14,7 @@
 //! added to the hip-pitch and hip-roll angles that inverse kinematics gives for the nominal foot.
 
 use slimdog_config::{RobotConfig, SERVO_COUNT};
+use slimdog_protocol::shm::LEG_COUNT;
 use slimdog_robot::Geometry;
 
 use crate::estimator::Attitude;
@@ -55,7 +56,14 @@ pub struct LawOutput {
     pub stance_mask: u8,
     /// Position in the gait cycle, 0..1.
     pub gait_phase: f64,
+    /// Whether a stance correction (pitch or roll) was at its bound
+    /// (`controller.max_attitude_correction_rad`).
+    pub corrections_saturated: bool,
 }
+
+/// The order the soft start enables the legs in: one diagonal pair, then the other (FL, RR,
+/// FR, RL), so the body is never left on one side's legs alone.
+pub const ENABLE_ORDER: [usize; LEG_COUNT] = [0, 3, 1, 2];
 
 /// Leg pairs: pair A = FL (0) + RR (3), pair B = FR (1) + RL (2).
 const PAIR_OF_LEG: [usize; 4] = [0, 1, 1, 0];
@@ -104,12 +112,13 @@ impl TrotLaw {
         let finite = |v: f64| if v.is_finite() { v } else { 0.0 };
         // Bounded: a tipped estimate (or a rate spike) times a gain must not throw the feet.
         let bound = self.max_correction_rad;
-        let theta_pitch = (-finite(p.kp1) * finite(a.pitch_rad)
-            - finite(p.kv1) * finite(a.pitch_rate_rad_s))
-        .clamp(-bound, bound);
-        let theta_roll = (-finite(p.kp2) * finite(a.roll_rad)
-            - finite(p.kv2) * finite(a.roll_rate_rad_s))
-        .clamp(-bound, bound);
+        let raw_pitch =
+            -finite(p.kp1) * finite(a.pitch_rad) - finite(p.kv1) * finite(a.pitch_rate_rad_s);
+        let raw_roll =
+            -finite(p.kp2) * finite(a.roll_rad) - finite(p.kv2) * finite(a.roll_rate_rad_s);
+        let corrections_saturated = raw_pitch.abs() >= bound || raw_roll.abs() >= bound;
+        let theta_pitch = raw_pitch.clamp(-bound, bound);
+        let theta_roll = raw_roll.clamp(-bound, bound);
         let mut joints = self.standing;
         let mut stance_mask = 0u8;
         for (leg, pair) in PAIR_OF_LEG.iter().enumerate() {
@@ -135,6 +144,7 @@ impl TrotLaw {
             joints_rad: joints,
             stance_mask,
             gait_phase: phase,
+            corrections_saturated,
         }
     }
 }
@@ -180,10 +190,14 @@ pub struct SoftStart {
     pub rest: [f64; SERVO_COUNT],
     /// The standing pose, rad.
     pub standing: [f64; SERVO_COUNT],
-    /// Ticks the rest pose is held after enabling.
+    /// Ticks the rest pose is held after the last leg is enabled.
     pub hold_ticks: u64,
     /// Ticks of the ramp to standing.
     pub ramp_ticks: u64,
+    /// Ticks between one leg's servos being enabled and the next's.
+    pub leg_interval_ticks: u64,
+    /// Each leg's servo channels (bit i: channel i), leg order (enabled in [`ENABLE_ORDER`]).
+    pub leg_masks: [u16; LEG_COUNT],
 }
 
 impl SoftStart {
@@ -192,23 +206,48 @@ impl SoftStart {
         let c = &robot.controller;
         let geometry = Geometry::new(robot);
         let ticks = |s: f64| (s * c.rate_hz).round() as u64;
+        let mut leg_masks = [0u16; LEG_COUNT];
+        for s in &robot.servos {
+            leg_masks[s.leg.index()] |= 1 << s.channel;
+        }
         Self {
             rest: geometry.standing_pose(c.rest_height_m),
             standing: geometry.standing_pose(c.stance_height_m),
             hold_ticks: ticks(c.soft_start_hold_s),
             ramp_ticks: ticks(c.soft_start_ramp_s).max(1),
+            leg_interval_ticks: ticks(c.soft_start_leg_interval_s),
+            leg_masks,
         }
     }
 
-    /// The target `tick` ticks after enabling, and whether the soft start is over.
+    /// The servos enabled `tick` ticks after the first leg was: one more leg every
+    /// `leg_interval_ticks`.
+    pub fn mask(&self, tick: u64) -> u16 {
+        let legs = match self.leg_interval_ticks {
+            0 => LEG_COUNT,
+            n => ((tick / n) as usize + 1).min(LEG_COUNT),
+        };
+        ENABLE_ORDER[..legs]
+            .iter()
+            .fold(0, |m, leg| m | self.leg_masks[*leg])
+    }
+
+    /// Ticks from the first leg's enabling to the last's.
+    fn all_legs_ticks(&self) -> u64 {
+        (LEG_COUNT as u64 - 1) * self.leg_interval_ticks
+    }
+
+    /// The target `tick` ticks after the first leg was enabled, and whether the soft start is
+    /// over: the rest pose until every leg is on and held, then the ramp.
     pub fn target(&self, tick: u64) -> ([f64; SERVO_COUNT], bool) {
-        let k = tick.saturating_sub(self.hold_ticks);
+        let hold = self.all_legs_ticks() + self.hold_ticks;
+        let k = tick.saturating_sub(hold);
         let a = (k as f64 / self.ramp_ticks as f64).min(1.0);
         let mut q = self.rest;
         for (q, s) in q.iter_mut().zip(&self.standing) {
             *q += a * (s - *q);
         }
-        (q, tick >= self.hold_ticks + self.ramp_ticks)
+        (q, tick >= hold + self.ramp_ticks)
     }
 }
 

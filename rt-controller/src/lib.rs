@@ -8,6 +8,7 @@ pub mod clock;
 pub mod device;
 pub mod episode;
 pub mod estimator;
+pub mod falls;
 pub mod ipc;
 pub mod law;
 #[cfg(any(test, feature = "mock"))]

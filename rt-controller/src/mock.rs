@@ -155,8 +155,8 @@ pub struct MockLink {
     pub record_pulses: bool,
     /// The pulses of every command, when `record_pulses` is on.
     pub pulses: Vec<[u16; 12]>,
-    /// Every EnableServos received: the commands received before it, and whether it enabled.
-    pub enables: Vec<(u64, bool)>,
+    /// Every EnableServos received: the commands received before it, and its mask.
+    pub enables: Vec<(u64, u16)>,
     pending: VecDeque<(Micros, [u8; MAX_WIRE_LEN], usize)>,
     rx: Decoder,
     commands: u64,
@@ -187,6 +187,8 @@ pub struct MockLink {
     pub corrupted_answers: u64,
     /// Commands that got no answer.
     pub unanswered: u64,
+    /// The EnableServos (by their order, from 0) whose Ack is lost.
+    pub lost_enable_acks: Vec<usize>,
 }
 
 impl std::fmt::Debug for MockLink {
@@ -230,6 +232,7 @@ impl MockLink {
             sent: SentLog::default(),
             corrupted_answers: 0,
             unanswered: 0,
+            lost_enable_acks: Vec::new(),
         }
     }
 
@@ -310,7 +313,10 @@ impl MockLink {
                 }),
             ),
             Frame::EnableServos(e) => {
-                self.enables.push((self.commands, e.enable != 0));
+                self.enables.push((self.commands, e.mask));
+                if self.lost_enable_acks.contains(&(self.enables.len() - 1)) {
+                    return;
+                }
                 self.queue(
                     now,
                     &Frame::Ack(Ack {

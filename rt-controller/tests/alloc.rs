@@ -114,10 +114,11 @@ fn the_loop_thread_does_not_allocate_after_warm_up_with_the_real_bus() {
     )
     .unwrap();
     rt.start().unwrap();
-    // Warm up through the soft start (the servos woken in the rest pose and raised to standing)
+    // Warm up through the soft start (the servos woken in the rest pose leg by leg and raised to
+    // standing)
     // and trial 0 (settle 10 ticks, trot 200, rest 10) into trial 1.
     let soft = rt_controller::law::SoftStart::new(&robot);
-    let warm_up = 300 + soft.hold_ticks + soft.ramp_ticks;
+    let warm_up = 300 + 3 * soft.leg_interval_ticks + soft.hold_ticks + soft.ramp_ticks;
     for _ in 0..warm_up {
         rt.tick().unwrap();
     }

@@ -115,7 +115,7 @@ fn a_firmware_of_protocol_version_1_is_named_not_taken_for_a_silent_port() {
     let err = rt.start().expect_err("an old firmware");
     assert_eq!(
         err.to_string(),
-        "rt-controller: the device speaks protocol version 1, this controller 2; build and flash the \
+        "rt-controller: the device speaks protocol version 1, this controller 3; build and flash the \
          firmware for the shipped config/slimdog.toml: `slimdog firmware flash --port /dev/ttyACM1`"
     );
     assert!(!enabled_servos(&rt));

@@ -53,7 +53,7 @@ fn assert_sensor_stop(rt: &MockRuntime, err: &RuntimeError, cause: TrialEnd, wor
     // The ramp's commands came before the servos were disabled.
     let newest = rt.device().link().sent.newest(2);
     assert!(
-        matches!(newest[..], [Frame::Command(_), Frame::EnableServos(e)] if e.enable == 0),
+        matches!(newest[..], [Frame::Command(_), Frame::EnableServos(e)] if !e.any()),
         "{newest:?}"
     );
     let err = err.to_string();

@@ -53,9 +53,22 @@ fn the_servos_wake_in_the_rest_pose_and_rise_to_standing_within_the_rate_limit()
         }
     }
     let link = rt.device().link();
-    assert_eq!(link.enables.len(), 1, "{:?}", link.enables);
-    let (enabled_after, on) = link.enables[0];
-    assert!(on);
+    // One leg at a time: FL, then RR, FR, RL (a diagonal pair first), each `leg_interval_ticks`
+    // after the one before, each enabling all the legs so far.
+    assert_eq!(link.enables.len(), 4, "{:?}", link.enables);
+    let (enabled_after, first) = link.enables[0];
+    let mut mask = 0u16;
+    for (k, (after, m)) in link.enables.iter().enumerate() {
+        mask |= soft.leg_masks[rt_controller::law::ENABLE_ORDER[k]];
+        assert_eq!(*m, mask, "enabling {k}: {m:#06x}");
+        assert_eq!(
+            after - enabled_after,
+            k as u64 * soft.leg_interval_ticks,
+            "enabling {k} after {after} commands"
+        );
+    }
+    assert_eq!(first, 0b111, "the front-left leg first");
+    assert_eq!(mask, slimdog_protocol::wire::SERVO_MASK_ALL);
     // Every command until the servos were enabled held the rest pose: they woke where the legs
     // were.
     let before = usize::try_from(enabled_after).unwrap();
@@ -81,7 +94,7 @@ fn the_servos_wake_in_the_rest_pose_and_rise_to_standing_within_the_rate_limit()
     );
     // The hold and the ramp take their configured time; standing is reached.
     let ready_at = ready_at.unwrap();
-    let expected = soft.hold_ticks + soft.ramp_ticks;
+    let expected = 3 * soft.leg_interval_ticks + soft.hold_ticks + soft.ramp_ticks;
     assert!(
         (expected..=expected + 3).contains(&(ready_at as u64)),
         "ready after {ready_at} ticks, expected {expected}"
@@ -121,8 +134,45 @@ fn a_stop_before_any_plan_leaves_the_servos_off_without_moving_them() {
     assert!(stopped);
     let link = rt.device().link();
     assert!(
-        link.enables.iter().all(|(_, on)| !on),
+        link.enables.iter().all(|(_, mask)| *mask == 0),
         "never enabled: {:?}",
         link.enables
     );
+}
+
+#[test]
+fn a_leg_enabling_whose_ack_is_lost_is_asked_again_before_the_trial() {
+    let (robot, _) = configs();
+    let soft = SoftStart::new(&robot);
+    let (mut rt, _clock) = runtime_unstarted(
+        Box::new(|_| Some(1000)),
+        |mut l| {
+            // The last leg's enabling reaches the device, its Ack does not come back.
+            l.lost_enable_acks = vec![3];
+            l
+        },
+        |c| c.soft_start = Some(soft),
+        vec![plan(0, 0.5)],
+        Pacing::Realtime,
+    );
+    rt.start().unwrap();
+    for _ in 0..2000 {
+        rt.tick().unwrap();
+        if !rt.bus().summaries.is_empty() {
+            break;
+        }
+    }
+    let all = slimdog_protocol::wire::SERVO_MASK_ALL;
+    let link = rt.device().link();
+    assert_eq!(link.enables.len(), 5, "{:?}", link.enables);
+    assert_eq!(link.enables[3].1, all);
+    assert_eq!(link.enables[4].1, all, "asked again");
+    assert!(
+        rt.bus().events.iter().any(
+            |e| matches!(e, rt_controller::runtime::Event::EnableResent { mask } if *mask == all)
+        ),
+        "{:?}",
+        rt.bus().events
+    );
+    assert_eq!(rt.bus().summaries[0].completed, 1);
 }

@@ -379,7 +379,7 @@ fn a_60ms_host_stall_holds_stands_resumes_and_the_trial_is_run_again_never_limp(
             .sent
             .newest(8)
             .iter()
-            .all(|f| !matches!(f, Frame::EnableServos(e) if e.enable == 0))
+            .all(|f| !matches!(f, Frame::EnableServos(e) if !e.any()))
     );
     let st = rt.stats();
     assert_eq!((st.safe_stops, st.holds, st.servos_disabled), (0, 1, false));
@@ -432,7 +432,7 @@ fn a_silent_link_holds_then_goes_limp_at_the_watchdog_time() {
         "the standing pose first"
     );
     assert!(
-        matches!(sent[1], Frame::EnableServos(e) if e.enable == 0),
+        matches!(sent[1], Frame::EnableServos(e) if !e.any()),
         "then servos off: {sent:?}"
     );
     assert!(rt.stats().servos_disabled);
@@ -622,7 +622,7 @@ fn the_stop_ramp_reaches_standing_within_the_ramp_time_and_disables_only_after_t
     );
     let newest = link.sent.newest(2);
     assert!(
-        matches!(newest[1], Frame::EnableServos(e) if e.enable == 0),
+        matches!(newest[1], Frame::EnableServos(e) if !e.any()),
         "servos off last: {newest:?}"
     );
 }
@@ -765,7 +765,7 @@ fn a_refused_plan_stands_the_robot_disables_the_servos_and_says_why() {
         assert_eq!(rt.stats().rejected_plans, 1);
         assert!(rt.bus().summaries.is_empty(), "never run");
         let newest = rt.device().link().sent.newest(2);
-        assert!(matches!(newest[1], Frame::EnableServos(e) if e.enable == 0));
+        assert!(matches!(newest[1], Frame::EnableServos(e) if !e.any()));
         assert!(err.to_string().contains("standing"), "{err}");
     }
     // The extended height itself is allowed.

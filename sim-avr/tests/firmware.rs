@@ -146,9 +146,10 @@ fn command(seq: u16, pulses_us: [u16; 12]) -> Command {
 }
 
 fn enable(seq: u16, on: bool) -> Frame {
-    Frame::EnableServos(EnableServos {
-        seq,
-        enable: u8::from(on),
+    Frame::EnableServos(if on {
+        EnableServos::all(seq)
+    } else {
+        EnableServos::none(seq)
     })
 }
 
@@ -239,7 +240,7 @@ fn protocol_test_vectors_and_rust_frames() {
         return;
     };
     // PROTOCOL.md's Hello vector.
-    b.send_bytes(&hex("03 01 01 02 02 03 8b ab 00"));
+    b.send_bytes(&hex("03 01 01 02 03 03 ba 98 00"));
     b.run_us(2000);
     let a = b.answers();
     assert!(
@@ -253,7 +254,15 @@ fn protocol_test_vectors_and_rust_frames() {
     ));
     b.run_us(2000);
     assert!(b.answers().is_empty());
-    // Enable, then PROTOCOL.md's Command vector.
+    // PROTOCOL.md's EnableServos vector (the front-left leg), then every servo, then its
+    // Command vector.
+    b.send_bytes(&hex("05 04 03 01 07 03 71 ad 00"));
+    b.run_us(2000);
+    let a = b.answers();
+    assert!(
+        matches!(a.as_slice(), [(Frame::Ack(a), _)] if a.seq == 0x0103 && a.of_type == 4 && a.status == 0),
+        "{a:?}"
+    );
     assert!(
         matches!(b.ask(&enable(2, true), 2000), Frame::Ack(a) if a.seq == 2 && a.of_type == 4 && a.status == 0)
     );
@@ -393,6 +402,60 @@ fn cobs_encode(raw: &[u8]) -> Vec<u8> {
     out[code_at] = code;
     out.push(0);
     out
+}
+
+/// A per-servo mask: only the enabled channels pulse; a new mask changes which.
+#[test]
+fn only_the_enabled_servos_pulse() {
+    let Some(mut b) = board("only_the_enabled_servos_pulse") else {
+        return;
+    };
+    b.ask(&hello(1), 2000);
+    // Channel 4 alone (one servo, as `slimdog calibrate` jogs it).
+    b.ask(
+        &Frame::EnableServos(EnableServos {
+            seq: 2,
+            mask: 1 << 4,
+        }),
+        2000,
+    );
+    for k in 0..10u16 {
+        b.sensor(&command(k, [1500; 12]), 5000);
+    }
+    let channels = |b: &Bench| {
+        let mut c: Vec<u32> = b.pulses.iter().map(|p| p.channel).collect();
+        c.sort_unstable();
+        c.dedup();
+        c
+    };
+    assert!(b.pulses.len() >= 2, "pulses: {}", b.pulses.len());
+    assert_eq!(channels(&b), [4], "only channel 4 pulses");
+    // The rear-right leg (channels 9, 10, 11) instead.
+    b.ask(
+        &Frame::EnableServos(EnableServos {
+            seq: 3,
+            mask: 0b111 << 9,
+        }),
+        2000,
+    );
+    // Two servo periods for the switch to take effect, then only those.
+    for k in 10..18u16 {
+        b.sensor(&command(k, [1500; 12]), 5000);
+    }
+    b.pulses.clear();
+    for k in 18..30u16 {
+        b.sensor(&command(k, [1500; 12]), 5000);
+    }
+    assert_eq!(channels(&b), [9, 10, 11], "only the rear-right leg pulses");
+    b.ask(&enable(4, false), 2000);
+    for k in 30..38u16 {
+        b.sensor(&command(k, [1500; 12]), 5000);
+    }
+    b.pulses.clear();
+    for k in 38..50u16 {
+        b.sensor(&command(k, [1500; 12]), 5000);
+    }
+    assert!(b.pulses.is_empty(), "limp: {:?}", b.pulses.first());
 }
 
 /// 200 Hz commands with changing pulses: every pulse on every pin is within 1 µs of the last

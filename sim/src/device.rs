@@ -10,7 +10,7 @@ use slimdog_protocol::wire::{
     ACK_OK, ACK_REFUSED, Ack, COMMAND_FLAG_LIMP, Command, Decoder, EncodeError, Frame, FrameType,
     HelloAck, MAX_WIRE_LEN, NO_SUPPORT_MM, PROTOCOL_VERSION, SENSOR_FLAG_GAUGE_NEW,
     SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_PULSE_CLAMPED, SENSOR_FLAG_SERVOS_ENABLED,
-    SENSOR_FLAG_WATCHDOG, Sensor, encode,
+    SENSOR_FLAG_WATCHDOG, SERVO_MASK_ALL, Sensor, encode,
 };
 use slimdog_robot::{Geometry, ServoMap, ServoMapError};
 
@@ -82,7 +82,8 @@ pub struct Device {
     clocking: Clocking,
     decoder: Decoder,
     stats: DeviceStats,
-    enabled: bool,
+    /// Which servo channels are powered (EnableServos's mask; 0: limp).
+    enabled: u16,
     pulses: Option<[u16; SERVO_COUNT]>,
     limp_command: bool,
     clamped: bool,
@@ -130,7 +131,7 @@ impl Device {
             clocking,
             decoder: Decoder::new(),
             stats: DeviceStats::default(),
-            enabled: false,
+            enabled: 0,
             pulses: None,
             limp_command: false,
             clamped: false,
@@ -215,6 +216,11 @@ impl Device {
 
     /// Whether the servos are enabled.
     pub fn servos_enabled(&self) -> bool {
+        self.enabled != 0
+    }
+
+    /// Which servo channels are powered (bit i: channel i).
+    pub fn servo_mask(&self) -> u16 {
         self.enabled
     }
 
@@ -228,7 +234,7 @@ impl Device {
     /// clock starts again from 0 (the robot and its world go on), and for `bootloader_s` every
     /// received byte goes to the bootloader (dropped).
     pub fn reboot(&mut self, bootloader_s: f64) {
-        self.enabled = false;
+        self.enabled = 0;
         self.pulses = None;
         self.limp_command = false;
         self.clamped = false;
@@ -254,29 +260,31 @@ impl Device {
     /// The servo targets from the latched pulses, or limp.
     fn latch(&mut self) {
         let mut targets = [None; SERVO_COUNT];
-        if let (true, false, Some(pulses)) = (self.enabled, self.limp_command, self.pulses) {
+        if let (false, Some(pulses)) = (self.limp_command, self.pulses) {
             for (j, t) in targets.iter_mut().enumerate() {
-                let pulse = pulses[self.servo_map.channel(j)];
-                *t = Some(self.servo_map.angle_rad(j, f64::from(pulse)));
+                let channel = self.servo_map.channel(j);
+                if self.enabled & (1 << channel) != 0 {
+                    *t = Some(self.servo_map.angle_rad(j, f64::from(pulses[channel])));
+                }
             }
         }
         self.world.set_servo_targets(&targets);
     }
 
     fn go_limp(&mut self) {
-        if self.enabled {
+        if self.enabled != 0 {
             // The trial's wear ends with its servos' power (what a limp robot does after it
             // is the next segment's).
             self.world.mark_wear_segment();
         }
-        self.enabled = false;
+        self.enabled = 0;
         self.world.set_servo_targets(&[None; SERVO_COUNT]);
     }
 
     /// One physics step with the servo refresh, the watchdog and the sensors.
     pub fn physics_step(&mut self) {
         let t = self.world.time_s();
-        if self.enabled && t - self.last_command_s > self.watchdog_s {
+        if self.enabled != 0 && t - self.last_command_s > self.watchdog_s {
             self.go_limp();
             self.watchdog_tripped = true;
             self.stats.watchdog_trips += 1;
@@ -317,7 +325,7 @@ impl Device {
         if r.gauge_new {
             flags |= SENSOR_FLAG_GAUGE_NEW;
         }
-        if self.enabled {
+        if self.enabled != 0 {
             flags |= SENSOR_FLAG_SERVOS_ENABLED;
         }
         if self.watchdog_tripped {
@@ -354,7 +362,7 @@ impl Device {
         self.pulses = Some(pulses);
         self.limp_command = c.flags & COMMAND_FLAG_LIMP != 0;
         self.last_command_s = self.world.time_s();
-        if self.limp_command || (first && self.enabled) {
+        if self.limp_command || (first && self.enabled != 0) {
             // Going limp, or the first pulse after enabling, take effect at once.
             self.latch();
         }
@@ -411,8 +419,8 @@ impl Device {
                 }))
             }
             Frame::EnableServos(e) => {
-                if e.enable != 0 {
-                    self.enabled = true;
+                if e.any() {
+                    self.enabled = e.mask & SERVO_MASK_ALL;
                     self.last_command_s = self.world.time_s();
                     self.latch();
                 } else {
@@ -481,7 +489,7 @@ impl Device {
 
     /// The ground truth now.
     pub fn ground_truth(&self) -> GroundTruth {
-        ground_truth(&self.world, self.enabled)
+        ground_truth(&self.world, self.enabled != 0)
     }
 }
 

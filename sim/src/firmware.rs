@@ -111,6 +111,12 @@ impl FirmwareDevice {
     }
 
     /// The world.
+    /// The operator acts on the bench ([`World::operate`]).
+    pub fn operate(&mut self, action: crate::operator::OperatorAction) {
+        self.world.operate(action);
+    }
+
+    /// The world.
     pub fn world(&self) -> &World {
         &self.world
     }
@@ -265,7 +271,7 @@ impl FirmwareDevice {
             }
             // The trial's wear ends with its servos' power (the firmware's own watchdog is not
             // seen here: a limp robot after it stays in the trial's segment).
-            Frame::EnableServos(e) if e.enable == 0 => self.world.mark_wear_segment(),
+            Frame::EnableServos(e) if !e.any() => self.world.mark_wear_segment(),
             Frame::EnableServos(_) => {}
             Frame::HelloAck(_) | Frame::Sensor(_) | Frame::Ack(_) => {
                 self.stats.unexpected_frames += 1

@@ -8,6 +8,7 @@ pub mod device;
 pub mod firmware;
 pub mod link;
 pub mod model;
+pub mod operator;
 pub mod selftest;
 pub mod sensors;
 pub mod truth;

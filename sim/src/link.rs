@@ -16,6 +16,7 @@ use slimdog_protocol::shm::{GroundTruth, ServiceKind, ShmError, open_service};
 use slimdog_protocol::wear::{TruthLedger, TruthWear};
 
 use crate::device::{Clocking, Device, DeviceError, DeviceStats};
+use crate::operator::OperatorAction;
 use crate::truth::TruthRow;
 use crate::writer::{BackgroundFile, WriterReport};
 
@@ -197,6 +198,10 @@ pub struct ServeOptions {
     /// Mega's does) and its bootloader holds it for this long, s (answering nothing, its clock
     /// starting again after).
     pub reset_on_open_s: Option<f64>,
+    /// Real time: read the operator's actions on the bench (`hold`, `release`, `hang KG`;
+    /// [`crate::operator`]) from standard input, one a line, as `slimdog calibrate` asks for
+    /// them.
+    pub operator_stdin: bool,
 }
 
 /// What a serve run did.
@@ -406,6 +411,8 @@ trait Served {
     fn simulated_s(&self) -> f64;
     /// The board resets, its bootloader holding it for `bootloader_s` (`--reset-on-open`).
     fn reboot(&mut self, bootloader_s: f64) -> Result<(), LinkError>;
+    /// The operator acts on the bench (`--operator-stdin`).
+    fn operate(&mut self, action: OperatorAction);
 }
 
 /// Where the ground truth of the periods a device steps goes while it steps (its callbacks
@@ -492,6 +499,10 @@ impl Served for Device {
         Device::reboot(self, bootloader_s);
         Ok(())
     }
+
+    fn operate(&mut self, action: OperatorAction) {
+        self.world_mut().operate(action);
+    }
 }
 
 #[cfg(feature = "firmware")]
@@ -542,6 +553,49 @@ impl Served for crate::firmware::FirmwareDevice {
         Err(LinkError::Unsupported(
             "--reset-on-open runs with the Rust device model only (not --firmware)",
         ))
+    }
+
+    fn operate(&mut self, action: OperatorAction) {
+        crate::firmware::FirmwareDevice::operate(self, action);
+    }
+}
+
+/// The operator's actions, read from standard input on a thread of their own, one a line; a
+/// line that is not one is told on standard error and skipped.
+fn operator_input() -> std::sync::mpsc::Receiver<OperatorAction> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        println!("slimdog-sim: the operator's hands: type hold, release or hang KG (and Enter)");
+        for line in std::io::stdin().lines() {
+            let Ok(line) = line else { break };
+            if line.trim().is_empty() {
+                continue;
+            }
+            match OperatorAction::parse(&line) {
+                Ok(a) => {
+                    if tx.send(a).is_err() {
+                        break;
+                    }
+                }
+                Err(e) => eprintln!("slimdog-sim: operator: {e}"),
+            }
+        }
+    });
+    rx
+}
+
+/// What the operator did, in words.
+fn describe(action: OperatorAction, robot: &RobotConfig) -> String {
+    match action {
+        OperatorAction::Hold => format!(
+            "holding the robot level, its centre lifted to {:.2} m, the legs free",
+            robot.bench.hold_height_m
+        ),
+        OperatorAction::Release => "let go of the robot".to_string(),
+        OperatorAction::Hang(kg) if kg > 0.0 => {
+            format!("a {kg:.3} kg mass hangs on the gauge's hook")
+        }
+        OperatorAction::Hang(_) => "nothing hangs on the gauge's hook".to_string(),
     }
 }
 
@@ -681,6 +735,17 @@ fn serve_with(
         write_link_file(path, &pty)?;
     }
 
+    let operator = if options.operator_stdin {
+        if options.clocking == Clocking::Lockstep {
+            return Err(LinkError::Unsupported(
+                "--operator-stdin acts on the bench in real time: use --mode realtime",
+            ));
+        }
+        Some(operator_input())
+    } else {
+        None
+    };
+
     let start = Instant::now();
     let mut buf = [0u8; 512];
     let mut out = Vec::with_capacity(512);
@@ -721,6 +786,12 @@ fn serve_with(
             device.reboot(bootloader_s)?;
             if let Some(u) = usb.as_mut() {
                 u.held.clear();
+            }
+        }
+        if let Some(rx) = &operator {
+            while let Ok(action) = rx.try_recv() {
+                device.operate(action);
+                println!("slimdog-sim: operator: {}", describe(action, robot));
             }
         }
         match master.read(&mut buf) {

@@ -67,6 +67,11 @@ struct Cli {
     /// How long the bootloader holds the board after a reset, s (with --reset-on-open).
     #[arg(long, default_value_t = 1.5)]
     bootloader_s: f64,
+    /// Real time: take the operator's actions on the calibration bench from standard input,
+    /// one a line: `hold` (the robot held level in the air, legs free), `release`, `hang KG` (a
+    /// known mass on the gauge's hook; `hang 0` takes it off). `slimdog calibrate` asks for them.
+    #[arg(long)]
+    operator_stdin: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -150,6 +155,7 @@ fn main() -> anyhow::Result<()> {
                 stop: None,
                 usb_cdc_latency_ms: cli.usb_cdc_latency_ms,
                 reset_on_open_s: cli.reset_on_open.then_some(cli.bootloader_s),
+                operator_stdin: cli.operator_stdin,
             };
             let report = match &cli.firmware {
                 None => serve(&robot, &options)?,

@@ -12,6 +12,8 @@ use rapier3d::prelude::*;
 use slimdog_config::{MAX_ROPE_LINES, RobotConfig, SERVO_COUNT};
 use slimdog_robot::{Geometry, LegAngles, ServoMap};
 
+use crate::operator::{Hold, OperatorAction};
+
 /// Collision group of the ground.
 const GROUND_GROUP: Group = Group::GROUP_1;
 /// Collision group of the body.
@@ -137,6 +139,14 @@ pub struct World {
     all_bodies: [RigidBodyHandle; 1 + SERVO_COUNT],
     /// A push for the next step: force (world, N) at a point (body frame, m).
     pending_push: Option<([f64; 3], [f64; 3])>,
+    /// The operator's grip on the body (the calibration bench), while they hold it.
+    hold: Option<Hold>,
+    /// A test mass hanging on the gauge's hook, its weight, N (the calibration's known load).
+    hook_load_n: f64,
+    /// The bench the operator works on.
+    bench: slimdog_config::BenchConfig,
+    /// The body's length and width, m (the grip's inertia).
+    body_plan_m: [f64; 2],
     /// The robot's weight, N.
     weight_n: f64,
     /// Each servo's drive torque in the last step, N·m (0 in the dead band and unpowered).
@@ -483,6 +493,10 @@ impl World {
             prev_orientation: Rotation::IDENTITY,
             all_bodies,
             pending_push: None,
+            hold: None,
+            hook_load_n: 0.0,
+            bench: robot.bench.clone(),
+            body_plan_m: [r.body_length_m, r.body_width_m],
             weight_n: robot.weight_n(),
             drive_nm: [0.0; SERVO_COUNT],
             drive_saturated: [false; SERVO_COUNT],
@@ -528,6 +542,8 @@ impl World {
     pub fn continue_from(&mut self, old: &World) {
         self.continue_clock(old.time_s, old.steps);
         self.wear = old.wear.clone();
+        self.hold = old.hold;
+        self.hook_load_n = old.hook_load_n;
     }
 
     /// A support command arrived (a trial starts), or the servos went off: the wear meter marks
@@ -678,7 +694,7 @@ impl World {
         let mut tensions = [0.0f64; MAX_ROPE_LINES];
         let mut gauge = 0.0;
         if self.rope.support_height_m.is_none() {
-            self.rope.tension_n = 0.0;
+            self.rope.tension_n = self.hook_load_n;
             self.rope.line_tension_n = tensions;
             return;
         }
@@ -725,7 +741,7 @@ impl World {
                 }
             }
         }
-        self.rope.tension_n = gauge;
+        self.rope.tension_n = gauge + self.hook_load_n;
         self.rope.line_tension_n = tensions;
     }
 
@@ -743,6 +759,7 @@ impl World {
         }
         self.apply_servos();
         self.apply_rope();
+        self.apply_hold();
         if let Some((force, point)) = self.pending_push.take()
             && let Some(body) = self.physics.bodies.get_mut(self.body)
         {
@@ -1015,6 +1032,71 @@ impl World {
             .filter_map(|h| self.physics.bodies.get(*h))
             .map(|b| f64::from(b.mass()))
             .sum()
+    }
+
+    /// The operator acts on the bench: holds the body level in the air, lets go, or hangs a
+    /// mass on the gauge's hook.
+    pub fn operate(&mut self, action: OperatorAction) {
+        match action {
+            OperatorAction::Hold => {
+                let Some(body) = self.physics.bodies.get(self.body) else {
+                    return;
+                };
+                let q = body.rotation();
+                let (w, x, y, z) = (
+                    f64::from(q.w),
+                    f64::from(q.x),
+                    f64::from(q.y),
+                    f64::from(q.z),
+                );
+                let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+                self.hold = Some(Hold::new(
+                    &self.bench,
+                    self.time_s,
+                    v3(body.translation()),
+                    yaw,
+                    self.weight_n / slimdog_config::GRAVITY_M_S2,
+                    self.body_plan_m[0],
+                    self.body_plan_m[1],
+                ));
+            }
+            OperatorAction::Release => self.hold = None,
+            OperatorAction::Hang(kg) => self.hook_load_n = kg * slimdog_config::GRAVITY_M_S2,
+        }
+    }
+
+    /// Whether each servo was powered (had a target) in the last step, joint order.
+    pub fn powered(&self) -> [bool; SERVO_COUNT] {
+        self.powered
+    }
+
+    /// Whether the operator holds the body.
+    pub fn held(&self) -> bool {
+        self.hold.is_some()
+    }
+
+    /// The operator's grip for this step.
+    fn apply_hold(&mut self) {
+        let Some(hold) = self.hold else {
+            return;
+        };
+        let Some(body) = self.physics.bodies.get_mut(self.body) else {
+            return;
+        };
+        let target = Rotation::from_rotation_z(hold.yaw_rad() as f32);
+        let mut error = target * body.rotation().inverse();
+        if error.w < 0.0 {
+            error = -error;
+        }
+        let (force, torque) = hold.wrench(
+            self.time_s,
+            v3(body.translation()),
+            v3(body.linvel()),
+            v3(error.to_scaled_axis()),
+            v3(body.angvel()),
+        );
+        body.add_force(vec(force), false);
+        body.add_torque(vec(torque), false);
     }
 
     /// Push the body: an impulse (world, N·s) at a point of its own frame (m), delivered as a

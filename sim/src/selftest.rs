@@ -132,9 +132,10 @@ impl Driver {
     /// Servos on or off.
     pub fn enable(&mut self, enable: bool) -> Result<(), DeviceError> {
         let seq = self.next_seq();
-        self.send(Frame::EnableServos(EnableServos {
-            seq,
-            enable: u8::from(enable),
+        self.send(Frame::EnableServos(if enable {
+            EnableServos::all(seq)
+        } else {
+            EnableServos::none(seq)
         }))?;
         Ok(())
     }

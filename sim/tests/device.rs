@@ -102,7 +102,7 @@ fn scripted_stream(seed: u64) -> Vec<u8> {
     );
     send(
         &mut device,
-        Frame::EnableServos(EnableServos { seq: 3, enable: 1 }),
+        Frame::EnableServos(EnableServos::all(3)),
         &mut out,
     );
     for k in 0..400u16 {
@@ -211,8 +211,7 @@ fn answers_echo_sequence_numbers_and_device_time_advances_one_period() {
             ..
         }))
     ));
-    d.send(Frame::EnableServos(EnableServos { seq: 78, enable: 1 }))
-        .unwrap();
+    d.send(Frame::EnableServos(EnableServos::all(78))).unwrap();
     for _ in 0..200 {
         d.command(stand_pulses(&robot)).unwrap();
     }
@@ -318,7 +317,7 @@ fn watchdog_goes_limp_without_commands_and_hello_clears_it() {
     );
     send(
         &mut device,
-        Frame::EnableServos(EnableServos { seq: 2, enable: 1 }),
+        Frame::EnableServos(EnableServos::all(2)),
         &mut out,
     );
     let cmd = Frame::Command(Command {
@@ -392,8 +391,7 @@ fn support_is_refused_above_the_platform_and_none_removes_the_rope() {
     ));
     assert_eq!(d.device.world().rope().support_height_m, None);
     // Limp with no rope: the robot falls and the rope carries nothing.
-    d.send(Frame::EnableServos(EnableServos { seq: 11, enable: 0 }))
-        .unwrap();
+    d.send(Frame::EnableServos(EnableServos::none(11))).unwrap();
     for _ in 0..400 {
         d.command(stand_pulses(&robot)).unwrap();
     }
@@ -416,8 +414,7 @@ fn a_re_stand_before_a_trial_puts_a_collapsed_robot_back_on_its_feet_and_time_go
         }))
         .unwrap();
         // Limp with no rope: the robot collapses.
-        d.send(Frame::EnableServos(EnableServos { seq: 2, enable: 0 }))
-            .unwrap();
+        d.send(Frame::EnableServos(EnableServos::none(2))).unwrap();
         for _ in 0..400 {
             d.command(stand_pulses(&robot)).unwrap();
         }
@@ -432,8 +429,7 @@ fn a_re_stand_before_a_trial_puts_a_collapsed_robot_back_on_its_feet_and_time_go
         .unwrap();
         // What the trial starts from, before any command of it.
         let z = d.device.world().body_state().position[2];
-        d.send(Frame::EnableServos(EnableServos { seq: 4, enable: 1 }))
-            .unwrap();
+        d.send(Frame::EnableServos(EnableServos::all(4))).unwrap();
         for _ in 0..200 {
             d.command(stand_pulses(&robot)).unwrap();
         }
@@ -454,4 +450,97 @@ fn a_re_stand_before_a_trial_puts_a_collapsed_robot_back_on_its_feet_and_time_go
             );
         }
     }
+}
+
+/// EnableServos's mask powers only its channels; the others stay limp.
+#[test]
+fn only_the_servos_of_the_mask_are_powered() {
+    let robot = robot();
+    let mut device = Device::new(&robot, Clocking::Lockstep, 1).unwrap();
+    let stand = stand_pulses(&robot);
+    let command = |seq| {
+        Frame::Command(Command {
+            seq,
+            flags: 0,
+            pulses_us: stand,
+        })
+    };
+    let on = |d: &Device| d.world().powered();
+    // The front-right knee alone (channel 5), as `slimdog calibrate` jogs it.
+    let knee = robot.servos.iter().position(|s| s.channel == 5).unwrap();
+    device.handle(&Frame::EnableServos(EnableServos {
+        seq: 1,
+        mask: 1 << 5,
+    }));
+    for k in 0..4 {
+        device.handle(&command(2 + k));
+    }
+    let p = on(&device);
+    assert!(p[knee] && p.iter().filter(|x| **x).count() == 1, "{p:?}");
+    assert!(device.servos_enabled());
+    // Then the front-left leg (channels 0..3) instead.
+    device.handle(&Frame::EnableServos(EnableServos {
+        seq: 9,
+        mask: 0b111,
+    }));
+    for k in 0..4 {
+        device.handle(&command(10 + k));
+    }
+    let p = on(&device);
+    let expected: Vec<bool> = robot.servos.iter().map(|s| s.channel < 3).collect();
+    assert_eq!(p.to_vec(), expected);
+    device.handle(&Frame::EnableServos(EnableServos::none(20)));
+    device.handle(&command(21));
+    assert!(on(&device).iter().all(|x| !x));
+    assert!(!device.servos_enabled());
+}
+
+/// The operator's hands (`--operator-stdin`): `hold` lifts the limp robot level to the bench's
+/// height and keeps it there still; `hang 2` puts 2 kg on the hook the gauge reads.
+#[test]
+fn the_operator_holds_the_robot_level_and_hangs_a_mass_on_the_hook() {
+    use slimdog_sim::operator::OperatorAction;
+    let robot = robot();
+    let mut device = Device::new(&robot, Clocking::Lockstep, 1).unwrap();
+    device.handle(&Frame::SetSupport(SetSupport {
+        seq: 1,
+        height_mm: NO_SUPPORT_MM,
+    }));
+    device.world_mut().operate(OperatorAction::Hold);
+    assert!(device.world().held());
+    // 3 s (the lift takes 1 s) with every servo limp.
+    for _ in 0..600 {
+        device.advance_period();
+    }
+    let g = device.ground_truth();
+    let z = g.body_position_m[2];
+    assert!(
+        (z - robot.bench.hold_height_m).abs() < 0.01,
+        "held at {z} m, the bench's {} m",
+        robot.bench.hold_height_m
+    );
+    let [x, y, _, _] = g.body_orientation_xyzw;
+    // Level: the quaternion's x and y are half the roll and pitch.
+    assert!(
+        x.abs() < 0.01 && y.abs() < 0.01,
+        "{:?}",
+        g.body_orientation_xyzw
+    );
+    let v = g.body_velocity_m_s;
+    assert!(v.iter().all(|c| c.abs() < 0.01), "still: {v:?}");
+    assert!(
+        g.foot_contact.iter().all(|c| *c == 0),
+        "feet clear: {:?}",
+        g.foot_contact
+    );
+    assert_eq!(g.rope_force_n, 0.0, "nothing on the hook");
+    device.world_mut().operate(OperatorAction::Hang(2.0));
+    device.advance_period();
+    let f = device.ground_truth().rope_force_n;
+    assert!(
+        (f - 2.0 * slimdog_config::GRAVITY_M_S2).abs() < 1e-9,
+        "{f} N"
+    );
+    device.world_mut().operate(OperatorAction::Release);
+    assert!(!device.world().held());
 }

@@ -134,7 +134,7 @@ fn a_controller_drives_the_simulator_over_its_pseudo_terminal() {
     let ack = exchange(
         &mut port,
         &mut decoder,
-        Frame::EnableServos(EnableServos { seq: 3, enable: 1 }),
+        Frame::EnableServos(EnableServos::all(3)),
     );
     assert!(
         matches!(

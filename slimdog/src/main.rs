@@ -1,6 +1,7 @@
 //! `slimdog`: the command line users run.
 
 mod bench;
+mod calibrate;
 mod drive;
 mod files;
 mod firmware;
@@ -8,6 +9,7 @@ mod report;
 mod run;
 mod stats;
 mod sweep;
+mod term;
 mod wear;
 
 use std::path::PathBuf;
@@ -157,6 +159,24 @@ enum Command {
         /// The robot description (default: the shipped config/slimdog.toml).
         #[arg(long)]
         robot: Option<PathBuf>,
+    },
+    /// Calibrate a robot: jog each servo (only it powered) to its neutral and its ends, tare
+    /// and scale the gauge with a known mass, read the IMU's bias and level at rest; writes a
+    /// robot description with what was measured (give it to the other commands with --robot).
+    /// On the simulator, `slimdog-sim --mode realtime --operator-stdin` is the operator's hands.
+    Calibrate {
+        /// The device's serial port: a robot's (/dev/ttyACM0), or the simulator's pty.
+        #[arg(long)]
+        serial: String,
+        /// The robot description to start from (default: the shipped config/slimdog.toml).
+        #[arg(long)]
+        robot: Option<PathBuf>,
+        /// Where to write the calibrated description.
+        #[arg(long)]
+        out: PathBuf,
+        /// Only these steps (default: servos, gauge, imu).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        only: Vec<calibrate::Step>,
     },
     /// Run a sweep file's entries (experiments x robot variants x seeds, each a `slimdog run`
     /// and its P1 replay) on a local pool, resumably, then `slimdog report` over them; or one
@@ -368,6 +388,20 @@ fn main() -> anyhow::Result<()> {
                 }
             };
             std::process::exit(run::run(&args)?);
+        }
+        Command::Calibrate {
+            serial,
+            robot,
+            out,
+            only,
+        } => {
+            let args = calibrate::CalibrateArgs {
+                serial,
+                robot: robot.map(absolute),
+                out,
+                only,
+            };
+            std::process::exit(calibrate::calibrate(&args)?);
         }
         Command::Drive {
             serial,

@@ -298,6 +298,8 @@ struct RunData {
     /// The robot variant of a sweep's entry (its sweep-entry.json), None outside a sweep.
     variant: Option<String>,
     seed: u64,
+    /// What its controller did when the robot fell (`[falls] policy` of its robot).
+    fall_policy: slimdog_config::FallPolicy,
     /// The run's trials (its trials.csv).
     records: Vec<TrialRow>,
     best: BestFile,
@@ -539,6 +541,7 @@ fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
         name: best.experiment.clone(),
         variant: SweepEntryRecord::load(dir).map(|e| e.variant),
         seed,
+        fall_policy: robot.falls.policy,
         records,
         bounds: b.as_array(),
         best,
@@ -1621,6 +1624,14 @@ pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Res
         stats::BOOTSTRAP_RESAMPLES
     )?;
     writeln!(md, "## Runs\n")?;
+    let mut policies: Vec<&str> = data.iter().map(|r| r.fall_policy.name()).collect();
+    policies.sort_unstable();
+    policies.dedup();
+    writeln!(
+        md,
+        "Fall policy (`[falls] policy` of the runs' robot): {} (fallen-carries-nothing: a fall ends the trot and the rest of its window is scored as the rope carrying the whole weight; paper-literal: the trot goes on, the gauge alone scores it).\n",
+        policies.join(", ")
+    )?;
     writeln!(
         md,
         "| run | experiment | seed | trials | replayed at | P1 observed (trial) | P1 replayed (n) | P3 observed | P3 replayed | falls (P1, P3) | Delta of P1, mm | lowest up_z | joint period, s |"

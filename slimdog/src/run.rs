@@ -144,12 +144,12 @@ pub(crate) fn refuse_placeholder_servos(
     let shipped = RobotConfig::embedded_default()?;
     if robot.servos == shipped.servos && !uncalibrated {
         bail!(
-            "slimdog: --serial {port}: the robot description's servo table ([[servos]]) is the shipped placeholder (every servo at 1500 µs, 636.6 µs/rad, guessed directions and limits), which would drive a real joint into its stop: calibrate your robot first (docs/HARDWARE.md, \"Calibration\"; `slimdog calibrate` is not built yet) and give it with --robot, or pass --uncalibrated to run with the placeholder anyway"
+            "slimdog: --serial {port}: the robot description's servo table ([[servos]]) is the shipped placeholder (every servo at 1500 µs, 636.6 µs/rad, guessed directions and limits), which would drive a real joint into its stop: calibrate your robot first with `slimdog calibrate --serial {port} --out my-slimdog.toml` (docs/HARDWARE.md, \"3. Calibrate\") and give that file with --robot, or pass --uncalibrated to run with the placeholder anyway"
         );
     }
     if robot.gauge == shipped.gauge {
         eprintln!(
-            "slimdog: warning: the gauge's tare and scale (gauge.offset_counts, counts_per_newton) are the shipped placeholders: the fitness will be wrong until they are measured (docs/HARDWARE.md, \"Calibration\")"
+            "slimdog: warning: the gauge's tare and scale (gauge.offset_counts, counts_per_newton) are the shipped placeholders: the fitness will be wrong until they are measured (`slimdog calibrate --serial {port} --only gauge`; docs/HARDWARE.md, \"3. Calibrate\")"
         );
     }
     Ok(())

@@ -142,14 +142,18 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
         std::fs::read_to_string(r.join("ground_truth.csv")).unwrap(),
         truth
     );
-    // The soft start first (controller.soft_start_hold_s and soft_start_ramp_s at 200 Hz, and
-    // the period that reaches standing), settle 2 s + trot 2 s + rest 1 s, one row a period,
+    // The soft start first (the legs enabled one at a time, controller.soft_start_leg_interval_s
+    // apart, then soft_start_hold_s and soft_start_ramp_s at 200 Hz, and the period that reaches
+    // standing), settle 2 s + trot 2 s + rest 1 s, one row a period,
     // then the stop (1 s of ramp and 0.5 s of hold to standing, controller.stop_*, and the
     // standing command sent with the disable), and the header.
     let c = slimdog_config::RobotConfig::embedded_default()
         .unwrap()
         .controller;
-    let soft = ((c.soft_start_hold_s + c.soft_start_ramp_s) * c.rate_hz).round() as usize + 1;
+    let soft = ((3.0 * c.soft_start_leg_interval_s + c.soft_start_hold_s + c.soft_start_ramp_s)
+        * c.rate_hz)
+        .round() as usize
+        + 1;
     assert_eq!(
         truth.lines().count(),
         1 + soft + 1000 + 300 + 1,

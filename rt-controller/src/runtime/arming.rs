@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use slimdog_config::SERVO_COUNT;
 use slimdog_protocol::shm::{PlanKind, TrialPlan};
-use slimdog_protocol::wire::{ACK_OK, EnableServos, Frame};
+use slimdog_protocol::wire::{ACK_OK, EnableServos, Frame, SERVO_MASK_ALL};
 
 use super::{Bus, Runtime, RuntimeError};
 use crate::clock::Clock;
@@ -30,11 +30,16 @@ pub enum Arming {
 }
 
 impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
-    /// Enable the servos (the device answers with an Ack).
+    /// Enable every servo (the device answers with an Ack).
     pub(super) fn enable_servos(&mut self) -> Result<(), RuntimeError> {
+        self.enable_mask(SERVO_MASK_ALL)
+    }
+
+    /// Enable the servos of `mask` and wait for the Ack.
+    fn enable_mask(&mut self, mask: u16) -> Result<(), RuntimeError> {
         let seq = self.next_seq();
         match self.request(
-            Frame::EnableServos(EnableServos { seq, enable: 1 }),
+            Frame::EnableServos(EnableServos { seq, mask }),
             "enable servos",
             Duration::from_secs(1),
         )? {
@@ -73,7 +78,16 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         if self.arming != Arming::Limp || PlanKind::from_code(plan.kind) == Some(PlanKind::Done) {
             return Ok(false);
         }
-        self.enable_servos()?;
+        if self.cfg.soft_start.is_none() {
+            // No soft start (the timing tests): limp after a fall, the servos come back on at
+            // once and the plan runs.
+            self.enable_servos()?;
+            self.arming = Arming::Ready;
+            return Ok(false);
+        }
+        let first = self.cfg.soft_start.map_or(SERVO_MASK_ALL, |s| s.mask(0));
+        self.enable_mask(first)?;
+        self.enabled_mask = first;
         // The request waited for its answer: the loop's deadline starts again from now.
         let now = self.clock.now_us();
         let p = self.cfg.period_us;
@@ -91,6 +105,12 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             Arming::Limp => Some(soft.rest),
             Arming::Rising { tick } => {
                 let (q, done) = soft.target(tick);
+                // The next tick's legs: enabled after this tick's command (which holds the
+                // rest pose where the legs are), so they are on from that tick; not waited for.
+                let mask = soft.mask(tick + 1);
+                if mask != self.enabled_mask {
+                    self.pending_enable = Some(mask);
+                }
                 self.arming = if done {
                     Arming::Ready
                 } else {
@@ -99,6 +119,29 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 Some(q)
             }
         }
+    }
+
+    /// After this tick's command: enable the next leg (sent, its Ack taken in the loop's
+    /// drain); when the soft start is over and the last enabling's Ack has not come, ask again
+    /// and wait for it.
+    pub(super) fn send_pending_enable(&mut self) -> Result<(), RuntimeError> {
+        if let Some(mask) = self.pending_enable.take() {
+            let seq = self.next_seq();
+            self.device
+                .send(&Frame::EnableServos(EnableServos { seq, mask }))?;
+            self.enabled_mask = mask;
+            self.enable_sent = Some(seq);
+        }
+        if self.arming == Arming::Ready
+            && let Some(seq) = self.enable_sent
+            && self.enable_acked != Some(seq)
+        {
+            self.enable_sent = None;
+            let mask = self.enabled_mask;
+            self.bus.event(super::Event::EnableResent { mask });
+            self.enable_mask(mask)?;
+        }
+        Ok(())
     }
 
     /// Where the servos are.

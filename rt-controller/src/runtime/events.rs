@@ -74,6 +74,18 @@ pub enum Event {
         /// Gauge samples in the trot window.
         samples: u32,
     },
+    /// The robot fell during a trot (`[falls]`): `acted`, the trot ended (its trial scored by
+    /// the fall policy); else (`policy = "paper-literal"`) only told.
+    Fell {
+        /// The trial.
+        trial: u32,
+        /// How (a fall `TrialEnd`).
+        end: TrialEnd,
+        /// When, s into the trot.
+        trot_s: f64,
+        /// Whether the trot was ended.
+        acted: bool,
+    },
     /// The operator changed the running drive trial's parameters.
     ParamsChanged {
         /// Its index.
@@ -120,6 +132,11 @@ pub enum Event {
         count: u8,
         /// New since the last report.
         new: u8,
+    },
+    /// The soft start's last enabling was not acknowledged: it was asked again, and waited for.
+    EnableResent {
+        /// The servos it enables (bit i: channel i).
+        mask: u16,
     },
     /// The device clamped a pulse to its calibrated range (first of a run of such frames).
     PulseClamped {

@@ -198,6 +198,9 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 Frame::Ack(a) if a.of_type == FrameType::SetSupport as u8 => {
                     self.support_ack = Some((a.seq, a.status));
                 }
+                Frame::Ack(a) if a.of_type == FrameType::EnableServos as u8 => {
+                    self.enable_acked = Some(a.seq);
+                }
                 _ => {}
             }
         }

@@ -29,6 +29,7 @@
 
 mod arming;
 mod events;
+mod fall;
 mod handshake;
 mod identity;
 mod link;
@@ -44,7 +45,7 @@ pub use handshake::{latency_timer_fix, latency_timer_ms};
 pub use identity::{DeviceIdentity, FirmwareCheck};
 
 use slimdog_config::{
-    ExperimentConfig, ParameterBounds, RobotConfig, SERVO_COUNT, StandingRopeLoad,
+    ExperimentConfig, FallPolicy, ParameterBounds, RobotConfig, SERVO_COUNT, StandingRopeLoad,
 };
 use slimdog_protocol::LinkBudget;
 use slimdog_protocol::shm::{
@@ -57,6 +58,7 @@ use crate::clock::{Clock, DeviceTimeUnwrapper, Micros};
 use crate::device::{Device, LinkError};
 use crate::episode::{FitnessMeter, LatencyHistogram, ProxyMeter};
 use crate::estimator::{Estimator, ImuScale};
+use crate::falls::FallWatch;
 use crate::law::{RateLimiter, SoftStart, TrotLaw};
 use crate::sensors::{SensorFault, SensorLimits, SensorWatch};
 
@@ -334,6 +336,8 @@ pub struct RuntimeConfig {
     pub firmware: FirmwareCheck,
     /// The soft start (None: the servos are enabled at the handshake, in the standing pose).
     pub soft_start: Option<SoftStart>,
+    /// What a fall does (`[falls] policy`).
+    pub fall_policy: FallPolicy,
     /// Real time: periods an answer may come late by design and still be fresh (0, or 1 on a
     /// Mega's own USB link, `serial.transport = "mega-usb"`); the probe accepts that much more.
     pub answer_lag: u32,
@@ -377,6 +381,7 @@ impl RuntimeConfig {
             rope_load: robot.standing_rope_load(),
             firmware: FirmwareCheck::new(robot),
             soft_start: Some(SoftStart::new(robot)),
+            fall_policy: robot.falls.policy,
             answer_lag: 0,
         }
     }
@@ -452,12 +457,24 @@ pub struct Runtime<C, D, B> {
     sensors: SensorWatch,
     /// A sensor failure seen in a frame, acted on at the next tick.
     sensor_fault: Option<SensorFault>,
+    /// The fall watch of the running trot.
+    falls: FallWatch,
+    /// Whether the law's stance corrections were at their bound this tick.
+    law_saturated: bool,
     /// The last tick that woke at least half the watchdog time late, and how late, µs.
     long_wake: Option<(u64, Micros)>,
     /// Where the servos are (the soft start).
     arming: Arming,
     /// The plan that woke the servos, run once the robot stands.
     armed_plan: Option<TrialPlan>,
+    /// The servos the soft start has enabled so far (bit i: channel i).
+    enabled_mask: u16,
+    /// The next leg's enabling, sent after this tick's command.
+    pending_enable: Option<u16>,
+    /// The sequence number of the last enabling sent without waiting, and of the last
+    /// enabling the device acknowledged.
+    enable_sent: Option<u16>,
+    enable_acked: Option<u16>,
     tick: u64,
     next_deadline: Micros,
     stale_run: u32,
@@ -526,7 +543,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             ),
             cfg,
             law,
-            estimator: Estimator::new(robot.controller.attitude_filter_tau_s),
+            estimator: Estimator::for_robot(robot),
             imu_scale: ImuScale::new(&robot.imu),
             limiter: RateLimiter::new(standing, robot.controller.max_joint_speed_rad_s, period_s),
             servo_map: ServoMap::new(robot)?,
@@ -550,9 +567,15 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             fault: None,
             sensors: SensorWatch::new(sensor_limits),
             sensor_fault: None,
+            falls: FallWatch::new(robot),
+            law_saturated: false,
             long_wake: None,
             arming: Arming::Limp,
             armed_plan: None,
+            enabled_mask: 0,
+            pending_enable: None,
+            enable_sent: None,
+            enable_acked: None,
             tick: 0,
             next_deadline: 0,
             stale_run: 0,
@@ -579,6 +602,16 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// The device.
     pub fn device(&self) -> &D {
         &self.device
+    }
+
+    /// The attitude filter.
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
+    /// The device, to script it (tests).
+    pub fn device_mut(&mut self) -> &mut D {
+        &mut self.device
     }
 
     /// The bus.
@@ -855,6 +888,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         let joints = self.limiter.apply(&target);
         let pulses = self.servo_map.pulses_for(&joints);
         self.send_command(pulses)?;
+        self.send_pending_enable()?;
 
         // Bookkeeping.
         let end = self.clock.stopwatch_us();
@@ -881,6 +915,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             self.proxy
                 .add_attitude(a.roll_rad, a.pitch_rad, self.device_time_us);
         }
+        self.watch_falls()?;
         if let Some(t) = &mut self.trial {
             t.ticks += 1;
             if t.done() {
@@ -946,6 +981,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                     t.trot_end_us = self.device_time_us;
                     let time_s = (k * self.cfg.period_us) as f64 / 1e6;
                     let out = self.law.step(time_s, &t.params, &attitude);
+                    self.law_saturated = out.corrections_saturated;
                     (phase, out.joints_rad, out.stance_mask, out.gait_phase)
                 } else {
                     (phase, self.law.standing(), 0x0f, 0.0)

@@ -93,7 +93,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.send_command(pulses)?;
         let seq = self.next_seq();
         self.device
-            .send(&Frame::EnableServos(EnableServos { seq, enable: 0 }))
+            .send(&Frame::EnableServos(EnableServos::none(seq)))
     }
 
     /// A sensor failed in the running trial: the trial ends unscored with the check's reason,

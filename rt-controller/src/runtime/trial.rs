@@ -25,6 +25,10 @@ pub(super) struct Trial {
     pub(super) trot_end_us: Micros,
     /// Device time when the trial started, µs.
     start_us: Micros,
+    /// When the robot fell, s into the trot.
+    pub(super) fall_trot_s: Option<f64>,
+    /// The fall has been told (the paper-literal policy trots on).
+    pub(super) fall_told: bool,
 }
 
 impl Trial {
@@ -186,6 +190,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         };
         self.sensors
             .start_trial(self.device_time_us, standing_load_n);
+        self.falls
+            .start((plan.has_support == 1).then_some(standing_load_n));
+        // The robot was just stood up (the operator, the simulator's re-stand): its attitude
+        // from the gravity direction again, whatever the last trial left the filter with.
+        self.estimator.reacquire();
         self.sensor_fault = None;
         self.trial_lateness.reset();
         self.trial_compute.reset();
@@ -203,6 +212,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             trot_start_us: 0,
             trot_end_us: 0,
             start_us: self.device_time_us,
+            fall_trot_s: None,
+            fall_told: false,
         });
         self.bus.event(Event::TrialStarted {
             trial: plan.trial,
@@ -211,11 +222,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         });
     }
 
-    /// End the trial: its summary (scored only when `end` is [`TrialEnd::Completed`]).
+    /// End the trial: its summary (scored when it ran its time or the robot fell).
     pub(super) fn finish_trial(&mut self, end: TrialEnd) {
         let Some(t) = self.trial.take() else { return };
         self.sensors.stop();
-        let completed = end == TrialEnd::Completed;
+        let completed = end.scored();
         let f = self.meter.result();
         let lateness: Percentiles = self.trial_lateness.percentiles();
         let compute: Percentiles = self.trial_compute.percentiles();
@@ -245,6 +256,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             trot_device_time_us: [t.trot_start_us, t.trot_end_us],
             trial_device_time_us: [t.start_us, self.device_time_us],
             proxy_wear: self.proxy.result(),
+            fall_trot_s: t.fall_trot_s.unwrap_or(-1.0),
         };
         self.bus.publish_summary(&summary);
         if completed {
