@@ -3,6 +3,7 @@
 mod bench;
 mod calibrate;
 mod drive;
+mod fall_detection;
 mod files;
 mod firmware;
 mod report;

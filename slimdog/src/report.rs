@@ -313,6 +313,8 @@ struct RunData {
     p3: Option<Replayed>,
     /// The run's wear ledger (its wear.csv; empty for runs made before it).
     wear: Vec<WearRow>,
+    /// Its trots' length, s.
+    trot_s: f64,
 }
 
 impl RunData {
@@ -561,6 +563,7 @@ fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
         } else {
             Vec::new()
         },
+        trot_s: seconds,
     })
 }
 
@@ -1793,6 +1796,16 @@ pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Res
         md,
         "\nThe paper's Table 2 (Red_P1 = Min_P1): h = 78.0 mm, kp1 = -0.083, kv1 = 0.172, kp2 = 0.486, kv2 = -0.052.\n"
     )?;
+    let detections: Vec<(String, crate::fall_detection::Detection)> = data
+        .iter()
+        .map(|r| {
+            (
+                r.dir.display().to_string(),
+                crate::fall_detection::score(&r.wear, r.trot_s),
+            )
+        })
+        .collect();
+    write!(md, "{}", crate::fall_detection::section(&detections))?;
     writeln!(md, "## Figures\n")?;
     writeln!(md, "{}", figures.join("\n\n"))?;
     let path = out.join("report.md");

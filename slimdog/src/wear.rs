@@ -36,10 +36,21 @@ pub struct WearRow {
     /// or no ground truth).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub time_to_fall_s: Option<f64>,
+    /// How the trial ended (`TrialEnd::name`: "completed", a fall the controller saw, ...;
+    /// absent in older files: completed).
+    #[serde(default = "completed")]
+    pub end_reason: String,
+    /// When the controller saw the robot fall, s into the trot (absent: it did not).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller_fall_s: Option<f64>,
     /// The simulator's ground truth of the trial (absent on a real robot). Its columns are
     /// those of [`TruthWear`], written and read through its own serde type.
     #[serde(skip)]
     pub truth: Option<TruthWear>,
+}
+
+fn completed() -> String {
+    "completed".to_string()
 }
 
 /// The columns that lead the file, in this order; the rest follow sorted by name.
@@ -65,6 +76,8 @@ impl WearRow {
             cut_short: g.cut_short,
             proxy: g.proxy_wear,
             time_to_fall_s,
+            end_reason: g.end_reason.clone(),
+            controller_fall_s: g.fall_trot_s,
             truth,
         }
     }
@@ -80,6 +93,8 @@ impl WearRow {
             cut_short: 0,
             proxy: ProxyWear::default(),
             time_to_fall_s: Some(0.0),
+            end_reason: String::new(),
+            controller_fall_s: Some(0.0),
             truth: Some(TruthWear {
                 first_fall_device_time_us: Some(0),
                 ..TruthWear::default()

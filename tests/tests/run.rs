@@ -199,6 +199,27 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
     }
     assert!(md.contains("## Table 2"), "{md}");
     assert!(md.contains("## The paper's claims"), "{md}");
+    // The fall watch against the ground truth: a row for the run, its trials counted, and the
+    // policy the run used.
+    assert!(md.contains("## Fall detection"), "{md}");
+    let section = md.split("## Fall detection").nth(1).unwrap_or_default();
+    let row = section
+        .lines()
+        .find(|l| l.starts_with(&format!("| {} |", a.display())))
+        .unwrap_or_default();
+    let trials: usize = row
+        .split('|')
+        .nth(2)
+        .and_then(|c| c.trim().parse().ok())
+        .unwrap_or(0);
+    assert!(
+        trials >= 3,
+        "the run's trials in the fall table: {row:?}\n{section}"
+    );
+    assert!(
+        md.contains("Fall policy (`[falls] policy` of the runs' robot): fallen-carries-nothing"),
+        "{md}"
+    );
     let p1 = best["p1"]["fitness_pct"].as_float().unwrap();
     assert!(md.contains(&format!("{p1:.2}%")), "P1 in the report: {md}");
     // One schedule only: every comparison says it cannot be made.
