@@ -49,6 +49,14 @@ pub struct SelfTest {
     pub rope_line_body_penetration_mm: f64,
     /// Body height while standing at 32.5 cm, m.
     pub stand_body_height_m: f64,
+    /// The support heights written down once (issue 23). A support height is the height of the
+    /// body's bottom at which the lines go taut. Standing, the body's bottom is this high, m: a
+    /// support above it loads the rope while the robot stands, one below it is slack until the
+    /// robot sinks.
+    pub stand_body_bottom_m: f64,
+    /// How far below the support height the limp robot's bottom hangs when the rope carries
+    /// its whole weight (support 39 cm, after 10 s), m.
+    pub full_weight_drop_m: f64,
     /// A standing robot at 39 cm pushed sideways (`KNOCK_IMPULSE_N_S` at the top of the body),
     /// its servos then disabled: the world z of its up axis after 5 s (1: upright on the rope).
     pub knock_recovery_up_z: f64,
@@ -317,6 +325,8 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
         max_link_penetration_mm: link_pen * 1000.0,
         rope_line_body_penetration_mm: line_pen * 1000.0,
         stand_body_height_m,
+        stand_body_bottom_m: stand_body_height_m - robot.robot.body_thickness_m / 2.0,
+        full_weight_drop_m: 0.39 - (limp_body_height_39_m - robot.robot.body_thickness_m / 2.0),
         knock_recovery_up_z,
         scripted_trot_min_body_height_m: min_height,
         scripted_trot_robot_share: feet / f64::max(n, 1.0) / d.weight_n(),

@@ -50,6 +50,18 @@ fn self_test_figures_hold() {
         "the robot holds itself up through the trot: {r:?}"
     );
     assert!(r.scripted_trot_robot_share >= 0.5, "{r:?}");
+    // The support heights (issue 23): standing, the body's bottom is at 0.40 m (so 47.5 cm
+    // loads the rope while standing and 39 cm is slack); the rope carries the whole limp
+    // weight with the bottom 8.5 cm below the support height (measured 0.0852 m and 0.4018 m;
+    // four lines of 62.5 N/m, slanted, under 20.6 N: 8.2 cm were they vertical).
+    assert!(
+        (0.39..0.41).contains(&r.stand_body_bottom_m),
+        "standing bottom {r:?}"
+    );
+    assert!(
+        (0.08..0.09).contains(&r.full_weight_drop_m),
+        "full-weight drop {r:?}"
+    );
     // The legs are a multibody: the limits are exact joint-space constraints.
     assert!(
         r.scripted_trot_max_limit_excess_rad <= 0.01,
