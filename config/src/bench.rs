@@ -37,7 +37,7 @@ impl BenchConfig {
     /// The shipped bench: the `[bench]` table of the embedded `config/slimdog.toml` (NaN,
     /// refused by the validation, if it could not be read: a broken build).
     pub fn shipped() -> Self {
-        crate::robot::shipped_table("bench").unwrap_or(Self {
+        crate::shipped::shipped_table("bench").unwrap_or(Self {
             jog_step_us: f64::NAN,
             jog_coarse_us: f64::NAN,
             settle_s: f64::NAN,

@@ -61,7 +61,7 @@ impl FallsConfig {
     /// The shipped thresholds: the `[falls]` table of the embedded `config/slimdog.toml` (NaN,
     /// refused by the validation, if it could not be read: a broken build).
     pub fn shipped() -> Self {
-        crate::robot::shipped_table("falls").unwrap_or(Self {
+        crate::shipped::shipped_table("falls").unwrap_or(Self {
             policy: FallPolicy::FallenCarriesNothing,
             tilt_deg: f64::NAN,
             tilt_s: f64::NAN,

@@ -20,6 +20,7 @@ mod firmware;
 pub mod logging;
 mod mode;
 mod robot;
+mod shipped;
 mod sweep;
 mod validate;
 

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::bench::{BenchConfig, CalibrationRecord};
 use crate::falls::FallsConfig;
+use crate::shipped::shipped_table;
 
 use crate::ConfigError;
 use crate::validate::Check;
@@ -80,13 +81,6 @@ impl StandingRopeLoad {
             .sum();
         load.min(self.weight_n)
     }
-}
-
-/// A table of the embedded shipped `config/slimdog.toml`, for descriptions written before the
-/// table existed (`None` only in a broken build, whose NaNs the validation then refuses).
-pub(crate) fn shipped_table<T: serde::de::DeserializeOwned>(name: &str) -> Option<T> {
-    let table: toml::Table = toml::from_str(crate::DEFAULT_ROBOT_TOML).ok()?;
-    table.get(name)?.clone().try_into().ok()
 }
 
 /// A key of the shipped `[controller]` table, for a description written before it (NaN, which

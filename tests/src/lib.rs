@@ -94,3 +94,56 @@ impl CsvTable {
         self.rows[row].get(c).map_or("", String::as_str)
     }
 }
+
+/// A terminal program driven as a person drives it: in a tmux pane, read with capture-pane,
+/// typed into with send-keys (`tests/drive.rs`, `tests/calibrate.rs`).
+pub mod tmux {
+    use std::process::Command;
+    use std::time::{Duration, Instant};
+
+    /// Run `tmux args`; its standard output.
+    ///
+    /// # Panics
+    /// When tmux cannot be run.
+    pub fn tmux(args: &[&str]) -> String {
+        let out = Command::new("tmux").args(args).output().expect("tmux runs");
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    }
+
+    /// Whether tmux is installed (the tests skip, saying why, without it).
+    pub fn available() -> bool {
+        Command::new("tmux").arg("-V").output().is_ok()
+    }
+
+    /// A tmux session, killed however the test ends.
+    #[derive(Debug)]
+    pub struct Session(pub String);
+
+    impl Drop for Session {
+        fn drop(&mut self) {
+            let _ = Command::new("tmux")
+                .args(["kill-session", "-t", &self.0])
+                .output();
+        }
+    }
+
+    /// Wait until the pane shows all of `what` (what is on it now, not its scroll-back); the
+    /// text.
+    ///
+    /// # Panics
+    /// When it does not within `limit`, with the pane's text.
+    pub fn wait_for(pane: &str, what: &[&str], limit: Duration) -> String {
+        let start = Instant::now();
+        loop {
+            let text = tmux(&["capture-pane", "-t", pane, "-p"]);
+            if what.iter().all(|w| text.contains(w)) {
+                return text;
+            }
+            assert!(
+                start.elapsed() < limit,
+                "the pane {pane} never showed {what:?}:\n{text}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}

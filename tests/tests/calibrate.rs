@@ -14,38 +14,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::*;
 use slimdog_config::RobotConfig;
 use slimdog_protocol::shm::{GroundTruth, ServiceKind, open_service};
-
-fn tmux(args: &[&str]) -> String {
-    let out = Command::new("tmux").args(args).output().unwrap();
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-/// Ends the tmux session however the test ends.
-struct Session(String);
-
-impl Drop for Session {
-    fn drop(&mut self) {
-        let _ = Command::new("tmux")
-            .args(["kill-session", "-t", &self.0])
-            .output();
-    }
-}
-
-/// Wait until the pane shows `what`; the pane's text.
-fn wait_for(pane: &str, what: &str, limit: Duration) -> String {
-    let start = Instant::now();
-    loop {
-        let text = tmux(&["capture-pane", "-t", pane, "-p", "-S", "-60"]);
-        if text.contains(what) {
-            return text;
-        }
-        assert!(
-            start.elapsed() < limit,
-            "the pane {pane} never showed {what:?}:\n{text}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
+use slimdog_tests::tmux::{Session, tmux, wait_for};
 
 /// The servo offsets of the robot the simulator runs, µs (channel order), and the servos whose
 /// direction is reversed.
@@ -201,7 +170,7 @@ fn jog_to(
 
 #[test]
 fn an_operator_calibrates_a_robot_whose_offsets_directions_and_gauge_are_not_the_files() {
-    if Command::new("tmux").arg("-V").output().is_err() {
+    if !slimdog_tests::tmux::available() {
         eprintln!("skipping: tmux is not installed (apt-get install tmux; CI installs it)");
         return;
     }
@@ -256,7 +225,7 @@ fn an_operator_calibrates_a_robot_whose_offsets_directions_and_gauge_are_not_the
     tmux(&["send-keys", "-t", &sim, &cmd, "Enter"]);
     wait_for(
         &sim,
-        "type hold, release or hang KG",
+        &["type hold, release or hang KG"],
         Duration::from_secs(60),
     );
     let port = slimdog_protocol::files::LinkFile::read(&link)
@@ -278,10 +247,10 @@ fn an_operator_calibrates_a_robot_whose_offsets_directions_and_gauge_are_not_the
     );
     tmux(&["send-keys", "-t", &tool, &cmd, "Enter"]);
     let limit = Duration::from_secs(60);
-    wait_for(&tool, "hold it level in the air", limit);
+    wait_for(&tool, &["hold it level in the air"], limit);
     // The operator's hands: the robot held level in the air, off the rope.
     tmux(&["send-keys", "-t", &sim, "hold", "Enter"]);
-    wait_for(&sim, "holding the robot level", limit);
+    wait_for(&sim, &["holding the robot level"], limit);
     std::thread::sleep(Duration::from_secs(2));
     tmux(&["send-keys", "-t", &tool, "Enter"]);
 
@@ -302,25 +271,29 @@ fn an_operator_calibrates_a_robot_whose_offsets_directions_and_gauge_are_not_the
         .into_iter()
         .enumerate()
         {
-            wait_for(&tool, &format!("{stage} {name}:"), limit);
+            wait_for(&tool, &[&format!("{stage} {name}:")], limit);
             reached[k] = jog_to(&tool, &mut eyes, joint, target, steps, &mut sense, k > 0);
         }
-        wait_for(&tool, &format!("  {name}: neutral"), limit);
+        wait_for(&tool, &[&format!("  {name}: neutral")], limit);
         left.push((i, reached));
     }
 
-    wait_for(&tool, "GAUGE TARE", limit);
+    wait_for(&tool, &["GAUGE TARE"], limit);
     tmux(&["send-keys", "-t", &tool, "Enter"]);
-    wait_for(&tool, "GAUGE SCALE", Duration::from_secs(60));
+    wait_for(&tool, &["GAUGE SCALE"], Duration::from_secs(60));
     tmux(&["send-keys", "-t", &sim, "hang 2.0", "Enter"]);
-    wait_for(&sim, "a 2.000 kg mass hangs", limit);
+    wait_for(&sim, &["a 2.000 kg mass hangs"], limit);
     tmux(&["send-keys", "-t", &tool, "2.0", "Enter"]);
-    wait_for(&tool, "Take the mass off the hook", Duration::from_secs(60));
+    wait_for(
+        &tool,
+        &["Take the mass off the hook"],
+        Duration::from_secs(60),
+    );
     tmux(&["send-keys", "-t", &sim, "hang 0", "Enter"]);
     tmux(&["send-keys", "-t", &tool, "Enter"]);
-    wait_for(&tool, "IMU: hold the robot still", limit);
+    wait_for(&tool, &["IMU: hold the robot still"], limit);
     tmux(&["send-keys", "-t", &tool, "Enter"]);
-    let pane = wait_for(&tool, "calibrate-exit-", Duration::from_secs(60));
+    let pane = wait_for(&tool, &["calibrate-exit-"], Duration::from_secs(60));
     assert!(pane.contains("calibrate-exit-0"), "{pane}");
     tmux(&["send-keys", "-t", &sim, "C-c", ""]);
 

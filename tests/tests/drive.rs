@@ -5,43 +5,13 @@
 #![allow(clippy::unwrap_used)] // test helpers panic on failure by design
 
 use std::process::Command;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-fn tmux(args: &[&str]) -> String {
-    let out = Command::new("tmux").args(args).output().unwrap();
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-/// Ends the tmux session however the test ends.
-struct Session(String);
-
-impl Drop for Session {
-    fn drop(&mut self) {
-        let _ = Command::new("tmux")
-            .args(["kill-session", "-t", &self.0])
-            .output();
-    }
-}
-
-/// Wait until the pane shows `what` (the console redraws at 10 Hz); the pane's text.
-fn wait_for(session: &str, what: &[&str], limit: Duration) -> String {
-    let start = Instant::now();
-    loop {
-        let pane = tmux(&["capture-pane", "-t", session, "-p"]);
-        if what.iter().all(|w| pane.contains(w)) {
-            return pane;
-        }
-        assert!(
-            start.elapsed() < limit,
-            "the pane never showed {what:?}:\n{pane}"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    }
-}
+use slimdog_tests::tmux::{Session, tmux, wait_for};
 
 #[test]
 fn an_operator_trots_changes_a_gain_stands_and_stops_the_robot_with_ctrl_c_from_a_terminal() {
-    if Command::new("tmux").arg("-V").output().is_err() {
+    if !slimdog_tests::tmux::available() {
         eprintln!("skipping: tmux is not installed (apt-get install tmux; CI installs it)");
         return;
     }
