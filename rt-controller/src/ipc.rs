@@ -396,6 +396,11 @@ pub fn log_event(e: &Event) {
                 tracing::info!(
                     "rt-controller: trial {trial} done: fitness {fitness_pct:.2}% (mean rope force {mean_force_n:.2} N over {samples} gauge samples)"
                 );
+            } else if end.fall() {
+                tracing::info!(
+                    "rt-controller: trial {trial} done ({}): fitness {fitness_pct:.2}% (the fall policy's; mean rope force {mean_force_n:.2} N over {samples} gauge samples)",
+                    end.name()
+                );
             } else {
                 tracing::warn!(
                     "rt-controller: trial {trial} cut short ({}): not scored{}",

@@ -150,3 +150,50 @@ fn an_upright_trot_is_no_fall() {
     assert_eq!(TrialEnd::from_code(s.end_reason), Some(TrialEnd::Completed));
     assert_eq!(s.fall_trot_s, -1.0);
 }
+
+#[test]
+fn in_lockstep_an_inverted_robot_is_re_armed_by_the_soft_start_and_the_next_trial_runs() {
+    // The soft start's enabling waits for its Ack while the fall tick's command is still
+    // unanswered in lockstep: that answer must reach the loop, not be dropped by the wait (it
+    // was, and the controller waited for it for ever: the no-support runs of a sweep hung).
+    let (robot, _) = configs();
+    let (mut rt, _clock) = runtime_unstarted(
+        Box::new(|_| Some(1000)),
+        |mut l| {
+            l.accel_raw = [0, 0, -8192];
+            l
+        },
+        |c: &mut RuntimeConfig| {
+            c.soft_start = Some(rt_controller::law::SoftStart::new(&robot));
+        },
+        vec![plan(0, 2.0)],
+        rt_controller::runtime::Pacing::Lockstep {
+            timeout: std::time::Duration::from_secs(5),
+        },
+    );
+    rt.start().unwrap();
+    let mut righted = false;
+    for _ in 0..20_000 {
+        rt.tick().unwrap();
+        let done = rt.bus().summaries.len();
+        if done == 1 && !righted {
+            assert_eq!(rt.arming(), Arming::Limp);
+            rt.device_mut().link_mut().accel_raw = [0, 0, 8192];
+            rt.bus_mut().plans.push_back(plan(1, 1.0));
+            righted = true;
+        }
+        if done == 2 {
+            break;
+        }
+    }
+    let s = rt.bus().summaries.clone();
+    assert_eq!(s.len(), 2, "the next trial ran: {s:?}");
+    assert_eq!(
+        TrialEnd::from_code(s[0].end_reason),
+        Some(TrialEnd::FallInverted)
+    );
+    assert_eq!(
+        TrialEnd::from_code(s[1].end_reason),
+        Some(TrialEnd::Completed)
+    );
+}

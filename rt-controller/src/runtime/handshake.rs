@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use slimdog_protocol::wire::{Frame, Hello, PROTOCOL_VERSION};
 
+use super::link::Batch;
 use super::{Bus, Event, Runtime, RuntimeError, StallWatch};
 use crate::clock::Clock;
 use crate::device::Device;
@@ -50,6 +51,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 return Err(RuntimeError::NoAck { what });
             }
             let mut answer = None;
+            let mut others = Batch::new();
             let step = Duration::from_micros((limit - waited).min(10_000));
             self.device.poll(step, &mut |f| {
                 let matches = match (&frame, &f) {
@@ -60,8 +62,13 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 };
                 if matches {
                     answer = Some(f);
+                } else {
+                    others.push(f);
                 }
             })?;
+            // The answer of a command sent before the request (in lockstep, the loop still
+            // waits for it) goes where the loop's own polls put it.
+            self.take_frames(&others);
             if let Some(a) = answer {
                 return Ok(a);
             }

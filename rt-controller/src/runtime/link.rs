@@ -78,14 +78,14 @@ impl SendLog {
 }
 
 /// Frames of one poll, in arrival order.
-struct Batch {
+pub(super) struct Batch {
     frames: [Option<Frame>; BATCH],
     len: usize,
     dropped: u64,
 }
 
 impl Batch {
-    fn new() -> Self {
+    pub(super) fn new() -> Self {
         Self {
             frames: [None; BATCH],
             len: 0,
@@ -93,7 +93,7 @@ impl Batch {
         }
     }
 
-    fn push(&mut self, f: Frame) {
+    pub(super) fn push(&mut self, f: Frame) {
         if self.len < BATCH {
             self.frames[self.len] = Some(f);
             self.len += 1;
@@ -187,8 +187,16 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     pub(super) fn drain(&mut self, wait: Duration) -> Result<(), LinkError> {
         let mut batch = Batch::new();
         self.device.poll(wait, &mut |frame| batch.push(frame))?;
+        self.take_frames(&batch);
+        Ok(())
+    }
+
+    /// What a poll brought: the sensor frames as answers, the Acks noted; each stamped with
+    /// the time now. (Also the frames a request's wait took that were not its answer: a
+    /// command's answer that came then is not lost.)
+    pub(super) fn take_frames(&mut self, batch: &Batch) {
         if batch.len == 0 {
-            return Ok(());
+            return;
         }
         let arrival = self.clock.stopwatch_us();
         self.stats.dropped_frames += batch.dropped;
@@ -204,7 +212,6 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 _ => {}
             }
         }
-        Ok(())
     }
 
     /// One sensor frame: its round trip, the device's health, then the estimate and the gauge.
