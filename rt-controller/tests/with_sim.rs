@@ -59,7 +59,12 @@ fn run_in_process(plans: Vec<TrialPlan>) -> (Vec<EpisodeSummary>, f64) {
     run_in_process_seeded(plans, 5)
 }
 
-fn run_in_process_seeded(plans: Vec<TrialPlan>, seed: u64) -> (Vec<EpisodeSummary>, f64) {
+/// The controller on the simulated device in process, lockstep, with `plans` then `Done`,
+/// started.
+fn in_process(
+    plans: Vec<TrialPlan>,
+    seed: u64,
+) -> Runtime<LockstepClock, FramedDevice<InProcess>, TestBus> {
     let (robot, exp) = configs();
     let link = InProcess {
         device: SimDevice::new(&robot, Clocking::Lockstep, seed).unwrap(),
@@ -88,6 +93,11 @@ fn run_in_process_seeded(plans: Vec<TrialPlan>, seed: u64) -> (Vec<EpisodeSummar
     )
     .unwrap();
     rt.start().unwrap();
+    rt
+}
+
+fn run_in_process_seeded(plans: Vec<TrialPlan>, seed: u64) -> (Vec<EpisodeSummary>, f64) {
+    let mut rt = in_process(plans, seed);
     assert_eq!(rt.run(Some(1_000_000)).unwrap(), Stop::Done);
     let height = rt.device().link().device.world().body_state().position[2];
     (rt.bus().summaries.clone(), height)
@@ -398,40 +408,15 @@ fn tilt_trace() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(4);
-    let (robot, exp) = configs();
-    let link = InProcess {
-        device: SimDevice::new(&robot, Clocking::Lockstep, seed).unwrap(),
-        outbox: Vec::new(),
-    };
-    let plans = vec![
-        TrialPlan {
+    let (_, exp) = configs();
+    let mut rt = in_process(
+        vec![TrialPlan {
             settle_s: exp.timing.settle_s,
             rest_s: exp.timing.rest_s,
             ..table2_plan(0, 0.39, 15.0)
-        },
-        TrialPlan {
-            kind: PlanKind::Done as u32,
-            ..plan(99, 1.0)
-        },
-    ];
-    let bus = TestBus {
-        plans: plans.into(),
-        ..Default::default()
-    };
-    let cfg = RuntimeConfig::new(&robot, &exp);
-    let pacing = Pacing::Lockstep {
-        timeout: Duration::from_secs(5),
-    };
-    let mut rt = Runtime::new(
-        &robot,
-        cfg,
-        LockstepClock::new(),
-        FramedDevice::new(link),
-        bus,
-        pacing,
-    )
-    .unwrap();
-    rt.start().unwrap();
+        }],
+        seed,
+    );
     for k in 0..20_000 {
         if rt.tick().unwrap().is_some() {
             break;
