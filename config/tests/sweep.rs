@@ -53,10 +53,10 @@ fn edit(text: &str, from: &str, to: &str) -> String {
 }
 
 #[test]
-fn the_schedules_sweep_is_three_schedules_by_five_seeds_on_the_shipped_robot() {
+fn the_schedules_sweep_is_three_schedules_by_twenty_seeds_on_the_shipped_robot() {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("sweeps/schedules.toml");
     let sweep = Sweep::load(&path).unwrap();
-    assert_eq!(sweep.entries().len(), 15);
+    assert_eq!(sweep.entries().len(), 60);
     assert_eq!(sweep.variants.len(), 1);
     assert_eq!(
         sweep.variants[0].robot,

@@ -47,3 +47,7 @@ pub mod exit {
 /// Most lines a support rig may have: the ground truth carries one tension per line
 /// ([`shm::GroundTruth::rope_line_tension_n`]), and the robot description is refused beyond it.
 pub const MAX_ROPE_LINES: usize = 8;
+
+/// Most contacts of one rope line's path with the robot (the ground truth carries them:
+/// [`shm::GroundTruth::rope_line_contacts_m`]).
+pub const MAX_LINE_CONTACTS: usize = 4;

@@ -590,7 +590,7 @@ pub struct WearCounters {
 /// The simulator's ground truth, published every control period (the analogue of the paper's
 /// video analysis). The controller never reads it.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("slimdog.GroundTruth.v3")]
+#[type_name("slimdog.GroundTruth.v4")]
 #[repr(C)]
 pub struct GroundTruth {
     /// Physics step count.
@@ -614,6 +614,12 @@ pub struct GroundTruth {
     pub rope_force_n: f64,
     /// Tension of each rope line, N, in the order of the rig's ropes and lines (unused: 0).
     pub rope_line_tension_n: [f32; crate::MAX_ROPE_LINES],
+    /// Where each line wraps the robot: its contacts from the eyelet towards the hook, world,
+    /// m (`rope_line_contact_count` of each are used; none: the line runs straight).
+    pub rope_line_contacts_m: [[[f32; 3]; crate::MAX_LINE_CONTACTS]; crate::MAX_ROPE_LINES],
+    /// How deep any line's path ran inside a part of the robot it wraps in this step, m (0:
+    /// every line clears the robot).
+    pub rope_line_penetration_m: f64,
     /// Support height, m (valid when `has_support` is 1).
     pub support_height_m: f64,
     /// 1 per foot in contact with the ground (FL, FR, RL, RR).
@@ -626,6 +632,8 @@ pub struct GroundTruth {
     pub rope_line_count: u8,
     /// Reserved, 0.
     pub reserved: [u8; 1],
+    /// How many contacts of `rope_line_contacts_m` each line has.
+    pub rope_line_contact_count: [u8; crate::MAX_ROPE_LINES],
     /// The wear counters.
     pub wear: WearCounters,
 }

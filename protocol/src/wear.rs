@@ -73,6 +73,10 @@ pub struct TruthWear {
     pub rope_impulse_n_s: f64,
     /// The largest rope force, N.
     pub rope_force_peak_n: f64,
+    /// How deep any rope line's path ran inside a part of the robot it wraps, at the deepest,
+    /// mm (0: the lines cleared the robot; absent in older files).
+    #[serde(default)]
+    pub line_penetration_peak_mm: f64,
 }
 
 impl TruthWear {
@@ -109,6 +113,9 @@ impl TruthWear {
         self.joint_limit_hits += other.joint_limit_hits;
         self.rope_impulse_n_s += other.rope_impulse_n_s;
         self.rope_force_peak_n = self.rope_force_peak_n.max(other.rope_force_peak_n);
+        self.line_penetration_peak_mm = self
+            .line_penetration_peak_mm
+            .max(other.line_penetration_peak_mm);
     }
 
     /// Whether the segment holds the span `[t0, t1]` (device time, µs).
@@ -183,6 +190,7 @@ struct Open {
     falls: u32,
     first_fall_us: Option<u64>,
     fallen_s: f64,
+    line_penetration_peak_m: f64,
 }
 
 /// Cuts a ground-truth stream into segments at each support command and sums their wear.
@@ -235,7 +243,9 @@ impl TruthLedger {
             falls: 0,
             first_fall_us: None,
             fallen_s: 0.0,
+            line_penetration_peak_m: 0.0,
         });
+        o.line_penetration_peak_m = o.line_penetration_peak_m.max(g.rope_line_penetration_m);
         if self.falls.update(fallen, t) {
             o.falls += 1;
             self.total_falls += 1;
@@ -285,6 +295,7 @@ impl TruthLedger {
             joint_limit_hits: l.joint_limit_hits.saturating_sub(b.joint_limit_hits),
             rope_impulse_n_s: (l.rope_impulse_n_s - b.rope_impulse_n_s).max(0.0),
             rope_force_peak_n: l.rope_force_peak_n,
+            line_penetration_peak_mm: o.line_penetration_peak_m * 1000.0,
         })
     }
 

@@ -118,5 +118,7 @@ fn payload_layouts_are_fixed() {
     assert_eq!(std::mem::size_of::<EpisodeSummary>(), 256);
     assert_eq!(std::mem::size_of::<ProxyWear>(), 56);
     assert_eq!(std::mem::size_of::<WearCounters>(), 288);
-    assert_eq!(std::mem::size_of::<GroundTruth>(), 520);
+    // v4: each rope line's contacts with the robot (8 x 4 x 3 f32), the deepest penetration
+    // (f64) and the contact counts (8 u8).
+    assert_eq!(std::mem::size_of::<GroundTruth>(), 920);
 }

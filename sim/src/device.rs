@@ -519,12 +519,15 @@ pub(crate) fn ground_truth(w: &World, enabled: bool) -> GroundTruth {
             cog_height_m: w.cog_height_m(),
             rope_force_n: rope.tension_n,
             rope_line_tension_n,
+            rope_line_contacts_m: rope.line_contacts_m.map(|l| l.map(|p| p.map(|c| c as f32))),
+            rope_line_penetration_m: rope.line_penetration_m,
             support_height_m: rope.support_height_m.unwrap_or(0.0),
             foot_contact: contacts.map(u8::from),
             has_support: u8::from(rope.support_height_m.is_some()),
             servos_enabled: u8::from(enabled),
             rope_line_count: rope.line_count as u8,
             reserved: [0; 1],
+            rope_line_contact_count: rope.line_contact_count,
             wear: w.wear(),
         }
     }

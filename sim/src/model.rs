@@ -10,6 +10,7 @@
 
 use rapier3d::prelude::*;
 use slimdog_config::{MAX_ROPE_LINES, RobotConfig, SERVO_COUNT};
+use slimdog_protocol::MAX_LINE_CONTACTS;
 use slimdog_robot::{Geometry, LegAngles, ServoMap};
 
 use crate::operator::{Hold, OperatorAction};
@@ -60,6 +61,14 @@ pub struct Rope {
     pub line_tension_n: [f64; MAX_ROPE_LINES],
     /// Number of lines.
     pub line_count: usize,
+    /// Each line's contacts with the robot during the last step, from its eyelet towards the
+    /// hook, world, m (`line_contact_count` of each are used): where it wraps the body.
+    pub line_contacts_m: [[[f64; 3]; MAX_LINE_CONTACTS]; MAX_ROPE_LINES],
+    /// How many contacts each line has.
+    pub line_contact_count: [u8; MAX_ROPE_LINES],
+    /// How deep any line's path ran inside any part it wraps during the last step, m (0: the
+    /// lines clear the robot; the wrap keeps it under 0.2 mm).
+    pub line_penetration_m: f64,
 }
 
 /// Figures of the world after a step (for the sensors and the ground truth).
@@ -94,6 +103,21 @@ struct Line {
     anchor: [f64; 3],
     /// Rest length at the current support height, m.
     rest_m: f64,
+    /// Whether the eyelet is under the body's plan (a line tied at the belly's centre): it
+    /// runs up through a hole in the frame, so it wraps the legs but not the body.
+    through_body: bool,
+}
+
+/// A box a rope line wraps instead of passing through it, fixed to one of the robot's bodies:
+/// the body's frame, or the box around a hip bracket's or an upper leg's capsule.
+#[derive(Debug, Clone, Copy)]
+struct Obstacle {
+    /// The rigid body it belongs to.
+    body: RigidBodyHandle,
+    /// Its centre in that body's frame, m (its edges along the body's axes).
+    centre: [f64; 3],
+    /// Half extents, m.
+    half: [f64; 3],
 }
 
 /// One rope: its lines (a range of `World::lines`) and how they share their load.
@@ -126,6 +150,10 @@ pub struct World {
     deadband_rad: [f64; SERVO_COUNT],
     rope: Rope,
     lines: Vec<Line>,
+    /// Each line's path around the robot, kept from step to step.
+    paths: Vec<crate::rope::LinePath>,
+    /// What the lines wrap.
+    obstacles: Vec<Obstacle>,
     ropes: Vec<RopeParts>,
     body_half_extents: [f64; 3],
     dt: f64,
@@ -139,6 +167,8 @@ pub struct World {
     all_bodies: [RigidBodyHandle; 1 + SERVO_COUNT],
     /// A push for the next step: force (world, N) at a point (body frame, m).
     pending_push: Option<([f64; 3], [f64; 3])>,
+    /// A torque on the body for the next step, world, N·m (a self-test's hands turning it).
+    pending_twist: Option<[f64; 3]>,
     /// The operator's grip on the body (the calibration bench), while they hold it.
     hold: Option<Hold>,
     /// A test mass hanging on the gauge's hook, its weight, N (the calibration's known load).
@@ -175,14 +205,6 @@ fn v3(v: Vector) -> [f64; 3] {
 
 fn vec(v: [f64; 3]) -> Vector {
     Vector::new(v[0] as f32, v[1] as f32, v[2] as f32)
-}
-
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// Mass properties of a solid box of `mass` kg with edge lengths `size` m, centred.
@@ -291,6 +313,15 @@ impl World {
 
         let mut legs = Vec::with_capacity(4);
         let mut multibody = None;
+        // What the rope lines wrap: the body, and each leg's hip bracket and upper leg as the
+        // boxes around their capsules (a servo and its bracket are boxes; the 1 cm shanks
+        // below the knees are left out: a line reaches them only with the robot upside down, and
+        // then it hangs clear of them from the eyelets now on top).
+        let mut obstacles = vec![Obstacle {
+            body,
+            centre: [0.0; 3],
+            half: body_size.map(|v| v / 2.0),
+        }];
         for leg in 0..4 {
             let s = geometry.side[leg];
             let q: LegAngles = [q0[3 * leg], q0[3 * leg + 1], q0[3 * leg + 2]];
@@ -355,6 +386,14 @@ impl World {
                     physics
                         .colliders
                         .insert_with_parent(collider, links[k], &mut physics.bodies);
+                if k < 2 {
+                    let end = v3(ends[k]);
+                    obstacles.push(Obstacle {
+                        body: links[k],
+                        centre: end.map(|c| c / 2.0),
+                        half: end.map(|c| c.abs() / 2.0 + radii[k]),
+                    });
+                }
             }
             let foot_collider = material(
                 ColliderBuilder::ball(g.foot_radius_m as f32).translation(ends[2]),
@@ -444,6 +483,8 @@ impl World {
                     attach: vec(line.attach_m),
                     anchor: robot.rig.anchor_world_m(line),
                     rest_m: 0.0,
+                    through_body: line.attach_m[0].abs() < body_size[0] / 2.0
+                        && line.attach_m[1].abs() < body_size[1] / 2.0,
                 });
             }
             ropes.push(RopeParts {
@@ -480,8 +521,13 @@ impl World {
                 tension_n: 0.0,
                 line_tension_n: [0.0; MAX_ROPE_LINES],
                 line_count,
+                line_contacts_m: [[[0.0; 3]; MAX_LINE_CONTACTS]; MAX_ROPE_LINES],
+                line_contact_count: [0; MAX_ROPE_LINES],
+                line_penetration_m: 0.0,
             },
+            paths: vec![crate::rope::LinePath::default(); line_count],
             lines,
+            obstacles,
             ropes,
             body_half_extents: body_size.map(|v| v / 2.0),
             dt: robot.sim.physics_dt_s,
@@ -493,6 +539,7 @@ impl World {
             prev_orientation: Rotation::IDENTITY,
             all_bodies,
             pending_push: None,
+            pending_twist: None,
             hold: None,
             hook_load_n: 0.0,
             bench: robot.bench.clone(),
@@ -563,13 +610,28 @@ impl World {
         self.rope.support_height_m = height_m;
         if let Some(h) = height_m {
             // The body's centre when its bottom is at the support height.
+            // Each line's rest length is its path's length there (straight, unless a layout
+            // ties a line where it has to wrap the body when level).
             let centre_z = h + self.body_half_extents[2];
+            let level = crate::rope::PlacedBox {
+                frame: crate::rope::Frame::from_pose([0.0, 0.0, 0.0, 1.0], [0.0, 0.0, centre_z]),
+                half: self.body_half_extents,
+            };
             for line in &mut self.lines {
                 let a = v3(line.attach);
                 let p = [a[0], a[1], centre_z + a[2]];
-                let d = sub(line.anchor, p);
-                line.rest_m = dot(d, d).sqrt();
+                let wrapped: &[crate::rope::PlacedBox] = if line.through_body {
+                    &[]
+                } else {
+                    std::slice::from_ref(&level)
+                };
+                line.rest_m = crate::rope::LinePath::default()
+                    .solve(p, line.anchor, wrapped)
+                    .length_m;
             }
+        }
+        for path in &mut self.paths {
+            path.clear();
         }
     }
 
@@ -687,36 +749,94 @@ impl World {
         }
     }
 
+    /// The boxes the lines wrap, where they are now.
+    fn placed_obstacles(&self) -> Vec<crate::rope::PlacedBox> {
+        self.obstacles
+            .iter()
+            .filter_map(|o| {
+                let b = self.physics.bodies.get(o.body)?;
+                let q = b.rotation();
+                let q = [q.x, q.y, q.z, q.w].map(f64::from);
+                let body = crate::rope::Frame::from_pose(q, v3(b.translation()));
+                let centre = body.to_world(o.centre);
+                Some(crate::rope::PlacedBox {
+                    frame: crate::rope::Frame {
+                        rot: body.rot,
+                        pos: centre,
+                    },
+                    half: o.half,
+                })
+            })
+            .collect()
+    }
+
     /// Apply the rope lines' forces for this step: spring-dampers that pull only while taut,
     /// each line on its own, or one tension for all the lines of a sliding rope (set by the
-    /// rope's total stretch, its lines in series).
+    /// rope's total stretch, its lines in series). Each line's path wraps the robot where the
+    /// straight line would pass through it ([`crate::rope`]): its stretch is the path's length
+    /// past its rest length, its rate the contacts' motion along the path; it pulls its eyelet
+    /// along its first segment and presses each contact with `T (u_out − u_in)`, on the body or
+    /// the leg link that contact is on; the hook feels it along the last segment.
     fn apply_rope(&mut self) {
+        use crate::rope::{dot, sub as vsub, unit};
         let mut tensions = [0.0f64; MAX_ROPE_LINES];
         let mut gauge = 0.0;
+        self.rope.line_contact_count = [0; MAX_ROPE_LINES];
+        self.rope.line_penetration_m = 0.0;
         if self.rope.support_height_m.is_none() {
             self.rope.tension_n = self.hook_load_n;
             self.rope.line_tension_n = tensions;
             return;
         }
+        let boxes = self.placed_obstacles();
         let Some(body) = self.physics.bodies.get(self.body) else {
             return;
         };
-        // Per line: application point, unit vector towards the anchor, stretch, stretch rate.
-        let mut geometry = [([0.0f64; 3], [0.0f64; 3], 0.0f64, 0.0f64); MAX_ROPE_LINES];
+        // Per line: its points (the eyelet's body, by obstacle index, and where), its stretch
+        // and the stretch's rate.
+        let mut paths: Vec<(Vec<(usize, [f64; 3])>, f64, f64)> =
+            Vec::with_capacity(self.lines.len());
         for (i, line) in self.lines.iter().enumerate() {
-            let p = body.position().transform_point(line.attach);
-            let v = v3(body.velocity_at_point(p));
-            let p = v3(p);
-            let d = sub(line.anchor, p);
-            let length = dot(d, d).sqrt().max(1e-9);
-            let u = d.map(|c| c / length);
-            geometry[i] = (p, u, length - line.rest_m, -dot(u, v));
+            let eyelet = v3(body.position().transform_point(line.attach));
+            // A line through the body's hole wraps only the legs (the boxes after the body's).
+            let skip = usize::from(line.through_body).min(boxes.len());
+            let mut solved = self.paths[i].solve(eyelet, line.anchor, &boxes[skip..]);
+            for c in &mut solved.contacts {
+                c.0 += skip;
+            }
+            self.rope.line_penetration_m = self.rope.line_penetration_m.max(solved.penetration_m);
+            let count = solved.contacts.len().min(MAX_LINE_CONTACTS);
+            self.rope.line_contact_count[i] = count as u8;
+            for (k, (_, p)) in solved.contacts.iter().take(count).enumerate() {
+                self.rope.line_contacts_m[i][k] = *p;
+            }
+            // Obstacle 0 is the body: the eyelet moves with it.
+            let mut points = Vec::with_capacity(solved.contacts.len() + 1);
+            points.push((0usize, eyelet));
+            points.extend(solved.contacts.iter().copied());
+            // dL/dt = −u₁·v(eyelet) + Σ (u_k − u_{k+1})·v(contact k), u_k along segment k.
+            let mut rate = 0.0;
+            for (k, (o, p)) in points.iter().enumerate() {
+                let before = (k > 0).then(|| unit(points[k - 1].1, *p));
+                let after = unit(*p, points.get(k + 1).map_or(line.anchor, |q| q.1));
+                let v = self
+                    .obstacles
+                    .get(*o)
+                    .and_then(|ob| self.physics.bodies.get(ob.body))
+                    .map_or([0.0; 3], |b| v3(b.velocity_at_point(vec(*p))));
+                let pull = match before {
+                    Some(u) => vsub(u, after),
+                    None => after.map(|c| -c),
+                };
+                rate += dot(pull, v);
+            }
+            paths.push((points, solved.length_m - line.rest_m, rate));
         }
         for rope in &self.ropes {
             if rope.sliding {
                 let n = rope.lines.len() as f64;
-                let stretch: f64 = geometry[rope.lines.clone()].iter().map(|g| g.2).sum();
-                let rate: f64 = geometry[rope.lines.clone()].iter().map(|g| g.3).sum();
+                let stretch: f64 = paths[rope.lines.clone()].iter().map(|g| g.1).sum();
+                let rate: f64 = paths[rope.lines.clone()].iter().map(|g| g.2).sum();
                 if stretch > 0.0 {
                     let t = (rope.stiffness / n * stretch + rope.damping / n * rate).max(0.0);
                     for i in rope.lines.clone() {
@@ -725,20 +845,36 @@ impl World {
                 }
             } else {
                 for i in rope.lines.clone() {
-                    let (_, _, stretch, rate) = geometry[i];
+                    let (_, stretch, rate) = paths[i];
                     if stretch > 0.0 {
                         tensions[i] = (rope.stiffness * stretch + rope.damping * rate).max(0.0);
                     }
                 }
             }
         }
-        if let Some(body) = self.physics.bodies.get_mut(self.body) {
-            for (i, (p, u, _, _)) in geometry.iter().take(self.lines.len()).enumerate() {
-                let t = tensions[i];
-                if t > 0.0 {
-                    body.add_force_at_point(vec(u.map(|c| c * t)), vec(*p), false);
-                    gauge += t * u[2];
+        for (i, (points, _, _)) in paths.iter().enumerate() {
+            let t = tensions[i];
+            if t <= 0.0 {
+                continue;
+            }
+            let anchor = self.lines[i].anchor;
+            for (k, (o, p)) in points.iter().enumerate() {
+                let before = (k > 0).then(|| unit(points[k - 1].1, *p));
+                let after = unit(*p, points.get(k + 1).map_or(anchor, |q| q.1));
+                let push = match before {
+                    Some(u) => vsub(after, u),
+                    None => after,
+                };
+                if let Some(b) = self
+                    .obstacles
+                    .get(*o)
+                    .and_then(|ob| self.physics.bodies.get_mut(ob.body))
+                {
+                    b.add_force_at_point(vec(push.map(|c| c * t)), vec(*p), false);
                 }
+            }
+            if let Some((_, last)) = points.last() {
+                gauge += t * unit(*last, anchor)[2];
             }
         }
         self.rope.tension_n = gauge + self.hook_load_n;
@@ -760,6 +896,11 @@ impl World {
         self.apply_servos();
         self.apply_rope();
         self.apply_hold();
+        if let Some(torque) = self.pending_twist.take()
+            && let Some(body) = self.physics.bodies.get_mut(self.body)
+        {
+            body.add_torque(vec(torque), false);
+        }
         if let Some((force, point)) = self.pending_push.take()
             && let Some(body) = self.physics.bodies.get_mut(self.body)
         {
@@ -895,21 +1036,7 @@ impl World {
     fn step_loads(&self) -> crate::wear::StepLoads {
         let (angles, rates) = self.joint_states();
         let foot = self.foot_vertical_impulse_n_s();
-        let mut link = 0.0;
-        let mut on_ground = false;
-        let colliders =
-            std::iter::once(self.body_collider).chain(self.legs.iter().flat_map(|l| l.colliders));
-        for c in colliders {
-            // A touch is a contact the solver pushed on (its speculative contacts within the
-            // prediction distance are "active" without touching).
-            if let Some(pair) = self.physics.narrow_phase.contact_pair(c, self.ground) {
-                let j = f64::from(pair.total_impulse().length());
-                if j > 1e-9 {
-                    on_ground = true;
-                    link += j;
-                }
-            }
-        }
+        let (on_ground, link) = self.link_ground_impulse();
         // The motor's torque: the drive (duty x stall) less the back-EMF, which flows in the
         // dead band too (the motor braking); none unpowered (the motor open).
         let motor_torque_nm = std::array::from_fn(|j| {
@@ -940,14 +1067,27 @@ impl World {
 
     /// Whether any part of the robot but the feet touches the ground (a fall).
     pub fn body_or_link_on_ground(&self) -> bool {
+        self.link_ground_impulse().0
+    }
+
+    /// Whether any part but the feet touched the ground in the last step, and the impulse of
+    /// those touches, N·s. A touch is a contact the solver pushed on (its speculative contacts
+    /// within the prediction distance are "active" without touching).
+    fn link_ground_impulse(&self) -> (bool, f64) {
+        let mut link = 0.0;
+        let mut on_ground = false;
         let colliders =
             std::iter::once(self.body_collider).chain(self.legs.iter().flat_map(|l| l.colliders));
-        colliders.into_iter().any(|c| {
-            self.physics
-                .narrow_phase
-                .contact_pair(c, self.ground)
-                .is_some_and(|p| p.has_any_active_contact())
-        })
+        for c in colliders {
+            if let Some(pair) = self.physics.narrow_phase.contact_pair(c, self.ground) {
+                let j = f64::from(pair.total_impulse().length());
+                if j > 1e-9 {
+                    on_ground = true;
+                    link += j;
+                }
+            }
+        }
+        (on_ground, link)
     }
 
     /// The deepest penetration of any contact of the robot's colliders (with the ground or with
@@ -986,43 +1126,10 @@ impl World {
         out
     }
 
-    /// How deep any rope line runs inside the body's box now, m (0: every line clears it): for
-    /// each line from 1 mm off its attachment point to its anchor, the largest depth of a point
-    /// of it inside the box (the depth, the smallest distance to a face, is concave along a
-    /// straight line, so a ternary search finds its maximum).
-    pub fn rope_line_body_penetration_m(&self) -> f64 {
-        let Some(body) = self.physics.bodies.get(self.body) else {
-            return 0.0;
-        };
-        let inverse = body.position().inverse();
-        let h = self.body_half_extents;
-        let mut deepest = 0.0f64;
-        for (attach, anchor) in self.rope_lines_world() {
-            let d = sub(anchor, attach);
-            let length = dot(d, d).sqrt().max(1e-9);
-            let u = d.map(|c| c / length);
-            let depth = |s: f64| {
-                let p = [0, 1, 2].map(|i| attach[i] + u[i] * s);
-                let local = v3(inverse.transform_point(vec(p)));
-                (0..3)
-                    .map(|i| h[i] - local[i].abs())
-                    .fold(f64::INFINITY, f64::min)
-            };
-            let (mut lo, mut hi) = (0.001f64.min(length), length);
-            for _ in 0..60 {
-                let a = lo + (hi - lo) / 3.0;
-                let b = hi - (hi - lo) / 3.0;
-                if depth(a) < depth(b) {
-                    lo = a;
-                } else {
-                    hi = b;
-                }
-            }
-            deepest = deepest
-                .max(depth(0.5 * (lo + hi)))
-                .max(depth(0.001f64.min(length)));
-        }
-        deepest
+    /// How deep any rope line's path ran inside any part it wraps (the body, a hip bracket, an
+    /// upper leg) in the last step, m (0: every line clears them).
+    pub fn rope_line_penetration_m(&self) -> f64 {
+        self.rope.line_penetration_m
     }
 
     /// Total mass of the robot's bodies, kg.
@@ -1103,6 +1210,11 @@ impl World {
     /// force over the next physics step (the multibody takes forces, not velocity changes).
     pub fn push_body(&mut self, impulse_world: [f64; 3], point_body: [f64; 3]) {
         self.pending_push = Some((impulse_world.map(|j| j / self.dt), point_body));
+    }
+
+    /// Turn the body: a torque (world, N·m) over the next physics step.
+    pub fn twist_body(&mut self, torque_world_nm: [f64; 3]) {
+        self.pending_twist = Some(torque_world_nm);
     }
 
     /// rapier's own timing counters (enable with [`World::enable_counters`]).

@@ -14,6 +14,8 @@ use slimdog_robot::{Geometry, ServoMap};
 use crate::device::{Clocking, Device, DeviceError};
 use crate::model::World;
 
+pub mod failures;
+
 /// The support heights of the shipped schedules, m (reducing: 47.5 → 32.5 cm; minimum: 32.5).
 pub const SCHEDULE_HEIGHTS_M: [f64; 5] = [0.475, 0.45, 0.42, 0.39, 0.325];
 
@@ -46,7 +48,7 @@ pub struct SelfTest {
     pub max_link_penetration_mm: f64,
     /// How deep any rope line ran inside the body's box over the hangs and the knock, mm (0:
     /// the lines clear the body).
-    pub rope_line_body_penetration_mm: f64,
+    pub rope_line_penetration_mm: f64,
     /// Body height while standing at 32.5 cm, m.
     pub stand_body_height_m: f64,
     /// The support heights written down once (issue 23). A support height is the height of the
@@ -75,6 +77,9 @@ pub struct SelfTest {
     pub period_median_us: f64,
     /// Whether this was an optimised build (the timings of a debug build mean little).
     pub optimized_build: bool,
+    /// Where failure happens: a nose-dive, a roll to 90°, a limp robot turned over, at 32.5 cm.
+    #[serde(flatten)]
+    pub failures: failures::FailureTests,
 }
 
 /// Drives a device through its wire protocol, as a controller would, in process.
@@ -232,7 +237,7 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
         d.run(stand, 10.0, period, &mut |w, k| {
             limp_up_z_min = limp_up_z_min.min(up_z(w));
             link_pen = link_pen.max(w.max_penetration_m());
-            line_pen = line_pen.max(w.rope_line_body_penetration_m());
+            line_pen = line_pen.max(w.rope_line_penetration_m());
             if k + last_second >= periods {
                 rope += w.rope().tension_n;
                 n += 1.0;
@@ -270,7 +275,7 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
     d.enable(false)?;
     d.run(stand, 5.0, period, &mut |w, _| {
         link_pen = link_pen.max(w.max_penetration_m());
-        line_pen = line_pen.max(w.rope_line_body_penetration_m());
+        line_pen = line_pen.max(w.rope_line_penetration_m());
     })?;
     let knock_recovery_up_z = up_z(d.device.world());
 
@@ -323,7 +328,7 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
         high_support_rope_share,
         max_foot_penetration_mm: pen1.max(pen2) * 1000.0,
         max_link_penetration_mm: link_pen * 1000.0,
-        rope_line_body_penetration_mm: line_pen * 1000.0,
+        rope_line_penetration_mm: line_pen * 1000.0,
         stand_body_height_m,
         stand_body_bottom_m: stand_body_height_m - robot.robot.body_thickness_m / 2.0,
         full_weight_drop_m: 0.39 - (limp_body_height_39_m - robot.robot.body_thickness_m / 2.0),
@@ -335,6 +340,7 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
         lockstep_realtime_factor: f64::from(trot_periods) * period / trot_wall,
         period_median_us: median(&mut samples) * 1e6,
         optimized_build: !cfg!(debug_assertions),
+        failures: failures::run(robot, seed)?,
     })
 }
 

@@ -38,6 +38,9 @@ pub struct TruthRow {
     pub up_z: f64,
     /// Each rope line's tension in the rig's order, N (0 for lines the rig does not have).
     pub rope_line_tension_n: [f64; MAX_ROPE_LINES],
+    /// How deep any rope line's path ran inside a part of the robot it wraps, m (column
+    /// `line_penetration_mm`, in mm).
+    pub rope_line_penetration_m: f64,
 }
 
 /// Why `ground_truth.csv` could not be read.
@@ -94,6 +97,7 @@ pub fn columns() -> Vec<String> {
     c.extend((0..SERVO_COUNT).map(|i| format!("q{i}")));
     c.extend(["body_x_m", "body_y_m", "up_z"].map(String::from));
     c.extend((0..MAX_ROPE_LINES).map(|k| format!("line{k}_n")));
+    c.push("line_penetration_mm".to_string());
     c
 }
 
@@ -117,6 +121,7 @@ impl TruthRow {
             joint_angles_rad: g.joint_angles_rad.map(f64::from),
             up_z: up_z(g.body_orientation_xyzw),
             rope_line_tension_n: g.rope_line_tension_n.map(f64::from),
+            rope_line_penetration_m: g.rope_line_penetration_m,
         }
     }
 
@@ -149,7 +154,7 @@ impl TruthRow {
         for t in self.rope_line_tension_n {
             write!(w, ",{t:.4}")?;
         }
-        writeln!(w)
+        writeln!(w, ",{:.3}", self.rope_line_penetration_m * 1000.0)
     }
 }
 
@@ -212,6 +217,7 @@ pub fn parse_truth_csv(path: &Path, text: &str) -> Result<Vec<TruthRow>, TruthCs
         let body_y = next();
         let up_z = next();
         let rope_line_tension_n = std::array::from_fn(|_| next());
+        let rope_line_penetration_m = next() / 1000.0;
         rows.push(TruthRow {
             device_time_us,
             cog_height_m,
@@ -224,6 +230,7 @@ pub fn parse_truth_csv(path: &Path, text: &str) -> Result<Vec<TruthRow>, TruthCs
             joint_angles_rad,
             up_z,
             rope_line_tension_n,
+            rope_line_penetration_m,
         });
     }
     Ok(rows)
@@ -246,6 +253,7 @@ mod tests {
             joint_angles_rad: std::array::from_fn(|i| i as f64 * 0.125),
             up_z: 0.99,
             rope_line_tension_n: [1.0, 1.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            rope_line_penetration_m: 0.0125,
         }
     }
 

@@ -32,7 +32,7 @@ fn self_test_figures_hold() {
     assert!(r.knock_recovery_up_z >= 0.9, "{r:?}");
     assert!(r.limp_rope_share >= 0.9, "{r:?}");
     assert_eq!(
-        r.rope_line_body_penetration_mm, 0.0,
+        r.rope_line_penetration_mm, 0.0,
         "no rope line passes through the body: {r:?}"
     );
     assert!(r.stand_robot_share >= 0.95, "{r:?}");
@@ -67,6 +67,32 @@ fn self_test_figures_hold() {
         r.scripted_trot_max_limit_excess_rad <= 0.01,
         "joint limits hold: {r:?}"
     );
+    // Where failure happens (issue 23, item 4), at 32.5 cm. The lines wrap the robot instead
+    // of passing through it: at most the wrap's 0.2 mm tolerance inside any part, in a roll to
+    // 90° and with the body turned over (the issue asks for at most 5 mm; measured 0.20).
+    let f = &r.failures;
+    for pen in [
+        f.nose_dive_line_penetration_mm,
+        f.roll_line_penetration_mm,
+        f.turned_over_line_penetration_mm,
+    ] {
+        assert!(pen <= 0.25, "{f:?}");
+    }
+    assert!(
+        f.roll_reached_deg >= 88.0,
+        "the hands turned it onto its side: {f:?}"
+    );
+    assert!(
+        f.turned_over_reached_deg >= 170.0,
+        "the hands turned it over: {f:?}"
+    );
+    // Turned over limp inside its wrapped lines, the robot rights itself (measured: upright
+    // again 2.5 s after it was let go, up_z 0.998): no inverted equilibrium on the rope.
+    assert!(!f.inverted_equilibrium, "{f:?}");
+    assert!(f.turned_over_up_z_after >= 0.95, "{f:?}");
+    // The nose-dive puts the front knees on the floor: the ground truth calls it a fall
+    // (measured 0.25 s after the fold, seed 1).
+    assert!(f.nose_dive_truth_fall_s.is_some_and(|t| t < 2.0), "{f:?}");
     // Speed is measured by `cargo bench -p slimdog-sim` and reported, never asserted here.
 }
 
@@ -80,7 +106,7 @@ fn the_other_rig_layouts_fail_what_the_shipped_one_holds() {
         let r = selftest::run(&robot, 1).unwrap();
         let holds = r.limp_up_z_min >= 0.95
             && r.knock_recovery_up_z >= 0.9
-            && r.rope_line_body_penetration_mm == 0.0;
+            && r.rope_line_penetration_mm == 0.0;
         assert!(!holds, "{name}: {r:?}");
     }
 }

@@ -650,7 +650,8 @@ impl Bridge {
         let support_changed = self.support != Some(support);
         self.support = Some(support);
         if g.has_support == 1 {
-            // The rope lines, each from its anchor to its attachment on the body, green when
+            // The rope lines, each from its anchor round where it wraps the robot to its
+            // attachment on the body, green when
             // slack, red as it carries its share of the whole weight, labelled with its tension.
             let n = (g.rope_line_count as usize).min(self.rope_lines.len());
             let mut strips = Vec::with_capacity(n);
@@ -661,7 +662,15 @@ impl Bridge {
                 let p = [0, 1, 2].map(|i| g.body_position_m[i] + a[i]);
                 let tension = f64::from(g.rope_line_tension_n[k]);
                 let share = (tension * n as f64 / self.weight_n).clamp(0.0, 1.0);
-                strips.push([f32x3(*anchor), f32x3(p)]);
+                // Anchor, then where the line wraps the robot (last contact first), then the
+                // eyelet.
+                let wraps = usize::from(g.rope_line_contact_count[k])
+                    .min(slimdog_protocol::MAX_LINE_CONTACTS);
+                let mut strip = Vec::with_capacity(wraps + 2);
+                strip.push(f32x3(*anchor));
+                strip.extend(g.rope_line_contacts_m[k][..wraps].iter().rev().copied());
+                strip.push(f32x3(p));
+                strips.push(strip);
                 colors.push(rerun::Color::from_rgb(
                     (80.0 + 175.0 * share) as u8,
                     (200.0 * (1.0 - share)) as u8,

@@ -1,0 +1,41 @@
+//! Prints a trace of the failure self-tests' scripts (issue 23, item 4): time, roll, up axis,
+//! body height, rope force, line penetration, whether any part but the feet is on the ground.
+//! `cargo run --release -p slimdog-sim --example trace_failures [nose-dive|roll|turned-over]`
+
+use slimdog_config::RobotConfig;
+use slimdog_sim::selftest::failures::{Script, roll_rad, run_script};
+use slimdog_sim::selftest::up_z;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let robot = RobotConfig::embedded_default()?;
+    let wanted = std::env::args().nth(1);
+    for script in Script::ALL {
+        if wanted.as_deref().is_some_and(|w| w != script.name()) {
+            continue;
+        }
+        println!("# {}", script.name());
+        println!("t_s roll_deg up_z body_z_m rope_n line_pen_mm on_ground held contacts");
+        let mut k = 0u64;
+        run_script(&robot, 1, script, &mut |p| {
+            k += 1;
+            if k % 20 == 1 {
+                let w = p.world;
+                let rope = w.rope();
+                let contacts: u8 = rope.line_contact_count.iter().sum();
+                println!(
+                    "{:.2} {:.1} {:.3} {:.3} {:.2} {:.3} {} {} {}",
+                    p.t_s,
+                    roll_rad(w).to_degrees(),
+                    up_z(w),
+                    w.body_state().position[2],
+                    rope.tension_n,
+                    w.rope_line_penetration_m() * 1000.0,
+                    u8::from(w.body_or_link_on_ground()),
+                    u8::from(p.held),
+                    contacts
+                );
+            }
+        })?;
+    }
+    Ok(())
+}
