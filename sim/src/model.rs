@@ -2,7 +2,7 @@
 //! (reduced coordinates: exact joint limits, the servos' reflected rotor inertia and gear-train
 //! friction per joint), driven like geared hobby position servos; capsule colliders on every link
 //! against the ground and against each other; elastic rope lines from the gauge's hook to the
-//! body.
+//! body that wrap the robot where a straight line would pass through it (`crate::rope`).
 //!
 //! World frame: z up, ground at z = 0, the rig's centre at x = y = 0, the robot facing +x. The
 //! body frame and joint conventions are those of `slimdog_robot` (all link frames line up with
@@ -118,6 +118,14 @@ struct Obstacle {
     centre: [f64; 3],
     /// Half extents, m.
     half: [f64; 3],
+}
+
+/// One line during a step: its path's points (the eyelet, then each contact, with the index of
+/// the obstacle each is on: the eyelet's is the body's, 0), its stretch and the stretch's rate.
+struct LineNow {
+    points: Vec<(usize, [f64; 3])>,
+    stretch_m: f64,
+    rate_m_s: f64,
 }
 
 /// One rope: its lines (a range of `World::lines`) and how they share their load.
@@ -794,8 +802,7 @@ impl World {
         };
         // Per line: its points (the eyelet's body, by obstacle index, and where), its stretch
         // and the stretch's rate.
-        let mut paths: Vec<(Vec<(usize, [f64; 3])>, f64, f64)> =
-            Vec::with_capacity(self.lines.len());
+        let mut paths: Vec<LineNow> = Vec::with_capacity(self.lines.len());
         for (i, line) in self.lines.iter().enumerate() {
             let eyelet = v3(body.position().transform_point(line.attach));
             // A line through the body's hole wraps only the legs (the boxes after the body's).
@@ -830,13 +837,17 @@ impl World {
                 };
                 rate += dot(pull, v);
             }
-            paths.push((points, solved.length_m - line.rest_m, rate));
+            paths.push(LineNow {
+                points,
+                stretch_m: solved.length_m - line.rest_m,
+                rate_m_s: rate,
+            });
         }
         for rope in &self.ropes {
             if rope.sliding {
                 let n = rope.lines.len() as f64;
-                let stretch: f64 = paths[rope.lines.clone()].iter().map(|g| g.1).sum();
-                let rate: f64 = paths[rope.lines.clone()].iter().map(|g| g.2).sum();
+                let stretch: f64 = paths[rope.lines.clone()].iter().map(|g| g.stretch_m).sum();
+                let rate: f64 = paths[rope.lines.clone()].iter().map(|g| g.rate_m_s).sum();
                 if stretch > 0.0 {
                     let t = (rope.stiffness / n * stretch + rope.damping / n * rate).max(0.0);
                     for i in rope.lines.clone() {
@@ -845,14 +856,14 @@ impl World {
                 }
             } else {
                 for i in rope.lines.clone() {
-                    let (_, stretch, rate) = paths[i];
+                    let (stretch, rate) = (paths[i].stretch_m, paths[i].rate_m_s);
                     if stretch > 0.0 {
                         tensions[i] = (rope.stiffness * stretch + rope.damping * rate).max(0.0);
                     }
                 }
             }
         }
-        for (i, (points, _, _)) in paths.iter().enumerate() {
+        for (i, LineNow { points, .. }) in paths.iter().enumerate() {
             let t = tensions[i];
             if t <= 0.0 {
                 continue;
