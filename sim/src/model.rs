@@ -67,7 +67,8 @@ pub struct Rope {
     /// How many contacts each line has.
     pub line_contact_count: [u8; MAX_ROPE_LINES],
     /// How deep any line's path ran inside any part it wraps during the last step, m (0: the
-    /// lines clear the robot; the wrap keeps it under 0.2 mm).
+    /// lines clear the robot; within the wrap's 0.2 mm tolerance, more where it found no clear
+    /// path within its contacts, as when a thigh's box swings over an eyelet).
     pub line_penetration_m: f64,
 }
 
@@ -322,9 +323,9 @@ impl World {
         let mut legs = Vec::with_capacity(4);
         let mut multibody = None;
         // What the rope lines wrap: the body, and each leg's hip bracket and upper leg as the
-        // boxes around their capsules (a servo and its bracket are boxes; the 1 cm shanks
-        // below the knees are left out: a line reaches them only with the robot upside down, and
-        // then it hangs clear of them from the eyelets now on top).
+        // boxes around their capsules (a servo and its bracket are boxes). The 1 cm shanks
+        // below the knees are left out: a line may pass through one, and that is not counted
+        // in the penetration either.
         let mut obstacles = vec![Obstacle {
             body,
             centre: [0.0; 3],
