@@ -64,7 +64,7 @@ fn write_replay(dir: &Path, x: [f64; 5], seed: u64, fitness: f64, delta_mm: f64,
         q[2] = -0.8 + 0.3 * phase.cos();
         let qs: Vec<String> = q.iter().map(|v| format!("{v:.5}")).collect();
         truth.push_str(&format!(
-            "{},{cog:.6},{cog:.6},5.0,0.325,1,1,1,1,1,1,{},0.0,0.0,{up_z:.5},0,0,0,0,0,0,0,0\n",
+            "{},{cog:.6},{cog:.6},5.0,0.325,1,1,1,1,1,1,{},0.0,0.0,{up_z:.5},0,0,0,0,0,0,0,0,0.000\n",
             t0 + i * 5000,
             qs.join(",")
         ));
