@@ -11,7 +11,11 @@
 //! `Transform3D` with its geometry (logged once, statically) in the body frame. A recording that
 //! can no longer be written is detected ([`BridgeError::RecordingLost`]).
 
+pub mod blueprint;
+pub mod scene;
 pub mod series;
+pub mod sizes;
+pub mod trials;
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -20,14 +24,13 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_posix::signal::SignalHandler;
 use rerun::{RecordingStream, TimeCell, TimeColumn};
+use scene::roll_pitch_quat;
+use series::Table;
 use slimdog_config::{RobotConfig, SERVO_COUNT};
 use slimdog_protocol::shm::{
-    EpisodeSummary, GroundTruth, LEG_COUNT, PlanKind, ServiceKind, ShmError, Telemetry, TrialPlan,
+    EpisodeSummary, GroundTruth, PlanKind, ServiceKind, ShmError, Telemetry, TrialPlan,
     open_service,
 };
-use slimdog_robot::Geometry;
-
-use series::Table;
 
 /// Why the bridge stopped.
 #[derive(Debug, thiserror::Error)]
@@ -131,9 +134,9 @@ impl<T> Batch<T> {
         }
     }
 
-    fn push(&mut self, sample: &T, tick: Option<i64>, time_us: u64) {
+    fn push(&mut self, sample: &T, tick: Option<i64>, time_us: u64, due: Due) {
         for (group, cols) in self.table.groups.iter().zip(&mut self.columns) {
-            if !group.takes(sample) {
+            if !group.takes(sample) || !due.takes(group.rate) {
                 continue;
             }
             if let Some(t) = tick {
@@ -189,48 +192,6 @@ impl<T> Batch<T> {
     }
 }
 
-/// Rotate `v` by the unit quaternion `q` (x, y, z, w).
-fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
-    let [x, y, z, w] = q;
-    let u = [x, y, z];
-    let cross = |a: [f64; 3], b: [f64; 3]| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
-    let t = cross(u, v).map(|c| 2.0 * c);
-    let c = cross(u, t);
-    [
-        v[0] + w * t[0] + c[0],
-        v[1] + w * t[1] + c[1],
-        v[2] + w * t[2] + c[2],
-    ]
-}
-
-/// Quaternion of roll about x then pitch about y (x, y, z, w).
-fn roll_pitch_quat(roll: f64, pitch: f64) -> [f64; 4] {
-    let (sr, cr) = (roll / 2.0).sin_cos();
-    let (sp, cp) = (pitch / 2.0).sin_cos();
-    // q = q_pitch(y) * q_roll(x)
-    [cp * sr, sp * cr, -sp * sr, cp * cr]
-}
-
-fn f32x3(v: [f64; 3]) -> [f32; 3] {
-    [v[0] as f32, v[1] as f32, v[2] as f32]
-}
-
-const BODY_RGB: [u8; 3] = [90, 140, 220];
-const LEGS_TRUE_RGB: [u8; 3] = [230, 230, 230];
-const LEGS_CMD_RGB: [u8; 3] = [240, 160, 40];
-const FOOT_CONTACT_RGB: [u8; 3] = [40, 220, 80];
-const FOOT_FREE_RGB: [u8; 3] = [160, 160, 160];
-
-fn rgb(c: [u8; 3]) -> rerun::Color {
-    rerun::Color::from_rgb(c[0], c[1], c[2])
-}
-
 /// Telemetry samples without any ground truth after which the body is shown on the estimated
 /// attitude (1 s of the 200 Hz loop).
 const ESTIMATED_BODY_AFTER: u64 = 200;
@@ -238,6 +199,92 @@ const ESTIMATED_BODY_AFTER: u64 = 200;
 /// Rows a batch holds before it is sent (10 s of a 200 Hz loop): every chunk carries its own
 /// schema (about 1 kB), so bigger chunks make a smaller file.
 const BATCH_ROWS: usize = 2000;
+
+/// The chunk batching of a recording written only to a file: at most 5 s of wall time or 8 MiB
+/// in a chunk (Rerun's default is 200 ms and 2 MiB).
+const FILE_BATCHING: rerun::log::ChunkBatcherConfig = rerun::log::ChunkBatcherConfig {
+    flush_tick: Duration::from_secs(5),
+    flush_num_bytes: 8 * 1024 * 1024,
+    ..rerun::log::ChunkBatcherConfig::DEFAULT
+};
+
+/// How often each kind of data goes into the recording, Hz of device time. A rate of 0 (or
+/// below) takes every sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rates {
+    /// The 3-D scene.
+    pub scene_hz: f64,
+    /// The time series of [`series::Rate::Series`] (attitude, joints, forces, CoG) and the
+    /// per-trial traces.
+    pub series_hz: f64,
+    /// The time series of [`series::Rate::Status`] (the loop's health, the controller's state).
+    pub status_hz: f64,
+}
+
+impl Default for Rates {
+    /// What a recording holds unless asked: see `docs/MEASUREMENTS.md` for what each costs.
+    fn default() -> Self {
+        Self {
+            scene_hz: 25.0,
+            series_hz: 50.0,
+            status_hz: 10.0,
+        }
+    }
+}
+
+impl Rates {
+    /// Every series sample (the controller's 200 Hz), the scene at `scene_hz`.
+    pub fn full(scene_hz: f64) -> Self {
+        Self {
+            scene_hz,
+            series_hz: 0.0,
+            status_hz: 0.0,
+        }
+    }
+}
+
+/// The period of a rate, µs (0: every sample).
+fn period_us(hz: f64) -> u64 {
+    if hz > 0.0 { (1e6 / hz) as u64 } else { 0 }
+}
+
+/// A device-time clock that says when the next row of a decimated stream is due.
+#[derive(Debug, Clone, Copy)]
+struct Pace {
+    period_us: u64,
+    next_us: Option<u64>,
+}
+
+impl Pace {
+    fn new(hz: f64) -> Self {
+        Self {
+            period_us: period_us(hz),
+            next_us: None,
+        }
+    }
+
+    /// Whether a row is due at `now_us` (and advance).
+    fn due(&mut self, now_us: u64) -> bool {
+        self.period_us == 0 || Bridge::due(&mut self.next_us, now_us, self.period_us)
+    }
+}
+
+/// Which rates are due for one sample.
+#[derive(Debug, Clone, Copy)]
+struct Due {
+    series: bool,
+    status: bool,
+}
+
+impl Due {
+    fn takes(self, rate: series::Rate) -> bool {
+        match rate {
+            series::Rate::Every => true,
+            series::Rate::Series => self.series,
+            series::Rate::Status => self.status,
+        }
+    }
+}
 
 /// How a failed flush is read.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -252,22 +299,24 @@ pub struct Bridge {
     rec: RecordingStream,
     sink: SinkKind,
     rrd: Option<PathBuf>,
-    geometry: Geometry,
+    scene: scene::Scene,
+    trials: trials::Trials,
     stance_height: f64,
-    /// Each rope line: attachment (body frame, m), anchor (world, m), name.
-    rope_lines: Vec<([f64; 3], [f64; 3], String)>,
-    weight_n: f64,
     steps_per_period: u64,
     scene_period_us: u64,
     next_cmd_scene_us: Option<u64>,
     next_truth_scene_us: Option<u64>,
+    telemetry_series: Pace,
+    telemetry_status: Pace,
+    truth_series: Pace,
     telemetry: Batch<Telemetry>,
     truth: Batch<GroundTruth>,
     last_tick: Option<u64>,
     last_step: Option<u64>,
-    /// (has_support, support height in m) as last logged.
-    support: Option<(u8, f64)>,
-    feet: Option<[u8; LEG_COUNT]>,
+    /// The latest device time of any sample, µs (plans carry none: they are logged at it).
+    last_device_time_us: Option<u64>,
+    /// The CoG height of the latest ground-truth sample, m.
+    last_cog_m: f64,
     best_fitness: f64,
     /// The wear ledger cut from the ground truth (per-trial wear on the trial timeline).
     wear: slimdog_protocol::wear::TruthLedger,
@@ -288,12 +337,12 @@ impl std::fmt::Debug for Bridge {
 }
 
 impl Bridge {
-    /// A bridge writing to `sinks`, logging the 3-D scene at `scene_hz` of device time.
+    /// A bridge writing to `sinks` at `rates`.
     pub fn new(
         robot: &RobotConfig,
         sinks: &Sinks,
         identity: &RecordingIdentity,
-        scene_hz: f64,
+        rates: Rates,
     ) -> Result<Self, BridgeError> {
         let mut builder =
             rerun::RecordingStreamBuilder::new("slimdog").recording_name(identity.name.clone());
@@ -305,8 +354,14 @@ impl Bridge {
             reason: e.to_string(),
         };
         let (rec, sink) = match (&sinks.rrd, &sinks.connect) {
+            // A file alone is read after the run: its rows go in bigger chunks (each chunk
+            // carries its own schema and index, so this makes the file smaller and faster to
+            // load); a viewer that watches live keeps Rerun's 200 ms.
             (Some(path), None) => (
-                builder.save(path).map_err(|e| lost(path, &e))?,
+                builder
+                    .batcher_config(FILE_BATCHING)
+                    .save(path)
+                    .map_err(|e| lost(path, &e))?,
                 SinkKind::File,
             ),
             (None, Some(url)) => (
@@ -332,33 +387,22 @@ impl Bridge {
             rec,
             sink,
             rrd: sinks.rrd.clone(),
-            geometry: Geometry::new(robot),
+            scene: scene::Scene::new(robot),
+            trials: trials::Trials::default(),
             stance_height: robot.controller.stance_height_m,
-            rope_lines: robot
-                .rig
-                .ropes
-                .iter()
-                .flat_map(|rope| {
-                    rope.lines.iter().enumerate().map(|(k, l)| {
-                        (
-                            l.attach_m,
-                            robot.rig.anchor_world_m(l),
-                            format!("{} {}", rope.name, k),
-                        )
-                    })
-                })
-                .collect(),
-            weight_n: robot.weight_n(),
             steps_per_period: robot.physics_steps_per_period(),
-            scene_period_us: (1e6 / scene_hz.max(1.0)) as u64,
+            scene_period_us: period_us(rates.scene_hz.max(1.0)),
             next_cmd_scene_us: None,
             next_truth_scene_us: None,
+            telemetry_series: Pace::new(rates.series_hz),
+            telemetry_status: Pace::new(rates.status_hz),
+            truth_series: Pace::new(rates.series_hz),
             telemetry: Batch::new(series::telemetry()),
             truth: Batch::new(series::truth(robot)),
             last_tick: None,
             last_step: None,
-            support: None,
-            feet: None,
+            last_device_time_us: None,
+            last_cog_m: f64::NAN,
             best_fitness: f64::NEG_INFINITY,
             wear: slimdog_protocol::wear::TruthLedger::new(
                 robot.wear.fall_up_z(),
@@ -369,8 +413,10 @@ impl Bridge {
             grpc_warned: false,
             stats: BridgeStats::default(),
         };
-        bridge.log_static(robot)?;
-        bridge.send_layout()?;
+        bridge.scene.log_static(&bridge.rec, robot)?;
+        bridge.telemetry.log_names(&bridge.rec)?;
+        bridge.truth.log_names(&bridge.rec)?;
+        blueprint::send(&bridge.rec, &[])?;
         Ok(bridge)
     }
 
@@ -379,117 +425,10 @@ impl Bridge {
         self.stats
     }
 
-    /// The default layout: the 3-D view beside the attitude, rope-force and CoG-height plots;
-    /// the front-left hip-pitch and knee angles (the paper's Fig. 3), the per-trial fitness
-    /// and the log below.
-    fn send_layout(&self) -> Result<(), BridgeError> {
-        use rerun::blueprint::{
-            Blueprint, BlueprintActivation, Horizontal, Spatial3DView, TextLogView, TimePanel,
-            TimeSeriesView, Vertical,
-        };
-        // FL hip pitch and knee of the 12 joints (index 3 * leg + joint).
-        let fl_hip_knee = rerun::SeriesLines::new()
-            .with_visible_series((0..SERVO_COUNT).map(|j| j == 1 || j == 2));
-        let top = Horizontal::new([
-            Spatial3DView::new("robot and rig")
-                .with_contents(["/robot/**", "/rig/**", "/ground"])
-                .into(),
-            Vertical::new([
-                TimeSeriesView::new("attitude (rad, rad/s)")
-                    .with_origin("/telemetry/attitude")
-                    .into(),
-                TimeSeriesView::new("rope force and line tensions (N)")
-                    .with_contents(["/telemetry/gauge_force_n", "/truth/rope_force_n"])
-                    .into(),
-                TimeSeriesView::new("CoG height (m)")
-                    .with_contents(["/truth/cog_height_m"])
-                    .into(),
-            ])
-            .into(),
-        ])
-        .with_column_shares([0.6, 0.4]);
-        let bottom = Horizontal::new([
-            TimeSeriesView::new("front-left hip pitch and knee (rad)")
-                .with_contents(["/truth/joints_rad", "/telemetry/joints_cmd_rad"])
-                .with_override("/truth/joints_rad", &fl_hip_knee)
-                .with_override("/telemetry/joints_cmd_rad", &fl_hip_knee)
-                .into(),
-            TimeSeriesView::new("fitness per trial (%)")
-                .with_contents(["/trial/fitness_pct", "/trial/best_fitness_pct"])
-                .into(),
-            TextLogView::new("log").with_origin("/log").into(),
-        ]);
-        let root = Vertical::new([top.into(), bottom.into()]).with_row_shares([0.65, 0.35]);
-        // Every source is on `device_time` (the ground truth only there).
-        Blueprint::new(root)
-            .with_time_panel(TimePanel::new().with_timeline("device_time"))
-            .send(
-                &self.rec,
-                BlueprintActivation {
-                    make_active: true,
-                    make_default: true,
-                },
-            )
-            .map_err(rr)
-    }
-
-    /// What never changes: the view's axes, the rig and the ground, the body's box, colours
-    /// and sizes, the series' names.
-    fn log_static(&self, robot: &RobotConfig) -> Result<(), BridgeError> {
-        let rec = &self.rec;
-        rec.log_static("/", &rerun::ViewCoordinates::FLU())
-            .map_err(rr)?;
-        let p = robot.rig.platform_height_m as f32;
-        rec.log_static(
-            "rig/platform",
-            &rerun::Boxes3D::from_centers_and_half_sizes(
-                [[0.0, 0.0, p + 0.02]],
-                [[0.3, 0.3, 0.02]],
-            )
-            .with_colors([rerun::Color::from_rgb(120, 120, 120)]),
-        )
-        .map_err(rr)?;
-        rec.log_static(
-            "ground",
-            &rerun::Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, -0.005]], [[1.0, 1.0, 0.005]])
-                .with_colors([rerun::Color::from_rgb(60, 90, 60)]),
-        )
-        .map_err(rr)?;
-        let r = &robot.robot;
-        rec.log_static(
-            "robot/body/box",
-            &rerun::Boxes3D::from_half_sizes([[
-                (r.body_length_m / 2.0) as f32,
-                robot.geometry.hip_y_m as f32,
-                (r.body_thickness_m / 2.0) as f32,
-            ]])
-            .with_colors([rgb(BODY_RGB)]),
-        )
-        .map_err(rr)?;
-        rec.log_static(
-            "robot/body/legs/true",
-            &rerun::LineStrips3D::update_fields().with_colors([rgb(LEGS_TRUE_RGB)]),
-        )
-        .map_err(rr)?;
-        rec.log_static(
-            "robot/body/legs/commanded",
-            &rerun::LineStrips3D::update_fields().with_colors([rgb(LEGS_CMD_RGB)]),
-        )
-        .map_err(rr)?;
-        rec.log_static(
-            "robot/body/feet",
-            &rerun::Points3D::update_fields().with_radii([self.geometry.foot_radius as f32]),
-        )
-        .map_err(rr)?;
-        rec.log_static(
-            "rig/support_height",
-            &rerun::Boxes3D::update_fields()
-                .with_colors([rerun::Color::from_unmultiplied_rgba(200, 200, 80, 60)]),
-        )
-        .map_err(rr)?;
-        self.telemetry.log_names(rec)?;
-        self.truth.log_names(rec)?;
-        Ok(())
+    /// The trials the comparison view lays over each other (the first search trial and the
+    /// best), as [`Bridge::finish`] sends them.
+    pub fn compared_trials(&self) -> Vec<u32> {
+        self.trials.compared()
     }
 
     /// Set the time of the next `log` calls to exactly these timelines.
@@ -507,36 +446,6 @@ impl Bridge {
         if let Some(k) = trial {
             self.rec.set_time("trial", TimeCell::from_sequence(k));
         }
-    }
-
-    /// The legs as line strips in the body frame: hip, knee, ankle, foot.
-    fn leg_strips(&self, joints: &[f64; SERVO_COUNT]) -> Vec<Vec<[f32; 3]>> {
-        (0..4)
-            .map(|leg| {
-                let angles = [joints[3 * leg], joints[3 * leg + 1], joints[3 * leg + 2]];
-                std::iter::once(self.geometry.hip[leg])
-                    .chain(self.geometry.leg_points(leg, angles))
-                    .map(f32x3)
-                    .collect()
-            })
-            .collect()
-    }
-
-    fn log_body(&self, pos: [f64; 3], q: [f64; 4]) -> Result<(), BridgeError> {
-        self.rec
-            .log(
-                "robot/body",
-                &rerun::Transform3D::from_translation_rotation(
-                    f32x3(pos),
-                    rerun::Quaternion::from_xyzw([
-                        q[0] as f32,
-                        q[1] as f32,
-                        q[2] as f32,
-                        q[3] as f32,
-                    ]),
-                ),
-            )
-            .map_err(rr)
     }
 
     /// Whether a scene frame is due at `now_us` on the clock `next` (and advance it).
@@ -558,8 +467,8 @@ impl Bridge {
         }
     }
 
-    /// Log one telemetry sample (batched; the commanded legs at the scene rate, and the body on
-    /// the estimated attitude when no ground truth comes).
+    /// Log one telemetry sample (batched at the series and status rates; the robot drawn from
+    /// the commanded joints on the estimated attitude when no ground truth comes: a real robot).
     pub fn on_telemetry(&mut self, t: &Telemetry) -> Result<(), BridgeError> {
         self.stats.telemetry += 1;
         if let Some(last) = self.last_tick
@@ -568,32 +477,35 @@ impl Bridge {
             self.stats.telemetry_dropped += t.tick - last - 1;
         }
         self.last_tick = Some(t.tick);
+        self.last_device_time_us = Some(t.device_time_us);
+        let due = Due {
+            series: self.telemetry_series.due(t.device_time_us),
+            status: self.telemetry_status.due(t.device_time_us),
+        };
         self.telemetry
-            .push(t, Some(t.tick as i64), t.device_time_us);
+            .push(t, Some(t.tick as i64), t.device_time_us, due);
         if self.telemetry.rows >= BATCH_ROWS {
             self.flush_batch()?;
         }
-        if Self::due(
-            &mut self.next_cmd_scene_us,
-            t.device_time_us,
-            self.scene_period_us,
-        ) {
+        // The estimated body only when no ground truth has come for a while (a real robot):
+        // the first telemetry may come before the simulator's first truth sample.
+        if self.stats.truth == 0
+            && self.stats.telemetry > ESTIMATED_BODY_AFTER
+            && Self::due(
+                &mut self.next_cmd_scene_us,
+                t.device_time_us,
+                self.scene_period_us,
+            )
+        {
             self.at(Some(t.tick), Some(t.device_time_us), None);
-            // The estimated body only when no ground truth has come for a while (a real robot):
-            // the first telemetry may come before the simulator's first truth sample.
-            if self.stats.truth == 0 && self.stats.telemetry > ESTIMATED_BODY_AFTER {
-                self.log_body(
-                    [0.0, 0.0, self.stance_height],
-                    roll_pitch_quat(f64::from(t.roll_rad), f64::from(t.pitch_rad)),
-                )?;
-            }
             let joints: [f64; SERVO_COUNT] = t.joint_cmd_rad.map(f64::from);
-            self.rec
-                .log(
-                    "robot/body/legs/commanded",
-                    &rerun::LineStrips3D::new(self.leg_strips(&joints)),
-                )
-                .map_err(rr)?;
+            self.scene.log_robot(
+                &self.rec,
+                [0.0, 0.0, self.stance_height],
+                roll_pitch_quat(f64::from(t.roll_rad), f64::from(t.pitch_rad)),
+                &joints,
+                None,
+            )?;
         }
         Ok(())
     }
@@ -610,11 +522,22 @@ impl Bridge {
         self.last_step = Some(g.step);
     }
 
-    /// Log one ground-truth sample (the series every sample; the scene at the scene rate).
+    /// Log one ground-truth sample (the series at their rates; the scene at the scene rate).
     pub fn on_truth(&mut self, g: &GroundTruth) -> Result<(), BridgeError> {
         self.stats.truth += 1;
         self.count_truth_gap(g);
-        self.truth.push(g, None, g.device_time_us);
+        self.last_device_time_us = Some(g.device_time_us);
+        self.last_cog_m = g.cog_height_m;
+        let series_due = self.truth_series.due(g.device_time_us);
+        let due = Due {
+            series: series_due,
+            status: series_due,
+        };
+        self.truth.push(g, None, g.device_time_us, due);
+        if series_due {
+            self.trials
+                .push(g.device_time_us, &g.joint_angles_rad, g.cog_height_m);
+        }
         self.on_wear(g)?;
         if self.truth.rows >= BATCH_ROWS {
             self.flush_batch()?;
@@ -627,90 +550,20 @@ impl Bridge {
             return Ok(());
         }
         self.at(None, Some(g.device_time_us), None);
-        self.log_body(g.body_position_m, g.body_orientation_xyzw)?;
         let joints: [f64; SERVO_COUNT] = g.joint_angles_rad.map(f64::from);
-        let strips = self.leg_strips(&joints);
-        let feet: Vec<[f32; 3]> = strips.iter().filter_map(|s| s.last().copied()).collect();
-        self.rec
-            .log("robot/body/legs/true", &rerun::LineStrips3D::new(strips))
-            .map_err(rr)?;
-        let mut feet_arch = rerun::Points3D::new(feet);
-        if self.feet != Some(g.foot_contact) {
-            self.feet = Some(g.foot_contact);
-            feet_arch = feet_arch.with_colors(g.foot_contact.map(|c| {
-                if c == 1 {
-                    rgb(FOOT_CONTACT_RGB)
-                } else {
-                    rgb(FOOT_FREE_RGB)
-                }
-            }));
-        }
-        self.rec.log("robot/body/feet", &feet_arch).map_err(rr)?;
-        let support = (g.has_support, g.support_height_m);
-        let support_changed = self.support != Some(support);
-        self.support = Some(support);
-        if g.has_support == 1 {
-            // The rope lines, each from its anchor round where it wraps the robot to its
-            // attachment on the body, green when
-            // slack, red as it carries its share of the whole weight, labelled with its tension.
-            let n = (g.rope_line_count as usize).min(self.rope_lines.len());
-            let mut strips = Vec::with_capacity(n);
-            let mut colors = Vec::with_capacity(n);
-            let mut labels = Vec::with_capacity(n);
-            for (k, (attach, anchor, name)) in self.rope_lines.iter().take(n).enumerate() {
-                let a = rotate(g.body_orientation_xyzw, *attach);
-                let p = [0, 1, 2].map(|i| g.body_position_m[i] + a[i]);
-                let tension = f64::from(g.rope_line_tension_n[k]);
-                let share = (tension * n as f64 / self.weight_n).clamp(0.0, 1.0);
-                // Anchor, then where the line wraps the robot (last contact first), then the
-                // eyelet.
-                let wraps = usize::from(g.rope_line_contact_count[k])
-                    .min(slimdog_protocol::MAX_LINE_CONTACTS);
-                let mut strip = Vec::with_capacity(wraps + 2);
-                strip.push(f32x3(*anchor));
-                strip.extend(g.rope_line_contacts_m[k][..wraps].iter().rev().copied());
-                strip.push(f32x3(p));
-                strips.push(strip);
-                colors.push(rerun::Color::from_rgb(
-                    (80.0 + 175.0 * share) as u8,
-                    (200.0 * (1.0 - share)) as u8,
-                    60,
-                ));
-                labels.push(format!("{name}: {tension:.1} N"));
-            }
-            if n > 0 {
-                self.rec
-                    .log(
-                        "rig/rope",
-                        &rerun::LineStrips3D::new(strips)
-                            .with_colors(colors)
-                            .with_labels(labels),
-                    )
-                    .map_err(rr)?;
-            }
-            if support_changed {
-                let h = g.support_height_m as f32;
-                self.rec
-                    .log(
-                        "rig/support_height",
-                        &rerun::Boxes3D::from_centers_and_half_sizes(
-                            [[0.0, 0.0, h]],
-                            [[0.35, 0.35, 0.001]],
-                        ),
-                    )
-                    .map_err(rr)?;
-            }
-        } else if support_changed {
-            for entity in ["rig/rope", "rig/support_height"] {
-                self.rec.log(entity, &rerun::Clear::flat()).map_err(rr)?;
-            }
-        }
-        Ok(())
+        self.scene.log_robot(
+            &self.rec,
+            g.body_position_m,
+            g.body_orientation_xyzw,
+            &joints,
+            Some(g.foot_contact),
+        )?;
+        self.scene.log_rig(&self.rec, g)
     }
 
     /// The wear in a ground-truth sample: the ledger's segments, each foot impact as a point
     /// of `wear/foot_impact_n_s` at its time, each contact of another part with the ground and
-    /// each fall as a warning in `log/wear`.
+    /// each fall as a warning in `log/wear`, each fall also a marker on the CoG plot.
     fn on_wear(&mut self, g: &GroundTruth) -> Result<(), BridgeError> {
         let falls_before = self.wear.total_falls();
         if let Some(closed) = self.wear.push(g) {
@@ -755,9 +608,15 @@ impl Bridge {
         if new_fall {
             self.rec
                 .log(
-                    "log/wear",
+                    trials::TRUTH_FALL_ENTITY,
+                    &rerun::Scalars::new([g.cog_height_m]),
+                )
+                .map_err(rr)?;
+            self.rec
+                .log(
+                    "log/falls",
                     &rerun::TextLog::new(format!(
-                        "fall: up axis at z = {:.2}{}",
+                        "fall (ground truth): up axis at z = {:.2}{}",
                         slimdog_protocol::wear::up_z(g.body_orientation_xyzw),
                         if w.link_on_ground != 0 {
                             ", a part other than a foot on the ground"
@@ -820,16 +679,19 @@ impl Bridge {
         Ok(())
     }
 
-    /// Log a plan: the trial's parameters on the `trial` timeline and a text entry.
+    /// Log a plan: the trial's parameters and a text entry on the `trial` timeline and at the
+    /// latest device time seen (about when the trial starts), and the trial's text.
     pub fn on_plan(&mut self, p: &TrialPlan) -> Result<(), BridgeError> {
         self.stats.plans += 1;
-        self.at(None, None, Some(i64::from(p.trial)));
+        // The first plan comes before any sample: device time 0, where every simulator starts.
+        let now_us = self.last_device_time_us.unwrap_or(0);
+        self.at(None, Some(now_us), Some(i64::from(p.trial)));
         let text = match PlanKind::from_code(p.kind) {
             Some(PlanKind::Done) => "experiment done".to_string(),
             kind => format!(
-                "trial {} starts ({:?}): h {:.1} mm, kp1 {:.3}, kv1 {:.3}, kp2 {:.3}, kv2 {:.3}, support {}",
+                "trial {} starts ({}): h {:.1} mm, kp1 {:.3}, kv1 {:.3}, kp2 {:.3}, kv2 {:.3}, support {}",
                 p.trial,
-                kind,
+                kind.map_or_else(|| format!("kind {}", p.kind), |k| format!("{k:?}")),
                 p.params[0],
                 p.params[1],
                 p.params[2],
@@ -861,13 +723,17 @@ impl Bridge {
         self.rec
             .log("trial/support_cm", &rerun::Scalars::new([support_cm]))
             .map_err(rr)?;
-        Ok(())
+        self.trials.on_plan(&self.rec, p, now_us)
     }
 
-    /// Log a summary: fitness and best-so-far on the `trial` timeline, and a text entry.
+    /// Log a summary: fitness and best-so-far on the `trial` timeline and at the trial's end
+    /// in device time, a text entry, the trial's trace and its fall call.
     pub fn on_summary(&mut self, s: &EpisodeSummary) -> Result<(), BridgeError> {
         self.stats.summaries += 1;
-        self.at(None, None, Some(i64::from(s.trial)));
+        let end_us = Some(s.trial_device_time_us[1])
+            .filter(|&t| t > 0)
+            .or(self.last_device_time_us);
+        self.at(None, end_us, Some(i64::from(s.trial)));
         if s.completed == 1 && PlanKind::from_code(s.kind) == Some(PlanKind::Search) {
             self.best_fitness = self.best_fitness.max(s.fitness_pct);
         }
@@ -909,7 +775,7 @@ impl Bridge {
         self.rec
             .log("log/trials", &rerun::TextLog::new(text).with_level(level))
             .map_err(rr)?;
-        Ok(())
+        self.trials.on_summary(&self.rec, s)
     }
 
     /// Send the batched series as columns.
@@ -960,7 +826,8 @@ impl Bridge {
         Ok(())
     }
 
-    /// Flush everything to the sinks.
+    /// Flush everything to the sinks, with the layout again: its comparison view now lays the
+    /// best trial over the first search trial.
     pub fn finish(&mut self) -> Result<(), BridgeError> {
         self.flush_batch()?;
         let s = self.stats;
@@ -974,6 +841,10 @@ impl Bridge {
                 )),
             )
             .map_err(rr)?;
+        let compared = self.trials.compared();
+        if !compared.is_empty() {
+            blueprint::send(&self.rec, &compared)?;
+        }
         // Everything down to the file before the last check.
         let _ = self.rec.flush_with_timeout(Duration::from_secs(60));
         self.check_sinks()

@@ -2,13 +2,16 @@
 //!
 //! ```text
 //! viewer-bridge --instance NAME [--rrd runs/NAME/recording.rrd] [--connect [URL]] [--robot PATH]
-//!               [--recording-id ID] [--scene-hz HZ]
+//!               [--recording-id ID] [--scene-hz HZ] [--series-hz HZ] [--status-hz HZ] [--full-rate]
 //! viewer-bridge bench [--samples N]      # sustained samples/s and bytes per simulated minute
+//! viewer-bridge sizes FILE.rrd [--sim-minutes M]   # what each entity costs in the file
+//! viewer-bridge views                    # the layout's views as JSON, for the viewer check
 //! ```
 //!
 //! Exit codes: 0 on SIGINT/SIGTERM after flushing; `slimdog_protocol::exit::RECORDING_LOST`
 //! when the recording file cannot be written (said on stderr); 1 on any other error.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -18,7 +21,7 @@ use iceoryx2::prelude::*;
 use slimdog_config::RobotConfig;
 use slimdog_protocol::exit::RECORDING_LOST;
 use slimdog_protocol::shm::{ServiceKind, Telemetry, open_service};
-use viewer_bridge::{Bridge, BridgeError, RecordingIdentity, Sinks, Subscriptions, run};
+use viewer_bridge::{Bridge, BridgeError, Rates, RecordingIdentity, Sinks, Subscriptions, run};
 
 /// Forward a run's telemetry, plans, summaries and ground truth into a Rerun recording.
 #[derive(Debug, Parser)]
@@ -45,9 +48,18 @@ struct Cli {
     /// one run (`slimdog run` gives its run's) and the viewer merges them into one.
     #[arg(long)]
     recording_id: Option<String>,
-    /// Rate of the 3-D scene in device time, Hz (the time series get every sample).
-    #[arg(long, default_value_t = 50.0)]
+    /// Rate of the 3-D scene in device time, Hz.
+    #[arg(long, default_value_t = Rates::default().scene_hz)]
     scene_hz: f64,
+    /// Rate of the attitude, joint, force and CoG series and of the per-trial traces, Hz.
+    #[arg(long, default_value_t = Rates::default().series_hz)]
+    series_hz: f64,
+    /// Rate of the loop's health and the controller's state series, Hz.
+    #[arg(long, default_value_t = Rates::default().status_hz)]
+    status_hz: f64,
+    /// Every series sample (the 200 Hz of the loop), whatever the series and status rates.
+    #[arg(long)]
+    full_rate: bool,
 }
 
 #[derive(Debug, Subcommand)]
@@ -60,6 +72,16 @@ enum Command {
         /// Keep the recording at this path (default: a temporary file, removed).
         #[arg(long)]
         keep: Option<PathBuf>,
+    },
+    /// The views of the layout as JSON (for `tests/viewer/check_viewer.py`).
+    Views,
+    /// What each entity of a recording costs in the file, largest first.
+    Sizes {
+        /// The .rrd file.
+        rrd: PathBuf,
+        /// Simulated minutes it holds (prints bytes per simulated minute too).
+        #[arg(long)]
+        sim_minutes: Option<f64>,
     },
 }
 
@@ -79,6 +101,34 @@ fn bridge(cli: Cli) -> anyhow::Result<()> {
     let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
     match cli.command {
         Some(Command::Bench { samples, keep }) => bench(&robot, samples, keep),
+        Some(Command::Views) => {
+            print!("{}", viewer_bridge::blueprint::views_json(&[]));
+            Ok(())
+        }
+        Some(Command::Sizes { rrd, sim_minutes }) => {
+            let sizes = viewer_bridge::sizes::entity_sizes(&rrd)?;
+            let total: u64 = sizes.iter().map(|(_, b)| b).sum();
+            let file = std::fs::metadata(&rrd)
+                .with_context(|| format!("viewer-bridge: {}", rrd.display()))?
+                .len();
+            let mut out = std::io::stdout().lock();
+            writeln!(out, "{:>12}  {:>6}  entity", "bytes", "share")?;
+            for (entity, bytes) in &sizes {
+                writeln!(
+                    out,
+                    "{bytes:>12}  {:>5.1}%  {entity}",
+                    100.0 * *bytes as f64 / total.max(1) as f64
+                )?;
+            }
+            writeln!(
+                out,
+                "{total:>12}  in all the messages; the file is {file} bytes (the rest: its header and the footer's index of the chunks)"
+            )?;
+            if let Some(m) = sim_minutes.filter(|m| *m > 0.0) {
+                writeln!(out, "{:.0} bytes per simulated minute", file as f64 / m)?;
+            }
+            Ok(())
+        }
         None => {
             let instance = cli
                 .instance
@@ -92,7 +142,16 @@ fn bridge(cli: Cli) -> anyhow::Result<()> {
                 name: instance.clone(),
                 id: cli.recording_id,
             };
-            let mut bridge = Bridge::new(&robot, &sinks, &identity, cli.scene_hz)?;
+            let rates = if cli.full_rate {
+                Rates::full(cli.scene_hz)
+            } else {
+                Rates {
+                    scene_hz: cli.scene_hz,
+                    series_hz: cli.series_hz,
+                    status_hz: cli.status_hz,
+                }
+            };
+            let mut bridge = Bridge::new(&robot, &sinks, &identity, rates)?;
             tracing::info!("viewer-bridge: recording slimdog/{instance}/* to {sinks:?}");
             if let Some(path) = &cli.ready_file {
                 std::fs::write(path, "ready\n")
@@ -130,7 +189,7 @@ fn bench(robot: &RobotConfig, samples: u64, keep: Option<PathBuf>) -> anyhow::Re
             name: instance.clone(),
             id: None,
         },
-        50.0,
+        Rates::default(),
     )?;
     let publisher_instance = instance.clone();
     let publisher = std::thread::spawn(move || -> anyhow::Result<()> {

@@ -36,6 +36,18 @@ impl<T> Series<T> {
     }
 }
 
+/// How often a group is recorded by default (`--full-rate` records every sample of each).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rate {
+    /// Every sample it takes (the gauge's own 80 Hz).
+    Every,
+    /// At the bridge's series rate (50 Hz by default: the servos take a new command at 50 Hz,
+    /// and a 0.5 s trot cycle is drawn with 25 points).
+    Series,
+    /// At the bridge's status rate (10 Hz by default: counters and states that change rarely).
+    Status,
+}
+
 /// The series of one entity.
 #[derive(Debug)]
 pub struct Group<T> {
@@ -44,6 +56,8 @@ pub struct Group<T> {
     /// Logged only for the samples this accepts (the gauge: only when its sample is new);
     /// `None`: every sample.
     pub when: Option<fn(&T) -> bool>,
+    /// How often it is recorded.
+    pub rate: Rate,
     /// The instances, in order.
     pub series: Vec<Series<T>>,
 }
@@ -81,10 +95,16 @@ pub struct Table<T> {
 }
 
 impl<T> Table<T> {
-    fn group(&mut self, entity: &'static str, when: Option<fn(&T) -> bool>) -> &mut Group<T> {
+    fn group(
+        &mut self,
+        entity: &'static str,
+        rate: Rate,
+        when: Option<fn(&T) -> bool>,
+    ) -> &mut Group<T> {
         self.groups.push(Group {
             entity,
             when,
+            rate,
             series: Vec::new(),
         });
         let last = self.groups.len() - 1;
@@ -140,7 +160,7 @@ pub fn telemetry() -> Table<Telemetry> {
             ),
         ],
     };
-    t.group("telemetry/attitude", None)
+    t.group("telemetry/attitude", Rate::Series, None)
         .add("roll_rad", "roll_rad", |s| f64::from(s.roll_rad))
         .add("pitch_rad", "pitch_rad", |s| f64::from(s.pitch_rad))
         .add("roll_rate_rad_s", "roll_rate_rad_s", |s| {
@@ -149,11 +169,15 @@ pub fn telemetry() -> Table<Telemetry> {
         .add("pitch_rate_rad_s", "pitch_rate_rad_s", |s| {
             f64::from(s.pitch_rate_rad_s)
         });
-    t.group("telemetry/gauge_force_n", Some(|s| s.gauge_new == 1))
-        .add("gauge_force_n", "gauge_force_n", |s| {
-            f64::from(s.gauge_force_n)
-        });
-    let joints = t.group("telemetry/joints_cmd_rad", None);
+    t.group(
+        "telemetry/gauge_force_n",
+        Rate::Every,
+        Some(|s| s.gauge_new == 1),
+    )
+    .add("gauge_force_n", "gauge_force_n", |s| {
+        f64::from(s.gauge_force_n)
+    });
+    let joints = t.group("telemetry/joints_cmd_rad", Rate::Series, None);
     for j in 0..SERVO_COUNT {
         joints.add(
             "joint_cmd_rad",
@@ -163,7 +187,7 @@ pub fn telemetry() -> Table<Telemetry> {
     }
     // Each entity costs its own time and row-id columns on every tick: what is read together
     // (the loop's health; what the controller is doing) shares one.
-    t.group("telemetry/health", None)
+    t.group("telemetry/health", Rate::Status, None)
         .add("lateness_us", "lateness_us", |s| f64::from(s.lateness_us))
         .add("compute_us", "compute_us", |s| f64::from(s.compute_us))
         .add("round_trip_us", "round_trip_us", |s| {
@@ -186,7 +210,7 @@ pub fn telemetry() -> Table<Telemetry> {
         .add("device_clamps_total", "device_clamps_total", |s| {
             f64::from(s.device_clamps_total)
         });
-    t.group("telemetry/state", None)
+    t.group("telemetry/state", Rate::Status, None)
         .add("gait_phase", "gait_phase", |s| f64::from(s.gait_phase))
         .add("trial", "trial", |s| f64::from(s.trial))
         .add("trial_phase", "trial_phase", |s| f64::from(s.trial_phase))
@@ -231,12 +255,14 @@ pub fn truth(robot: &RobotConfig) -> Table<GroundTruth> {
             ("reserved", "reserved"),
         ],
     };
-    t.group("truth/cog_height_m", None)
+    t.group("truth/cog_height_m", Rate::Series, None)
         .add("cog_height_m", "cog_height_m", |g| g.cog_height_m);
     // The force the gauge feels, then each line's tension: one entity, one time column.
-    let lines = t
-        .group("truth/rope_force_n", None)
-        .add("rope_force_n", "rope_force_n", |g| g.rope_force_n);
+    let lines = t.group("truth/rope_force_n", Rate::Series, None).add(
+        "rope_force_n",
+        "rope_force_n",
+        |g| g.rope_force_n,
+    );
     let names =
         robot.rig.ropes.iter().flat_map(|rope| {
             (0..rope.lines.len()).map(move |k| format!("{} {k} tension", rope.name))
@@ -246,7 +272,7 @@ pub fn truth(robot: &RobotConfig) -> Table<GroundTruth> {
             f64::from(g.rope_line_tension_n[k])
         });
     }
-    let joints = t.group("truth/joints_rad", None);
+    let joints = t.group("truth/joints_rad", Rate::Series, None);
     for j in 0..SERVO_COUNT {
         joints.add("joint_angles_rad", joint_name(j), move |g| {
             f64::from(g.joint_angles_rad[j])

@@ -10,7 +10,10 @@ use std::io::BufReader;
 use iceoryx2::prelude::*;
 use slimdog_config::RobotConfig;
 use slimdog_protocol::shm::*;
-use viewer_bridge::{Bridge, RecordingIdentity, Sinks, Subscriptions};
+use viewer_bridge::{Bridge, Rates, RecordingIdentity, Sinks, Subscriptions};
+
+mod support;
+use support::one_sim_minute;
 
 /// Publish `items`; the publisher is returned because its samples live in its own segment and
 /// are gone for the subscriber once it is dropped.
@@ -105,7 +108,14 @@ fn read_rrd(path: &std::path::Path) -> Recording {
     out
 }
 
-fn bridge(robot: &RobotConfig, rrd: &std::path::Path, instance: &str, id: &str) -> Bridge {
+/// A bridge recording every series sample and the scene at 50 Hz (`rates: None`), or at `rates`.
+fn bridge_at(
+    robot: &RobotConfig,
+    rrd: &std::path::Path,
+    instance: &str,
+    id: &str,
+    rates: Option<Rates>,
+) -> Bridge {
     Bridge::new(
         robot,
         &Sinks {
@@ -116,9 +126,13 @@ fn bridge(robot: &RobotConfig, rrd: &std::path::Path, instance: &str, id: &str) 
             name: instance.to_string(),
             id: Some(id.to_string()),
         },
-        50.0,
+        rates.unwrap_or(Rates::full(50.0)),
     )
     .unwrap()
+}
+
+fn bridge(robot: &RobotConfig, rrd: &std::path::Path, instance: &str, id: &str) -> Bridge {
+    bridge_at(robot, rrd, instance, id, None)
 }
 
 #[test]
@@ -174,6 +188,8 @@ fn the_recording_holds_the_entities_and_the_values() {
             device_time_us: 1_000_000 + k * 5000,
             body_position_m: [0.0, 0.0, 0.43],
             body_orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+            // Every joint turns 0.01 rad a period, past the scene's dead band at every frame.
+            joint_angles_rad: [k as f32 * 0.01; 12],
             cog_height_m: 0.40 + k as f64 * 1e-4,
             rope_force_n: 3.0,
             // The shipped rig's four lines, 0.75 N each.
@@ -206,6 +222,7 @@ fn the_recording_holds_the_entities_and_the_values() {
             fitness_pct: 41.5,
             mean_force_n: 12.0,
             trot_device_time_us: [1_100_000, 1_900_000],
+            trial_device_time_us: [1_000_000, 2_000_000],
             proxy_wear: ProxyWear {
                 accel_peak_m_s2: 14.0,
                 ..Default::default()
@@ -241,9 +258,13 @@ fn the_recording_holds_the_entities_and_the_values() {
         "/",
         "/robot/body",
         "/robot/body/box",
-        "/robot/body/legs/true",
-        "/robot/body/legs/commanded",
-        "/robot/body/feet",
+        "/robot/body/FL",
+        "/robot/body/FL/bracket",
+        "/robot/body/FL/thigh",
+        "/robot/body/FL/thigh/link",
+        "/robot/body/RR/thigh/shank",
+        "/robot/body/RR/thigh/shank/link",
+        "/robot/body/RR/thigh/shank/foot",
         "/rig/rope",
         "/rig/platform",
         "/rig/support_height",
@@ -260,7 +281,12 @@ fn the_recording_holds_the_entities_and_the_values() {
         "/trial/best_fitness_pct",
         "/trial/params/h_mm",
         "/log/trials",
+        "/log/falls",
         "/log/bridge",
+        "/trial/info",
+        "/trials/000/hip_knee_rad",
+        "/trials/000/cog_height_m",
+        "/events/fall/truth",
     ] {
         assert!(
             e.contains_key(entity),
@@ -270,7 +296,9 @@ fn the_recording_holds_the_entities_and_the_values() {
     }
 
     // Source timelines only: no log_time, no log_tick.
-    let expected: BTreeSet<String> = ["tick", "device_time", "trial"].map(String::from).into();
+    let expected: BTreeSet<String> = ["tick", "device_time", "trial", "trial_time"]
+        .map(String::from)
+        .into();
     assert_eq!(rec.timelines, expected);
     assert_eq!(
         rec.recording_ids,
@@ -323,8 +351,9 @@ fn the_recording_holds_the_entities_and_the_values() {
     for entity in [
         "/truth/cog_height_m",
         "/truth/joints_rad",
-        "/robot/body/legs/true",
+        "/robot/body/FL/thigh",
         "/rig/rope",
+        "/events/fall/truth",
     ] {
         assert_eq!(
             e[entity].timelines,
@@ -333,23 +362,44 @@ fn the_recording_holds_the_entities_and_the_values() {
         );
     }
     assert_eq!(e["/truth/cog_height_m"].scalars.len(), 200);
-    // Per-trial data on `trial` only.
-    for entity in ["/trial/fitness_pct", "/trial/params/h_mm", "/log/trials"] {
+    // Per-trial data on `trial` and on `device_time` (at the trial's end; the plans at the
+    // latest device time seen), so that the views opened on `device_time` show it.
+    for entity in [
+        "/trial/fitness_pct",
+        "/trial/params/h_mm",
+        "/log/trials",
+        "/trial/info",
+    ] {
         assert_eq!(
             e[entity].timelines,
-            BTreeSet::from(["trial".to_string()]),
+            ["device_time", "trial"].map(String::from).into(),
             "{entity}"
         );
     }
+    // The trial's text: at each plan, and again at the summary's trial start with its fitness.
+    assert_eq!(e["/trial/info"].temporal_rows, 3);
+    // Trial 0's trace: every truth sample of its trial window (1.0 s to 1.995 s), on its own
+    // trot's time and on device time; trial 1's summary has no window, so no trace.
+    let trace = &e["/trials/000/hip_knee_rad"];
+    assert_eq!(
+        trace.timelines,
+        ["device_time", "trial_time"].map(String::from).into()
+    );
+    assert_eq!(trace.temporal_rows, 200);
+    assert_eq!(trace.scalars.len(), 2 * 200);
+    let cog = &e["/trials/000/cog_height_m"].scalars;
+    assert_eq!(cog.len(), 200);
+    assert!((cog[0] - 0.40).abs() < 1e-12 && (cog[199] - (0.40 + 199e-4)).abs() < 1e-12);
+    assert!(!e.contains_key("/trials/001/hip_knee_rad"));
     assert_eq!(e["/trial/fitness_pct"].scalars, vec![41.5, 37.25]);
     // The wear: each foot impact a point at its time, the link's touch and the fall as warnings;
     // per trial the proxies, and the ground truth of the trial whose trot the segment holds (the
     // second summary has no trot window).
     assert_eq!(e["/wear/foot_impact_n_s"].scalars, vec![0.5, 0.75]);
-    assert_eq!(
-        e["/log/wear"].temporal_rows, 2,
-        "the fall at 150, the link's touch at 160"
-    );
+    assert_eq!(e["/log/wear"].temporal_rows, 1, "the link's touch at 160");
+    assert_eq!(e["/log/falls"].temporal_rows, 1, "the fall at 150");
+    // The fall a marker on the CoG plot, at the CoG height it happened at.
+    assert_eq!(e["/events/fall/truth"].scalars, vec![0.40 + 150.0 * 1e-4]);
     assert_eq!(
         e["/trial/wear/proxy/accel_peak_m_s2"].scalars,
         vec![14.0, 0.0]
@@ -359,12 +409,43 @@ fn the_recording_holds_the_entities_and_the_values() {
     assert_eq!(e["/trial/best_fitness_pct"].scalars, vec![41.5, 41.5]);
     assert_eq!(e["/trial/params/h_mm"].scalars, vec![78.0, 90.0]);
 
-    // The scene at 50 Hz of device time, for truth and telemetry alike: 1 s of truth is 50
-    // frames, 5 s of telemetry (less the gap) about 250.
-    assert_eq!(e["/robot/body/legs/true"].temporal_rows, 50);
+    // The scene at 50 Hz of device time: 1 s of truth is 50 frames of every (moving) joint and
+    // of the rope; the telemetry draws nothing while ground truth comes.
+    for j in 0..12 {
+        let entity = format!("/{}", viewer_bridge::scene::joint_entity(j / 3, j % 3));
+        assert_eq!(e[&entity].temporal_rows, 50, "{entity}");
+        assert!(
+            e[&entity]
+                .components
+                .iter()
+                .any(|c| c.starts_with("Transform3D:rotation_axis_angle")),
+            "{entity}: {:?}",
+            e[&entity].components
+        );
+    }
     assert_eq!(e["/rig/rope"].temporal_rows, 50);
-    let cmd = e["/robot/body/legs/commanded"].temporal_rows;
-    assert!((245..=250).contains(&cmd), "{cmd} commanded frames");
+    // Each part's shape once, statically, in its joint's frame; each foot's colour only when
+    // its contact changes (it did not here).
+    for part in [
+        "/robot/body/FR/bracket",
+        "/robot/body/FR/thigh/link",
+        "/robot/body/FR/thigh/shank/link",
+    ] {
+        assert_eq!(
+            (e[part].static_rows, e[part].temporal_rows),
+            (1, 0),
+            "{part}"
+        );
+        assert!(
+            e[part]
+                .components
+                .iter()
+                .any(|c| c.starts_with("Capsules3D:")),
+            "{part}: {:?}",
+            e[part].components
+        );
+    }
+    assert_eq!(e["/robot/body/FR/thigh/shank/foot"].temporal_rows, 1);
     // The body: a Transform3D per truth frame, its box once, statically, in its own frame.
     assert_eq!(e["/robot/body"].temporal_rows, 50);
     assert!(
@@ -448,92 +529,54 @@ fn without_ground_truth_the_body_follows_the_estimated_attitude() {
     drop(b);
     let rec = read_rrd(&rrd);
     let body = &rec.entities["/robot/body"];
-    // The scene at 50 Hz: 100 frames of commanded legs, the body in the second second only
-    // (the first waits for a simulator's ground truth that may be late).
-    assert_eq!(
-        rec.entities["/robot/body/legs/commanded"].temporal_rows,
-        100
-    );
+    // The scene at 50 Hz, in the second second only (the first waits for a simulator's ground
+    // truth that may be late): the body, and the commanded joints, which hold still here, so
+    // once (a joint is logged again only past the scene's dead band); no foot contacts.
     assert_eq!(body.temporal_rows, 50);
+    assert_eq!(rec.entities["/robot/body/FL/thigh/shank"].temporal_rows, 1);
+    assert_eq!(
+        rec.entities["/robot/body/FL/thigh/shank/foot"].temporal_rows,
+        0
+    );
     assert_eq!(
         body.timelines,
         ["device_time", "tick"].map(String::from).into()
     );
 }
 
-/// One simulated minute of a trotting robot on its rope, as the simulator and the controller
-/// publish it (200 Hz telemetry and ground truth, the gauge at 80 Hz), through the bridge.
-fn one_sim_minute(b: &mut Bridge) {
-    let ticks = 12_000u64;
-    for k in 0..ticks {
-        let t_s = k as f64 * 0.005;
-        // A 0.5 s trot cycle: every joint swings.
-        let phase = (t_s / 0.5).fract();
-        let joints: [f32; 12] = std::array::from_fn(|j| {
-            (0.3 * (std::f64::consts::TAU * phase + j as f64).sin()) as f32
-        });
-        b.on_truth(&GroundTruth {
-            step: k,
-            device_time_us: k * 5000,
-            body_position_m: [0.001 * t_s.sin(), 0.0, 0.43 + 0.005 * (7.0 * t_s).sin()],
-            body_orientation_xyzw: [0.01 * (3.0 * t_s).sin(), 0.0, 0.0, 1.0],
-            joint_angles_rad: joints.map(|q| q * 0.98),
-            cog_height_m: 0.40 + 0.005 * (7.0 * t_s).sin(),
-            rope_force_n: 8.0 + (7.0 * t_s).sin(),
-            rope_line_tension_n: [2.0, 2.1, 1.9, 2.0, 0.0, 0.0, 0.0, 0.0]
-                .map(|f| f + (5.0 * t_s).sin() as f32 * 0.1),
-            rope_line_count: 4,
-            support_height_m: 0.45,
-            foot_contact: if phase < 0.5 {
-                [1, 0, 0, 1]
-            } else {
-                [0, 1, 1, 0]
-            },
-            has_support: 1,
-            servos_enabled: 1,
-            ..Default::default()
-        })
-        .unwrap();
-        b.on_telemetry(&Telemetry {
-            tick: k,
-            device_time_us: k * 5000,
-            deadline_us: k * 5000 + 17,
-            trial: (k / 4000) as i32,
-            trial_phase: 2,
-            roll_rad: (0.01 * (3.0 * t_s).sin()) as f32,
-            pitch_rad: (0.02 * (2.0 * t_s).cos()) as f32,
-            roll_rate_rad_s: (0.03 * (3.0 * t_s).cos()) as f32,
-            pitch_rate_rad_s: (0.04 * (2.0 * t_s).sin()) as f32,
-            gauge_force_n: (8.0 + (7.0 * t_s).sin()) as f32,
-            gauge_new: u8::from((k * 80) / 200 != (k.max(1) - 1) * 80 / 200),
-            gait_phase: phase as f32,
-            joint_cmd_rad: joints,
-            stance_mask: if phase < 0.5 { 0b1001 } else { 0b0110 },
-            servos_enabled: 1,
-            lateness_us: 20 + (k % 7) as u32,
-            compute_us: 30 + (k % 5) as u32,
-            round_trip_us: 900 + (k % 11) as u32,
-            ..Default::default()
-        })
-        .unwrap();
-    }
-}
-
-#[test]
-fn the_recording_of_a_simulated_minute_stays_small() {
+/// The recording of [`one_sim_minute`] at `rates` (`None`: every sample): its bytes, and the
+/// bytes of each entity, largest first.
+fn minute_at(rates: Option<Rates>) -> (u64, Vec<(String, u64)>) {
     let robot = RobotConfig::embedded_default().unwrap();
     let dir = tempfile::tempdir().unwrap();
     let rrd = dir.path().join("minute.rrd");
-    let mut b = bridge(&robot, &rrd, "minute", "minute");
+    let mut b = bridge_at(&robot, &rrd, "minute", "minute", rates);
     one_sim_minute(&mut b);
     b.finish().unwrap();
     drop(b);
     let bytes = std::fs::metadata(&rrd).unwrap().len();
-    eprintln!("one simulated minute: {bytes} bytes");
-    // The target is 2 MB per simulated minute; not reached: this synthetic stream
-    // measured 3.76 MB, the full reducing-support run 5.1 MB (the old bridge 12.2 MB). The floor
-    // is Rerun's own: every entity's row carries a row id and its time columns (15-20 bytes
-    // after LZ4 whatever the values), and LZ4 leaves 5-6 of the 8 bytes of a changing f64.
-    // Asserted: what was measured, with 10% for the row ids' clock bits (docs/ARCHITECTURE.md).
-    assert!(bytes <= 4_150_000, "{bytes} bytes for one simulated minute");
+    (bytes, viewer_bridge::sizes::entity_sizes(&rrd).unwrap())
+}
+
+#[test]
+fn the_recording_of_a_simulated_minute_stays_small() {
+    let (bytes, sizes) = minute_at(Some(Rates::default()));
+    eprintln!("one simulated minute at the default rates: {bytes} bytes");
+    for (entity, b) in sizes.iter().take(15) {
+        eprintln!("{b:>10}  {entity}");
+    }
+    let (full, _) = minute_at(None);
+    eprintln!("one simulated minute with every series sample: {full} bytes");
+    // The target: 2 MB per simulated minute with the default entities.
+    assert!(bytes <= 2_000_000, "{bytes} bytes for one simulated minute");
+    // The messages account for most of the file; the rest is the stream's header and the
+    // footer's index of the chunks (measured 216 kB of 1.88 MB here).
+    let total: u64 = sizes.iter().map(|(_, b)| b).sum();
+    eprintln!("the messages: {total} bytes");
+    assert!(
+        total <= bytes && total * 10 >= bytes * 8,
+        "{total} of {bytes}"
+    );
+    // Full rate is what it says: more.
+    assert!(full > bytes);
 }
