@@ -20,6 +20,8 @@ use crate::stats::{self, median, spread};
 use crate::sweep::SweepEntryRecord;
 use crate::wear::WearRow;
 
+mod rrd;
+
 /// What `slimdog replay` was asked.
 #[derive(Debug)]
 pub struct ReplayRequest<'a> {
@@ -310,6 +312,8 @@ struct RunData {
     early_trials: u32,
     final_support: String,
     p1: Replayed,
+    /// One replay of P2 (for report.rrd).
+    p2: Replayed,
     p3: Option<Replayed>,
     /// The run's wear ledger (its wear.csv; empty for runs made before it).
     wear: Vec<WearRow>,
@@ -522,7 +526,7 @@ fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
     let seconds = experiment.timing.trot_s;
     let seeds = replay_seeds(seed, replays.unwrap_or(experiment.evaluation.replays));
     let fall = experiment.evaluation.fall_up_z;
-    let replay_set = |which: &str, merit: &Merit| -> anyhow::Result<Replayed> {
+    let replay_set = |which: &str, merit: &Merit, seeds: &[u64]| -> anyhow::Result<Replayed> {
         let replays = seeds
             .iter()
             .map(|&s| {
@@ -535,8 +539,14 @@ fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
             replays,
         })
     };
-    let p1 = replay_set("p1", &best.p1)?;
-    let p3 = best.p3.as_ref().map(|m| replay_set("p3", m)).transpose()?;
+    let p1 = replay_set("p1", &best.p1, &seeds)?;
+    // P2 is replayed once, for report.rrd only (no claim is judged on it).
+    let p2 = replay_set("p2", &best.p2, &seeds[..seeds.len().min(1)])?;
+    let p3 = best
+        .p3
+        .as_ref()
+        .map(|m| replay_set("p3", m, &seeds))
+        .transpose()?;
     let b = &experiment.bounds;
     Ok(RunData {
         dir: dir.to_path_buf(),
@@ -550,6 +560,7 @@ fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
         early_trials,
         final_support,
         p1,
+        p2,
         p3,
         // A damaged ledger is said and left out; the run's fitness claims still count.
         wear: if dir.join(WearRow::NAME).exists() {
@@ -1544,6 +1555,7 @@ pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Res
         })
         .collect();
 
+    rrd::write_report_rrd(&out.join("report.rrd"), &data)?;
     fig2(&out.join("fig2-fitness.png"), &groups)?;
     let mut figures = vec!["![Fig. 2](fig2-fitness.png)".to_string()];
     if data

@@ -385,4 +385,18 @@ fn the_report_claims_what_the_fixture_shows_and_no_more() {
         let bytes = std::fs::read(out.join(png)).unwrap();
         assert_eq!(&bytes[1..4], b"PNG", "{png}");
     }
+    // report.rrd: a replay of each run's P1, P2 (the fixture's P2 is its P3's parameters, so
+    // the P3 replay serves) and P3 laid over the others on `trial_time`.
+    let entities: Vec<String> = viewer_bridge::sizes::entity_sizes(&out.join("report.rrd"))
+        .unwrap()
+        .into_iter()
+        .map(|(e, _)| e)
+        .collect();
+    for e in [
+        "/compare/run0/p1/hip_knee_rad",
+        "/compare/run0/p1/cog_height_m",
+        "(blueprint)",
+    ] {
+        assert!(entities.iter().any(|x| x == e), "{e} not in {entities:?}");
+    }
 }

@@ -12,6 +12,7 @@
 //! can no longer be written is detected ([`BridgeError::RecordingLost`]).
 
 pub mod blueprint;
+pub mod compare;
 pub mod scene;
 pub mod series;
 pub mod sizes;
