@@ -228,11 +228,17 @@ fn replay_and_report_draw_the_papers_figures_from_a_run() {
         .unwrap()
         .map(|e| e.unwrap().path())
         .collect();
-    // One replay of P1 and one of P3, or one only where P3's parameters are P1's (the same
-    // request: the replay is reused).
-    let p3_is_p1 = best["p3"]["kp1"].as_float() == best["p1"]["kp1"].as_float()
-        && best["p3"]["h_mm"].as_float() == best["p1"]["h_mm"].as_float();
-    assert_eq!(replays.len(), if p3_is_p1 { 1 } else { 2 }, "{replays:?}");
+    // One replay of each distinct parameter set of P1, P2 (for report.rrd) and P3: where two
+    // of them are the same request, the replay is reused.
+    let x = |p: &str| -> Vec<String> {
+        ["h_mm", "kp1", "kv1", "kp2", "kv2"]
+            .iter()
+            .map(|k| format!("{:?}", best[p][*k].as_float()))
+            .collect()
+    };
+    let distinct: std::collections::BTreeSet<Vec<String>> =
+        ["p1", "p2", "p3"].iter().map(|p| x(p)).collect();
+    assert_eq!(replays.len(), distinct.len(), "{replays:?}");
     let p1_replay = replays
         .iter()
         .find(|p| p.file_name().unwrap().to_string_lossy().starts_with("p1-"))
