@@ -10,8 +10,8 @@ use rerun::blueprint::{
 };
 use slimdog_config::SERVO_COUNT;
 
+use crate::error::{BridgeError, rr};
 use crate::trials::{CONTROLLER_FALL_ENTITY, FL_HIP_PITCH, FL_KNEE, TRUTH_FALL_ENTITY};
-use crate::{BridgeError, rr};
 
 /// The timeline the recording opens on.
 pub const TIMELINE: &str = "device_time";

@@ -8,7 +8,7 @@ use std::path::Path;
 use rerun::TimeColumn;
 use rerun::blueprint::{Blueprint, BlueprintActivation, TimePanel, TimeSeriesView, Vertical};
 
-use crate::{BridgeError, rr};
+use crate::error::{BridgeError, rr};
 
 /// One trial's trace.
 #[derive(Debug, Clone, Default)]

@@ -13,6 +13,7 @@
 
 pub mod blueprint;
 pub mod compare;
+mod error;
 pub mod scene;
 pub mod series;
 pub mod sizes;
@@ -21,6 +22,8 @@ pub mod trials;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+pub use error::BridgeError;
+use error::rr;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_posix::signal::SignalHandler;
@@ -29,39 +32,8 @@ use scene::roll_pitch_quat;
 use series::Table;
 use slimdog_config::{RobotConfig, SERVO_COUNT};
 use slimdog_protocol::shm::{
-    EpisodeSummary, GroundTruth, PlanKind, ServiceKind, ShmError, Telemetry, TrialPlan,
-    open_service,
+    EpisodeSummary, GroundTruth, PlanKind, ServiceKind, Telemetry, TrialPlan, open_service,
 };
-
-/// Why the bridge stopped.
-#[derive(Debug, thiserror::Error)]
-pub enum BridgeError {
-    /// iceoryx2.
-    #[error("viewer-bridge: {0}")]
-    Shm(#[from] ShmError),
-    /// iceoryx2 node or port.
-    #[error("viewer-bridge: iceoryx2: {0}")]
-    Ipc(String),
-    /// Rerun.
-    #[error("viewer-bridge: rerun: {0}")]
-    Rerun(String),
-    /// The recording file cannot be written (cannot be created, the disk is full, Rerun's file
-    /// writer stopped): what was written before stays readable, nothing more goes in.
-    #[error("viewer-bridge: the recording {path} is lost: {reason}")]
-    RecordingLost {
-        /// The .rrd file.
-        path: String,
-        /// Rerun's reason.
-        reason: String,
-    },
-    /// Nothing to write to.
-    #[error("viewer-bridge: give --rrd PATH and/or --connect [ADDR]")]
-    NoSink,
-}
-
-fn rr<E: std::fmt::Display>(e: E) -> BridgeError {
-    BridgeError::Rerun(e.to_string())
-}
 
 /// Where the recording goes.
 #[derive(Debug, Clone, Default)]

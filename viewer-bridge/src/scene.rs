@@ -14,7 +14,7 @@ use slimdog_config::{Leg, RobotConfig, SERVO_COUNT};
 use slimdog_protocol::shm::{GroundTruth, LEG_COUNT};
 use slimdog_robot::Geometry;
 
-use crate::{BridgeError, rr};
+use crate::error::{BridgeError, rr};
 
 const BODY_RGB: [u8; 3] = [90, 140, 220];
 const LINK_RGB: [u8; 3] = [225, 225, 225];

@@ -5,7 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use crate::BridgeError;
+use crate::error::BridgeError;
 
 /// Bytes per entity (the blueprint's messages as `(blueprint)`, the store's info as
 /// `(store info)`), largest first.

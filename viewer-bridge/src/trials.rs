@@ -14,7 +14,7 @@ use rerun::{RecordingStream, TimeColumn};
 use slimdog_protocol::PARAM_NAMES;
 use slimdog_protocol::shm::{EpisodeSummary, PlanKind, TrialEnd, TrialPlan};
 
-use crate::{BridgeError, rr};
+use crate::error::{BridgeError, rr};
 
 /// Joint indices of the paper's Fig. 3 (3 * leg + joint; leg 0 front-left).
 pub const FL_HIP_PITCH: usize = 1;
