@@ -109,6 +109,17 @@ fn the_recording_opens_in_the_stock_web_viewer_with_every_view_filled() {
         Some(0),
         "the viewer check failed:\n{stdout}\n{stderr}"
     );
+    // The viewer's server (a Python wrapper and its native child) is gone with the check.
+    let left: Vec<String> = std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| std::fs::read(e.ok()?.path().join("cmdline")).ok())
+        .map(|c| String::from_utf8_lossy(&c).replace('\0', " "))
+        .filter(|c| c.contains("--serve-web") && c.contains(&*rrd.to_string_lossy()))
+        .collect();
+    assert!(
+        left.is_empty(),
+        "the viewer's server is still running: {left:?}"
+    );
     // The window and each of the layout's nine views, as PNG files.
     for name in
         std::iter::once("viewer.png".to_string()).chain((0..9).map(|k| format!("view-{k}.png")))

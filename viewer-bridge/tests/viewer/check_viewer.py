@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -85,6 +86,28 @@ def dataframe_check(rrd: Path, views: list[dict], timeline: str) -> list[str]:
     return problems
 
 
+def stop_group(proc: subprocess.Popen) -> None:
+    """SIGTERM to the process's whole session, then SIGKILL to what is left after 10 s."""
+    try:
+        os.killpg(proc.pid, signal.SIGTERM)
+    except ProcessLookupError:
+        return
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(proc.pid, 0)
+        except ProcessLookupError:
+            break
+        proc.poll()
+        time.sleep(0.2)
+    else:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    proc.wait()
+
+
 def screenshot_stable(page, out: Path, timeout_s: float) -> float:
     """Screenshots every 3 s until two in a row are the same; returns the seconds it took."""
     start = time.monotonic()
@@ -141,6 +164,9 @@ def viewer_check(rrd: Path, out: Path, views: list[dict], chromium: str, timeout
         [str(rerun_bin), "--serve-web", "--web-viewer-port", str(web), "--port", str(grpc),
          "--bind", "127.0.0.1", str(rrd)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env,
+        # `rerun` is a Python wrapper that starts the native viewer as its child: a session of
+        # their own, so that both are stopped (a stopped wrapper leaves its child serving).
+        start_new_session=True,
     )
     console: list[str] = []
     try:
@@ -176,11 +202,7 @@ def viewer_check(rrd: Path, out: Path, views: list[dict], chromium: str, timeout
                                 clip={"x": x, "y": y, "width": w, "height": h})
             browser.close()
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop_group(server)
     reported = [c for c in console if not any(b in c.lower() for b in BENIGN)]
     return took, reported
 
