@@ -153,7 +153,7 @@ impl Trials {
             self.log_trace(rec, s.trial, start_us, end_us, trot0_us)?;
         }
         let end = TrialEnd::from_code(s.end_reason);
-        if end.is_some_and(TrialEnd::fall) && s.fall_trot_s >= 0.0 {
+        if end.is_some_and(TrialEnd::fall) && s.fall_trot_s >= 0.0 && trot0_us > 0 {
             let at_us = trot0_us + (s.fall_trot_s * 1e6) as u64;
             let cog = self
                 .trace
