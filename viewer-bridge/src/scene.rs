@@ -201,22 +201,19 @@ impl Scene {
             )
             .map_err(rr)?;
             // The upper leg and the shank hang along -z of their joints' frames.
-            rec.log_static(
-                format!("{}/link", joint_entity(leg, 1)),
-                &rerun::Capsules3D::from_lengths_and_radii([g.upper as f32], [link_r])
-                    .with_translations([[0.0, 0.0, -g.upper as f32]])
-                    .with_colors([rgb(LINK_RGB)])
-                    .with_fill_mode(FillMode::Solid),
-            )
-            .map_err(rr)?;
-            rec.log_static(
-                format!("{}/link", joint_entity(leg, 2)),
-                &rerun::Capsules3D::from_lengths_and_radii([g.lower as f32], [shank_r])
-                    .with_translations([[0.0, 0.0, -g.lower as f32]])
-                    .with_colors([rgb(SHANK_RGB)])
-                    .with_fill_mode(FillMode::Solid),
-            )
-            .map_err(rr)?;
+            for (joint, length, radius, colour) in [
+                (1, g.upper, link_r, LINK_RGB),
+                (2, g.lower, shank_r, SHANK_RGB),
+            ] {
+                rec.log_static(
+                    format!("{}/link", joint_entity(leg, joint)),
+                    &rerun::Capsules3D::from_lengths_and_radii([length as f32], [radius])
+                        .with_translations([[0.0, 0.0, -length as f32]])
+                        .with_colors([rgb(colour)])
+                        .with_fill_mode(FillMode::Solid),
+                )
+                .map_err(rr)?;
+            }
             rec.log_static(
                 foot_entity(leg),
                 &rerun::Ellipsoids3D::from_centers_and_radii(
