@@ -1,5 +1,6 @@
 //! Malformed configuration files: each gets one clear error that names the file, the key, the
-//! value and the rule.
+//! value and the rule. The malformed files are the cases of one table ([`CASES`]), checked by one
+//! loop; the tests after it are of files that load.
 
 #![allow(clippy::unwrap_used)] // test helpers panic on failure by design
 
@@ -41,10 +42,352 @@ fn robot_error(text: &str) -> String {
     err.to_string()
 }
 
-#[track_caller]
-fn assert_has(message: &str, parts: &[&str]) {
-    for p in parts {
-        assert!(message.contains(p), "message {message:?} lacks {p:?}");
+/// Which file a case's bad input is in: it is the shipped file with the case's change, read under
+/// this file name (the experiment for the shipped robot).
+#[derive(Debug, Clone, Copy)]
+enum File {
+    /// `reducing-support`, as [`EXP_FILE`].
+    Experiment,
+    /// The shipped robot description, as [`ROBOT_FILE`].
+    Robot,
+}
+
+/// Where in the file the input goes bad.
+#[derive(Debug, Clone, Copy)]
+enum Bad {
+    /// The one occurrence of the first text replaced by the second.
+    Edit(&'static str, &'static str),
+    /// The text from the first occurrence (or, with `last`, the last) of `from` up to the first
+    /// of `to` replaced by `with`.
+    Cut {
+        from: &'static str,
+        last: bool,
+        to: &'static str,
+        with: &'static str,
+    },
+    /// Text added at the end.
+    Append(&'static str),
+    /// Not the shipped file at all: this text.
+    Whole(&'static str),
+}
+
+/// What the error must say.
+#[derive(Debug, Clone, Copy)]
+enum Names {
+    /// The whole message.
+    Exactly(&'static str),
+    /// Each of these, somewhere in the message.
+    All(&'static [&'static str]),
+}
+
+/// One malformed file: its name for failure messages, the file, where it goes bad and what the
+/// error must name.
+struct Case {
+    name: &'static str,
+    file: File,
+    bad: Bad,
+    names: Names,
+}
+
+use Bad::{Append, Cut, Edit, Whole};
+use File::{Experiment, Robot};
+use Names::{All, Exactly};
+
+const RE_STAND_LINE: &str = "re_stand = true               # stand the robot up before each trial, as the paper's operator did (false: carry over)";
+
+const CASES: &[Case] = &[
+    Case {
+        name: "support out of range names file, key, value and rule",
+        file: Experiment,
+        bad: Edit("support_cm = 42.0", "support_cm = -3"),
+        names: Exactly(
+            "config/experiments/x.toml: schedule[2].support_cm = -3: must be within 0..=63",
+        ),
+    },
+    Case {
+        name: "a support word other than none",
+        file: Experiment,
+        bad: Edit("support_cm = 42.0", "support_cm = \"low\""),
+        names: All(&[EXP_FILE, "schedule[2].support_cm"]),
+    },
+    Case {
+        name: "wrong type",
+        file: Experiment,
+        bad: Edit("seed = 1", "seed = \"one\""),
+        names: Exactly(
+            "config/experiments/x.toml:4:8: seed: invalid type: string \"one\", expected u64",
+        ),
+    },
+    Case {
+        name: "missing key",
+        file: Experiment,
+        bad: Edit(
+            "trot_s = 15.0                 # the paper: 15 s a trial\n",
+            "",
+        ),
+        names: All(&[EXP_FILE, "timing", "missing field `trot_s`"]),
+    },
+    Case {
+        name: "unknown key",
+        file: Experiment,
+        bad: Edit("rest_s = 1.0", "rest_s = 1.0\nrest_seconds = 2.0"),
+        names: All(&[EXP_FILE, "timing", "unknown field `rest_seconds`"]),
+    },
+    Case {
+        name: "unknown top-level table",
+        file: Experiment,
+        bad: Append("\n[extras]\nx = 1\n"),
+        names: All(&[EXP_FILE, "unknown field `extras`"]),
+    },
+    Case {
+        name: "empty schedule",
+        file: Experiment,
+        bad: Cut {
+            from: "[[schedule]]",
+            last: false,
+            to: "[bounds]",
+            with: "schedule = []\n",
+        },
+        names: Exactly("config/experiments/x.toml: schedule = []: must have at least one block"),
+    },
+    Case {
+        name: "zero trials",
+        file: Experiment,
+        bad: Edit("trials = 20", "trials = 0"),
+        names: Exactly("config/experiments/x.toml: schedule[3].trials = 0: must be >= 1"),
+    },
+    Case {
+        name: "negative trials is a type error",
+        file: Experiment,
+        bad: Edit("trials = 20", "trials = -2"),
+        names: All(&[EXP_FILE, "schedule[3].trials"]),
+    },
+    Case {
+        name: "bounds lo not below hi",
+        file: Experiment,
+        bad: Edit("kv1 = [-1.0, 1.0]", "kv1 = [1.0, 1.0]"),
+        names: Exactly(
+            "config/experiments/x.toml: bounds.kv1 = [1, 1]: the lower bound must be < the upper bound",
+        ),
+    },
+    Case {
+        name: "NaN bound",
+        file: Experiment,
+        bad: Edit("kp2 = [-1.0, 1.0]", "kp2 = [nan, 1.0]"),
+        names: Exactly("config/experiments/x.toml: bounds.kp2[0] = NaN: must be a finite number"),
+    },
+    Case {
+        name: "bounds of wrong length",
+        file: Experiment,
+        bad: Edit("h_mm = [60.0, 120.0]", "h_mm = [60.0, 90.0, 120.0]"),
+        names: All(&[EXP_FILE, "bounds.h_mm", "invalid length 3", "two numbers"]),
+    },
+    Case {
+        name: "infinite timing",
+        file: Experiment,
+        bad: Edit("settle_s = 2.0", "settle_s = inf"),
+        names: Exactly("config/experiments/x.toml: timing.settle_s = inf: must be a finite number"),
+    },
+    Case {
+        name: "trot shorter than two gait periods",
+        file: Experiment,
+        bad: Edit("trot_s = 15.0", "trot_s = 0.3"),
+        names: Exactly(
+            "config/experiments/x.toml: timing.trot_s = 0.3: must last at least two gait periods (1 s)",
+        ),
+    },
+    Case {
+        name: "unknown kernel",
+        file: Experiment,
+        bad: Edit("kernel = \"matern52\"", "kernel = \"rbf\""),
+        names: All(&[EXP_FILE, "optimizer.kernel", "unknown variant `rbf`"]),
+    },
+    Case {
+        name: "negative kappa",
+        file: Experiment,
+        bad: Edit("kappa = 2.576", "kappa = -1.0"),
+        names: Exactly("config/experiments/x.toml: optimizer.kappa = -1: must be > 0"),
+    },
+    Case {
+        name: "P2 beyond the schedule",
+        file: Experiment,
+        bad: Edit("p2_trials = 50", "p2_trials = 61"),
+        names: Exactly(
+            "config/experiments/x.toml: evaluation.p2_trials = 61: must be within 1..=60",
+        ),
+    },
+    Case {
+        name: "bad experiment name",
+        file: Experiment,
+        bad: Edit("name = \"reducing-support\"", "name = \"a/b\""),
+        names: All(&[EXP_FILE, "name = \"a/b\"", "may hold only"]),
+    },
+    Case {
+        name: "not TOML at all",
+        file: Experiment,
+        bad: Whole("name = \"x\"\nseed = = 3\n"),
+        names: All(&[EXP_FILE, ":2:"]),
+    },
+    Case {
+        name: "re_stand not a boolean",
+        file: Experiment,
+        bad: Edit(RE_STAND_LINE, "re_stand = 1"),
+        names: All(&[EXP_FILE, "re_stand"]),
+    },
+    Case {
+        name: "robot with the wrong servo count",
+        file: Robot,
+        bad: Cut {
+            from: "[[servos]]",
+            last: true,
+            to: "[imu]",
+            with: "",
+        },
+        names: Exactly(
+            "config/robot-x.toml: servos = 11 entries: must have exactly 12 entries, one per leg and joint",
+        ),
+    },
+    Case {
+        name: "robot with a duplicate channel",
+        file: Robot,
+        bad: Edit("channel = 5\n", "channel = 4\n"),
+        names: Exactly("config/robot-x.toml: servos[5].channel = 4: is already used by servos[4]"),
+    },
+    Case {
+        name: "robot servo range outside the pulse range",
+        file: Robot,
+        bad: Edit(
+            "us_per_rad = 636.6\ndirection = 1\nmin_rad = 0.0\nmax_rad = 2.7\n\n[[servos]]\nleg = \"FR\"",
+            "us_per_rad = 900.0\ndirection = 1\nmin_rad = 0.0\nmax_rad = 2.7\n\n[[servos]]\nleg = \"FR\"",
+        ),
+        names: All(&[
+            ROBOT_FILE,
+            "servos[2].min_rad = 0",
+            "outside the servo's 500..=2500 µs",
+        ]),
+    },
+    Case {
+        name: "robot gauge rate not an HX711 rate",
+        file: Robot,
+        bad: Edit("sample_rate_hz = 80.0", "sample_rate_hz = 40.0"),
+        names: Exactly("config/robot-x.toml: gauge.sample_rate_hz = 40: must be one of 10, 80"),
+    },
+    Case {
+        name: "robot masses must add up",
+        file: Robot,
+        bad: Edit("body_mass_kg = 1.3", "body_mass_kg = 1.0"),
+        names: All(&[ROBOT_FILE, "robot.total_mass_kg = 2.1", "within 1%"]),
+    },
+    Case {
+        name: "robot with an unknown leg",
+        file: Robot,
+        bad: Edit(
+            "leg = \"RR\"\njoint = \"knee\"",
+            "leg = \"XX\"\njoint = \"knee\"",
+        ),
+        names: All(&[ROBOT_FILE, "servos[11].leg", "unknown variant `XX`"]),
+    },
+    Case {
+        name: "robot dt must divide the period",
+        file: Robot,
+        bad: Edit("physics_dt_s = 0.005", "physics_dt_s = 0.0015"),
+        names: Exactly(
+            "config/robot-x.toml: sim.physics_dt_s = 0.0015: must divide the control period (0.005 s) into whole steps",
+        ),
+    },
+    Case {
+        name: "robot NaN mass",
+        file: Robot,
+        bad: Edit("total_mass_kg = 2.1", "total_mass_kg = nan"),
+        names: Exactly("config/robot-x.toml: robot.total_mass_kg = NaN: must be a finite number"),
+    },
+    Case {
+        name: "robot missing a section",
+        file: Robot,
+        bad: Cut {
+            from: "[rig]",
+            last: false,
+            to: "[serial]",
+            with: "",
+        },
+        names: All(&[ROBOT_FILE, "missing field `rig`"]),
+    },
+    Case {
+        name: "a rope line point needs exactly three numbers",
+        file: Robot,
+        bad: Edit(
+            "{ attach_m = [0.12, 0.155, -0.03], anchor_m",
+            "{ attach_m = [0.12, 0.155], anchor_m",
+        ),
+        names: All(&["attach_m", "a point of three numbers [x, y, z]"]),
+    },
+    Case {
+        name: "a bad wear threshold is named",
+        file: Robot,
+        bad: Edit("impact_threshold_n = 5.2", "impact_threshold_n = -1.0"),
+        names: All(&[ROBOT_FILE, "wear.impact_threshold_n", "-1"]),
+    },
+    Case {
+        name: "a bad sensor check is named",
+        file: Robot,
+        bad: Edit("gauge_stale_s = 0.25", "gauge_stale_s = 0.02"),
+        names: All(&[
+            ROBOT_FILE,
+            "checks.gauge_stale_s",
+            "0.02",
+            "two gauge sample periods",
+        ]),
+    },
+];
+
+/// The text of `bad` in `file`.
+fn bad_text(file: File, bad: Bad) -> String {
+    let shipped = match file {
+        File::Experiment => reducing(),
+        File::Robot => DEFAULT_ROBOT_TOML,
+    };
+    match bad {
+        Bad::Edit(from, to) => edit(shipped, from, to),
+        Bad::Cut {
+            from,
+            last,
+            to,
+            with,
+        } => {
+            let start = if last {
+                shipped.rfind(from)
+            } else {
+                shipped.find(from)
+            }
+            .unwrap();
+            let end = shipped.find(to).unwrap();
+            format!("{}{with}{}", &shipped[..start], &shipped[end..])
+        }
+        Bad::Append(tail) => format!("{shipped}{tail}"),
+        Bad::Whole(text) => text.to_string(),
+    }
+}
+
+#[test]
+fn every_malformed_file_is_refused_with_an_error_naming_what_is_wrong() {
+    for case in CASES {
+        let text = bad_text(case.file, case.bad);
+        let msg = match case.file {
+            File::Experiment => experiment_error(&text),
+            File::Robot => robot_error(&text),
+        };
+        match case.names {
+            Names::Exactly(expected) => assert_eq!(msg, expected, "case {:?}", case.name),
+            Names::All(parts) => {
+                for p in parts {
+                    assert!(
+                        msg.contains(p),
+                        "case {:?}: message {msg:?} lacks {p:?}",
+                        case.name
+                    );
+                }
+            }
+        }
     }
 }
 
@@ -100,376 +443,52 @@ fn schedules_are_the_papers() {
 }
 
 #[test]
-fn support_out_of_range_names_file_key_value_rule() {
-    let text = edit(reducing(), "support_cm = 42.0", "support_cm = -3");
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml: schedule[2].support_cm = -3: must be within 0..=63"
-    );
-}
-
-#[test]
-fn support_word_none_is_allowed_and_others_are_not() {
+fn support_word_none_is_allowed() {
     let text = edit(reducing(), "support_cm = 42.0", "support_cm = \"none\"");
     let e = ExperimentConfig::from_toml_str(Path::new(EXP_FILE), &text, &robot()).unwrap();
     assert_eq!(e.support_of_trial(20).unwrap().height_m(), None);
-    let text = edit(reducing(), "support_cm = 42.0", "support_cm = \"low\"");
-    let msg = experiment_error(&text);
-    assert_has(&msg, &[EXP_FILE, "schedule[2].support_cm"]);
-}
-
-#[test]
-fn wrong_type() {
-    let text = edit(reducing(), "seed = 1", "seed = \"one\"");
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml:4:8: seed: invalid type: string \"one\", expected u64"
-    );
-}
-
-#[test]
-fn missing_key() {
-    let text = edit(
-        reducing(),
-        "trot_s = 15.0                 # the paper: 15 s a trial\n",
-        "",
-    );
-    let msg = experiment_error(&text);
-    assert_has(&msg, &[EXP_FILE, "timing", "missing field `trot_s`"]);
-}
-
-#[test]
-fn unknown_key() {
-    let text = edit(
-        reducing(),
-        "rest_s = 1.0",
-        "rest_s = 1.0\nrest_seconds = 2.0",
-    );
-    let msg = experiment_error(&text);
-    assert_has(&msg, &[EXP_FILE, "timing", "unknown field `rest_seconds`"]);
-}
-
-#[test]
-fn unknown_top_level_table() {
-    let text = format!("{}\n[extras]\nx = 1\n", reducing());
-    let msg = experiment_error(&text);
-    assert_has(&msg, &[EXP_FILE, "unknown field `extras`"]);
-}
-
-#[test]
-fn empty_schedule() {
-    let start = reducing().find("[[schedule]]").unwrap();
-    let end = reducing().find("[bounds]").unwrap();
-    let text = format!(
-        "{}schedule = []\n{}",
-        &reducing()[..start],
-        &reducing()[end..]
-    );
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml: schedule = []: must have at least one block"
-    );
-}
-
-#[test]
-fn zero_trials() {
-    let text = edit(reducing(), "trials = 20", "trials = 0");
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml: schedule[3].trials = 0: must be >= 1"
-    );
-}
-
-#[test]
-fn negative_trials_is_a_type_error() {
-    let text = edit(reducing(), "trials = 20", "trials = -2");
-    let msg = experiment_error(&text);
-    assert_has(&msg, &[EXP_FILE, "schedule[3].trials"]);
-}
-
-#[test]
-fn bounds_lo_not_below_hi() {
-    let text = edit(reducing(), "kv1 = [-1.0, 1.0]", "kv1 = [1.0, 1.0]");
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml: bounds.kv1 = [1, 1]: the lower bound must be < the upper bound"
-    );
-}
-
-#[test]
-fn nan_bound() {
-    let text = edit(reducing(), "kp2 = [-1.0, 1.0]", "kp2 = [nan, 1.0]");
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml: bounds.kp2[0] = NaN: must be a finite number"
-    );
-}
-
-#[test]
-fn bounds_of_wrong_length() {
-    let text = edit(
-        reducing(),
-        "h_mm = [60.0, 120.0]",
-        "h_mm = [60.0, 90.0, 120.0]",
-    );
-    let msg = experiment_error(&text);
-    assert_has(
-        &msg,
-        &[EXP_FILE, "bounds.h_mm", "invalid length 3", "two numbers"],
-    );
-}
-
-#[test]
-fn infinite_timing() {
-    let text = edit(reducing(), "settle_s = 2.0", "settle_s = inf");
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml: timing.settle_s = inf: must be a finite number"
-    );
-}
-
-#[test]
-fn trot_shorter_than_two_gait_periods() {
-    let text = edit(reducing(), "trot_s = 15.0", "trot_s = 0.3");
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml: timing.trot_s = 0.3: must last at least two gait periods (1 s)"
-    );
-}
-
-#[test]
-fn unknown_kernel() {
-    let text = edit(reducing(), "kernel = \"matern52\"", "kernel = \"rbf\"");
-    let msg = experiment_error(&text);
-    assert_has(
-        &msg,
-        &[EXP_FILE, "optimizer.kernel", "unknown variant `rbf`"],
-    );
-}
-
-#[test]
-fn negative_kappa() {
-    let text = edit(reducing(), "kappa = 2.576", "kappa = -1.0");
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml: optimizer.kappa = -1: must be > 0"
-    );
-}
-
-#[test]
-fn p2_beyond_the_schedule() {
-    let text = edit(reducing(), "p2_trials = 50", "p2_trials = 61");
-    let msg = experiment_error(&text);
-    assert_eq!(
-        msg,
-        "config/experiments/x.toml: evaluation.p2_trials = 61: must be within 1..=60"
-    );
-}
-
-#[test]
-fn bad_experiment_name() {
-    let text = edit(reducing(), "name = \"reducing-support\"", "name = \"a/b\"");
-    let msg = experiment_error(&text);
-    assert_has(&msg, &[EXP_FILE, "name = \"a/b\"", "may hold only"]);
-}
-
-#[test]
-fn not_toml_at_all() {
-    let msg = experiment_error("name = \"x\"\nseed = = 3\n");
-    assert_has(&msg, &[EXP_FILE, ":2:"]);
 }
 
 #[test]
 fn unreadable_file() {
     let err = ExperimentConfig::load(Path::new("/nonexistent/x.toml"), &robot()).unwrap_err();
     assert!(matches!(err, ConfigError::Read { .. }));
-    assert_has(&err.to_string(), &["/nonexistent/x.toml", "cannot read"]);
+    let msg = err.to_string();
+    for p in ["/nonexistent/x.toml", "cannot read"] {
+        assert!(msg.contains(p), "message {msg:?} lacks {p:?}");
+    }
 }
 
 #[test]
-fn robot_wrong_servo_count() {
-    let start = DEFAULT_ROBOT_TOML.rfind("[[servos]]").unwrap();
-    let end = DEFAULT_ROBOT_TOML.find("[imu]").unwrap();
-    let text = format!(
-        "{}{}",
-        &DEFAULT_ROBOT_TOML[..start],
-        &DEFAULT_ROBOT_TOML[end..]
-    );
-    let msg = robot_error(&text);
-    assert_eq!(
-        msg,
-        "config/robot-x.toml: servos = 11 entries: must have exactly 12 entries, one per leg and joint"
-    );
-}
-
-#[test]
-fn robot_duplicate_channel() {
-    let text = edit(DEFAULT_ROBOT_TOML, "channel = 5\n", "channel = 4\n");
-    let msg = robot_error(&text);
-    assert_eq!(
-        msg,
-        "config/robot-x.toml: servos[5].channel = 4: is already used by servos[4]"
-    );
-}
-
-#[test]
-fn robot_servo_range_outside_pulse_range() {
-    let text = edit(
-        DEFAULT_ROBOT_TOML,
-        "us_per_rad = 636.6\ndirection = 1\nmin_rad = 0.0\nmax_rad = 2.7\n\n[[servos]]\nleg = \"FR\"",
-        "us_per_rad = 900.0\ndirection = 1\nmin_rad = 0.0\nmax_rad = 2.7\n\n[[servos]]\nleg = \"FR\"",
-    );
-    let msg = robot_error(&text);
-    assert_has(
-        &msg,
-        &[
-            ROBOT_FILE,
-            "servos[2].min_rad = 0",
-            "outside the servo's 500..=2500 µs",
-        ],
-    );
-}
-
-#[test]
-fn robot_gauge_rate_not_an_hx711_rate() {
-    let text = edit(
-        DEFAULT_ROBOT_TOML,
-        "sample_rate_hz = 80.0",
-        "sample_rate_hz = 40.0",
-    );
-    let msg = robot_error(&text);
-    assert_eq!(
-        msg,
-        "config/robot-x.toml: gauge.sample_rate_hz = 40: must be one of 10, 80"
-    );
-}
-
-#[test]
-fn robot_masses_must_add_up() {
-    let text = edit(
-        DEFAULT_ROBOT_TOML,
-        "body_mass_kg = 1.3",
-        "body_mass_kg = 1.0",
-    );
-    let msg = robot_error(&text);
-    assert_has(
-        &msg,
-        &[ROBOT_FILE, "robot.total_mass_kg = 2.1", "within 1%"],
-    );
-}
-
-#[test]
-fn robot_unknown_leg() {
-    let text = edit(
-        DEFAULT_ROBOT_TOML,
-        "leg = \"RR\"\njoint = \"knee\"",
-        "leg = \"XX\"\njoint = \"knee\"",
-    );
-    let msg = robot_error(&text);
-    assert_has(
-        &msg,
-        &[ROBOT_FILE, "servos[11].leg", "unknown variant `XX`"],
-    );
-}
-
-#[test]
-fn robot_dt_must_divide_the_period() {
-    let text = edit(
-        DEFAULT_ROBOT_TOML,
-        "physics_dt_s = 0.005",
-        "physics_dt_s = 0.0015",
-    );
-    let msg = robot_error(&text);
-    assert_eq!(
-        msg,
-        "config/robot-x.toml: sim.physics_dt_s = 0.0015: must divide the control period (0.005 s) into whole steps"
-    );
-}
-
-#[test]
-fn robot_nan_mass() {
-    let text = edit(
-        DEFAULT_ROBOT_TOML,
-        "total_mass_kg = 2.1",
-        "total_mass_kg = nan",
-    );
-    let msg = robot_error(&text);
-    assert_eq!(
-        msg,
-        "config/robot-x.toml: robot.total_mass_kg = NaN: must be a finite number"
-    );
-}
-
-#[test]
-fn robot_missing_section() {
-    let start = DEFAULT_ROBOT_TOML.find("[rig]").unwrap();
-    let end = DEFAULT_ROBOT_TOML.find("[serial]").unwrap();
-    let text = format!(
-        "{}{}",
-        &DEFAULT_ROBOT_TOML[..start],
-        &DEFAULT_ROBOT_TOML[end..]
-    );
-    let msg = robot_error(&text);
-    assert_has(&msg, &[ROBOT_FILE, "missing field `rig`"]);
-}
-
-#[test]
-fn re_stand_is_on_unless_turned_off_and_must_be_a_boolean() {
+fn re_stand_is_on_unless_turned_off() {
     // The operator stands the robot up before each trial (the paper's protocol); false carries
-    // the last trial's state over.
-    const LINE: &str = "re_stand = true               # stand the robot up before each trial, as the paper's operator did (false: carry over)";
+    // the last trial's state over. (Not a boolean: a case of the table.)
     let shipped =
         ExperimentConfig::from_toml_str(Path::new(EXP_FILE), reducing(), &robot()).unwrap();
     assert!(shipped.timing.re_stand);
-    let without = edit(reducing(), LINE, "");
+    let without = edit(reducing(), RE_STAND_LINE, "");
     let e = ExperimentConfig::from_toml_str(Path::new(EXP_FILE), &without, &robot()).unwrap();
     assert!(e.timing.re_stand, "absent: on");
-    let off = edit(reducing(), LINE, "re_stand = false");
+    let off = edit(reducing(), RE_STAND_LINE, "re_stand = false");
     let e = ExperimentConfig::from_toml_str(Path::new(EXP_FILE), &off, &robot()).unwrap();
     assert!(!e.timing.re_stand);
-    let bad = edit(reducing(), LINE, "re_stand = 1");
-    assert_has(&experiment_error(&bad), &[EXP_FILE, "re_stand"]);
 }
 
 #[test]
-fn a_rope_line_point_needs_exactly_three_numbers() {
-    let text = edit(
-        DEFAULT_ROBOT_TOML,
-        "{ attach_m = [0.12, 0.155, -0.03], anchor_m",
-        "{ attach_m = [0.12, 0.155], anchor_m",
-    );
-    let msg = robot_error(&text);
-    assert_has(&msg, &["attach_m", "a point of three numbers [x, y, z]"]);
-}
-
-#[test]
-fn a_robot_without_a_wear_table_gets_the_shipped_thresholds_and_a_bad_one_is_named() {
-    // A run directory's robot.toml written before the wear ledger has no [wear] table.
+fn a_robot_without_a_wear_table_gets_the_shipped_thresholds() {
+    // A run directory's robot.toml written before the wear ledger has no [wear] table. (A bad
+    // threshold: a case of the table.)
     let start = DEFAULT_ROBOT_TOML.find("\n[wear]").unwrap();
     let old = &DEFAULT_ROBOT_TOML[..start];
     let r = RobotConfig::from_toml_str(Path::new(ROBOT_FILE), old).unwrap();
     assert_eq!(r.wear, robot().wear);
     assert!((r.wear.fall_up_z() - 0.5).abs() < 1e-12, "60 degrees");
-    let e = robot_error(&edit(
-        DEFAULT_ROBOT_TOML,
-        "impact_threshold_n = 5.2",
-        "impact_threshold_n = -1.0",
-    ));
-    assert_has(&e, &[ROBOT_FILE, "wear.impact_threshold_n", "-1"]);
 }
 
 #[test]
-fn a_robot_without_a_checks_table_gets_the_shipped_checks_and_a_bad_one_is_named() {
-    // A robot file written before the sensor checks has no [checks] table.
+fn a_robot_without_a_checks_table_gets_the_shipped_checks() {
+    // A robot file written before the sensor checks has no [checks] table. (A bad check: a case
+    // of the table.)
     let start = DEFAULT_ROBOT_TOML.find("\n[checks]").unwrap();
     let end = DEFAULT_ROBOT_TOML.find("\n[wear]").unwrap();
     let old = format!(
@@ -480,20 +499,6 @@ fn a_robot_without_a_checks_table_gets_the_shipped_checks_and_a_bad_one_is_named
     let r = RobotConfig::from_toml_str(Path::new(ROBOT_FILE), &old).unwrap();
     assert_eq!(r.checks, robot().checks);
     assert_eq!(r.checks.gauge_stuck_samples, 40);
-    let e = robot_error(&edit(
-        DEFAULT_ROBOT_TOML,
-        "gauge_stale_s = 0.25",
-        "gauge_stale_s = 0.02",
-    ));
-    assert_has(
-        &e,
-        &[
-            ROBOT_FILE,
-            "checks.gauge_stale_s",
-            "0.02",
-            "two gauge sample periods",
-        ],
-    );
 }
 
 #[test]

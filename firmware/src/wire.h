@@ -6,43 +6,10 @@
 
 #include <stdint.h>
 
-#define PROTOCOL_VERSION 3u
-
-enum frame_type {
-    FT_HELLO = 0x01,
-    FT_COMMAND = 0x02,
-    FT_SET_SUPPORT = 0x03,
-    FT_ENABLE_SERVOS = 0x04,
-    FT_HELLO_ACK = 0x81,
-    FT_SENSOR = 0x82,
-    FT_ACK = 0x83,
-};
-
-#define BODY_HELLO 4u
-#define BODY_COMMAND 27u
-#define BODY_SET_SUPPORT 4u
-#define BODY_ENABLE_SERVOS 4u
-#define SERVO_MASK_ALL 0x0FFFu /* EnableServos: every channel */
-/* seq, version, firmware version, servo count, time, reset cause, 7 fingerprint hashes */
-#define BODY_HELLO_ACK 26u
-#define BODY_SENSOR 24u
-#define BODY_ACK 4u
-#define MAX_BODY 27u
-/* type + body + crc */
-#define MAX_RAW (1u + MAX_BODY + 2u)
-/* COBS adds one byte per 254; the delimiter one more: the protocol's MAX_WIRE_LEN (33). */
-#define MAX_WIRE (MAX_RAW + 1u + 1u)
-
-#define SENSOR_FLAG_IMU_NEW 0x01u
-#define SENSOR_FLAG_GAUGE_NEW 0x02u
-#define SENSOR_FLAG_SERVOS_ENABLED 0x04u
-#define SENSOR_FLAG_WATCHDOG 0x08u
-#define SENSOR_FLAG_PULSE_CLAMPED 0x10u
-#define SENSOR_FLAG_IMU_FAULT 0x20u
-#define COMMAND_FLAG_LIMP 0x01u
-#define NO_SUPPORT_MM 0xFFFFu
-#define ACK_OK 0u
-#define ACK_REFUSED 1u
+/* The protocol version, the frame types (enum frame_type) and their body lengths (BODY_*), the
+ * largest frame (MAX_BODY, MAX_RAW, MAX_WIRE), the flags and the codes are generated from
+ * slimdog_protocol::wire into the build's config.h (sim-avr/src/firmware.rs, wire_section). */
+#include "config.h"
 
 /* Why a frame was dropped (the order of the checks of PROTOCOL.md). */
 enum wire_error {

@@ -193,9 +193,7 @@ fn main() -> anyhow::Result<()> {
                         "optimizer: done: P1 {:.2}% (trial {}); {} written",
                         best.p1.fitness_pct,
                         best.p1.trial + 1,
-                        spec.run_dir
-                            .join(slimdog_optimizer::daemon::BestFile::NAME)
-                            .display()
+                        slimdog_rundir::RunDir::new(&spec.run_dir).best().display()
                     );
                     Ok(())
                 }
@@ -305,9 +303,7 @@ fn bench_quality(
 
 /// The support gate over stdin/stdout (see `--confirm-support`).
 fn ask_operator(trial: u32, support_m: Option<f64>) -> bool {
-    let request = serde_json::json!({
-        "support_request": { "trial": trial, "support_cm": support_m.map(|m| m * 100.0) }
-    });
+    let request = slimdog_rundir::support::SupportRequest::new(trial, support_m).to_line();
     let mut out = std::io::stdout().lock();
     if writeln!(out, "{request}")
         .and_then(|()| out.flush())

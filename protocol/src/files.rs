@@ -1,7 +1,6 @@
 //! Files that one process writes and another reads back (a resume, the report): how they are
-//! written. Their types live with the crate that writes them (`rt_controller::report`,
-//! `slimdog_optimizer::daemon::BestFile`, `slimdog_sim::truth`, the `slimdog` CLI's summary);
-//! this is the one way they reach the disk.
+//! written. The run directory's files have their types in `slimdog_rundir`; this is the one
+//! way they reach the disk.
 
 use std::fs::File;
 use std::io::Write;

@@ -7,7 +7,7 @@
 //! - [`crc`]: the one CRC of the frames and the fingerprint;
 //! - [`files`]: how the files between processes are written (atomically);
 //! - [`link`]: whether a baud rate can carry the control loop;
-//! - [`shm`] (feature `shm`, on by default): the iceoryx2 payloads and service names;
+//! - [`shm`] (feature `shm`, off by default): the iceoryx2 payloads and service names;
 //! - [`wear`] (feature `shm`): the wear ledger's ground-truth part, cut from the simulator's
 //!   ground truth;
 //! - [`exit`]: the exit codes a parent reads from its children.

@@ -7,7 +7,7 @@ use slimdog_protocol::shm::ProxyWear;
 use slimdog_protocol::wear::FallDetector;
 
 /// Timing percentiles, µs: p50, p99, p99.9, max.
-pub type Percentiles = [u32; 4];
+pub use slimdog_rundir::controller_report::Percentiles;
 
 /// A latency histogram in µs (1 µs to 10 s, 3 significant digits: values below 2048 µs are
 /// recorded exactly). Recording does not allocate.

@@ -132,24 +132,7 @@ const EVENT_QUEUE: usize = 256;
 /// How often the worker passes over its queues and ports.
 const WORKER_PERIOD: Duration = Duration::from_millis(1);
 
-/// What the bus counted: every loss has its counter, reported in the controller's report.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct BusCounts {
-    /// Telemetry samples dropped because the queue was full (the worker fell behind).
-    pub telemetry_dropped: u64,
-    /// Telemetry samples iceoryx2 did not take (no loan: every sample is held).
-    pub telemetry_failures: u64,
-    /// Summaries dropped because the queue was full.
-    pub summaries_dropped: u64,
-    /// Summaries iceoryx2 did not take.
-    pub summary_failures: u64,
-    /// Events (log lines) dropped because the queue was full.
-    pub events_dropped: u64,
-    /// Plans dropped because the queue was full.
-    pub plans_dropped: u64,
-    /// Failed plan receives.
-    pub plan_receive_failures: u64,
-}
+pub use slimdog_rundir::controller_report::BusCounts;
 
 #[derive(Default)]
 struct Counters {

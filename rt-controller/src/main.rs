@@ -19,7 +19,7 @@ use clap::Parser;
 use rt_controller::clock::{LockstepClock, MonotonicClock};
 use rt_controller::device::{FramedDevice, SerialLink};
 use rt_controller::ipc::{BusCounts, WorkerBus};
-use rt_controller::report::{ControllerReport, StopKind};
+use rt_controller::report::StopKind;
 use rt_controller::runtime::{
     Pacing, RunStats, Runtime, RuntimeConfig, RuntimeError, Stop, latency_timer_fix,
     latency_timer_ms,
@@ -236,7 +236,7 @@ fn run() -> anyhow::Result<()> {
         Err(RuntimeError::SensorFault { what, cause, .. }) => Some((what.clone(), *cause)),
         _ => None,
     };
-    let report = ControllerReport::new(&stats, stop, safe_stop, fifo, memory, bus);
+    let report = rt_controller::report::of_run(&stats, stop, safe_stop, fifo, memory, bus);
     println!("{}", serde_json::to_string(&report)?);
     if let Some(path) = &cli.report {
         report.write(path)?;

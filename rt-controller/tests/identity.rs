@@ -142,7 +142,7 @@ fn the_reset_cause_is_logged_and_reported() {
         "{:?}",
         rt.bus().events
     );
-    let report = ControllerReport::new(
+    let report = rt_controller::report::of_run(
         rt.stats(),
         StopKind::Done,
         None,

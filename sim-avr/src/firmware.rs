@@ -383,8 +383,60 @@ pub fn header(text: &str, file: &Path, generated_by: &str) -> Result<String, Hea
     let _ = writeln!(h, "#define CFG_FINGERPRINT_GROUPS {}u", KeyGroup::ALL.len());
     let hashes: Vec<String> = fingerprint.0.iter().map(|x| format!("{x:#06x}u")).collect();
     let _ = writeln!(h, "#define CFG_FINGERPRINT {{{}}}", hashes.join(", "));
+    wire_section(&mut h);
     let _ = writeln!(h, "#endif");
     Ok(h)
+}
+
+/// The wire format's numbers as `slimdog_protocol::wire` has them (docs/PROTOCOL.md): the
+/// protocol version, the frame types and their body lengths, the largest frame, the flags and
+/// the codes, so the firmware's framing (`firmware/src/wire.h`) cannot drift from the
+/// controller's.
+fn wire_section(h: &mut String) {
+    use slimdog_protocol::wire::{self as w, FrameType};
+    // `HelloAck` -> `HELLO_ACK`.
+    let snake = |t: FrameType| {
+        let mut out = String::new();
+        for (i, c) in format!("{t:?}").chars().enumerate() {
+            if c.is_ascii_uppercase() && i > 0 {
+                out.push('_');
+            }
+            out.push(c.to_ascii_uppercase());
+        }
+        out
+    };
+    let _ = writeln!(h, "/* The wire format, from slimdog_protocol::wire. */");
+    let _ = writeln!(h, "#define PROTOCOL_VERSION {}u", w::PROTOCOL_VERSION);
+    let _ = writeln!(h, "enum frame_type {{");
+    for t in FrameType::ALL {
+        let _ = writeln!(h, "    FT_{} = {:#04x},", snake(t), t as u8);
+    }
+    let _ = writeln!(h, "}};");
+    for t in FrameType::ALL {
+        let _ = writeln!(h, "#define BODY_{} {}u", snake(t), t.body_len());
+    }
+    let _ = writeln!(
+        h,
+        "/* the largest body; type + body + crc; COBS and delimiter */"
+    );
+    let _ = writeln!(h, "#define MAX_BODY {}u", w::MAX_BODY_LEN);
+    let _ = writeln!(h, "#define MAX_RAW {}u", w::MAX_RAW_LEN);
+    let _ = writeln!(h, "#define MAX_WIRE {}u", w::MAX_WIRE_LEN);
+    let _ = writeln!(h, "#define SERVO_MASK_ALL {:#06x}u", w::SERVO_MASK_ALL);
+    for (name, flag) in [
+        ("SENSOR_FLAG_IMU_NEW", w::SENSOR_FLAG_IMU_NEW),
+        ("SENSOR_FLAG_GAUGE_NEW", w::SENSOR_FLAG_GAUGE_NEW),
+        ("SENSOR_FLAG_SERVOS_ENABLED", w::SENSOR_FLAG_SERVOS_ENABLED),
+        ("SENSOR_FLAG_WATCHDOG", w::SENSOR_FLAG_WATCHDOG),
+        ("SENSOR_FLAG_PULSE_CLAMPED", w::SENSOR_FLAG_PULSE_CLAMPED),
+        ("SENSOR_FLAG_IMU_FAULT", w::SENSOR_FLAG_IMU_FAULT),
+        ("COMMAND_FLAG_LIMP", w::COMMAND_FLAG_LIMP),
+    ] {
+        let _ = writeln!(h, "#define {name} {flag:#04x}u");
+    }
+    let _ = writeln!(h, "#define NO_SUPPORT_MM {:#06x}u", w::NO_SUPPORT_MM);
+    let _ = writeln!(h, "#define ACK_OK {}u", w::ACK_OK);
+    let _ = writeln!(h, "#define ACK_REFUSED {}u", w::ACK_REFUSED);
 }
 
 /// What `make` is asked to build: the firmware in `firmware_dir` (its `Makefile`), against the

@@ -2,20 +2,23 @@
 //! with a sensor frame, handle hello, enable/disable and set-support, latch servo pulses at the
 //! servo refresh rate, go limp when the commands stop (watchdog), count and drop bad frames.
 
+pub(crate) mod set_support;
+
 use slimdog_config::MAX_ROPE_LINES;
 use slimdog_config::{RobotConfig, SERVO_COUNT};
 use slimdog_protocol::identity::{ResetCause, RobotFingerprint};
 use slimdog_protocol::shm::GroundTruth;
 use slimdog_protocol::wire::{
     ACK_OK, ACK_REFUSED, Ack, COMMAND_FLAG_LIMP, Command, Decoder, EncodeError, Frame, FrameType,
-    HelloAck, MAX_WIRE_LEN, NO_SUPPORT_MM, PROTOCOL_VERSION, SENSOR_FLAG_GAUGE_NEW,
-    SENSOR_FLAG_IMU_NEW, SENSOR_FLAG_PULSE_CLAMPED, SENSOR_FLAG_SERVOS_ENABLED,
-    SENSOR_FLAG_WATCHDOG, SERVO_MASK_ALL, Sensor, encode,
+    HelloAck, MAX_WIRE_LEN, PROTOCOL_VERSION, SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW,
+    SENSOR_FLAG_PULSE_CLAMPED, SENSOR_FLAG_SERVOS_ENABLED, SENSOR_FLAG_WATCHDOG, SERVO_MASK_ALL,
+    Sensor, encode,
 };
 use slimdog_robot::{Geometry, ServoMap, ServoMapError};
 
 use crate::model::World;
 use crate::sensors::Sensors;
+use set_support::{answer_set_support, stand_again};
 
 /// The firmware version the simulator reports in its hello answer.
 pub const SIM_FIRMWARE_VERSION: u16 = 0x5100;
@@ -169,13 +172,13 @@ impl Device {
     /// they are enabled), not the last trot command; the clock, the sensors, the rope and the
     /// command stream go on.
     pub fn re_stand(&mut self) -> Result<(), DeviceError> {
-        let mut world = World::new(
+        let mut world = stand_again(
             &self.robot,
-            self.servo_map.clone(),
+            &self.servo_map,
             &self.standing_q,
             self.stance_height_m,
+            &self.world,
         )?;
-        world.continue_from(&self.world);
         world.set_support(self.world.rope().support_height_m);
         self.world = world;
         self.stats.re_stands += 1;
@@ -397,21 +400,7 @@ impl Device {
                 Some(Frame::Sensor(self.sensor_frame(c.seq)))
             }
             Frame::SetSupport(s) => {
-                let height =
-                    (s.height_mm != NO_SUPPORT_MM).then(|| f64::from(s.height_mm) / 1000.0);
-                let ok = height.is_none_or(|h| h < self.platform_height_m);
-                if ok {
-                    if self.re_stand_each_trial {
-                        // A failure here is a bug (the same world was built at start); keep
-                        // the old world rather than stop answering.
-                        if let Err(e) = self.re_stand() {
-                            tracing::error!("{e}");
-                        }
-                    }
-                    self.world.set_support(height);
-                    self.world.mark_wear_segment();
-                    self.align_to_trial_start();
-                }
+                let Ok(ok) = answer_set_support(self, s);
                 Some(Frame::Ack(Ack {
                     seq: s.seq,
                     of_type: FrameType::SetSupport as u8,

@@ -22,10 +22,11 @@ use std::path::Path;
 
 use slimdog_config::{RobotConfig, SERVO_COUNT};
 use slimdog_protocol::shm::GroundTruth;
-use slimdog_protocol::wire::{Decoder, DecoderStats, Frame, NO_SUPPORT_MM};
+use slimdog_protocol::wire::{Decoder, DecoderStats, Frame};
 use slimdog_robot::{Geometry, ServoMap};
 use slimdog_sim_avr::{Avr, CPU_HZ, Pulse, TimedByte};
 
+use crate::device::set_support::{SupportRig, answer_set_support, stand_again};
 use crate::device::{DeviceError, DeviceStats, ground_truth};
 use crate::model::World;
 use crate::sensors::{Sample, Sensors};
@@ -250,24 +251,7 @@ impl FirmwareDevice {
             Frame::Command(_) => self.stats.commands += 1,
             Frame::Hello(_) => self.stats.hellos += 1,
             Frame::SetSupport(s) => {
-                let height =
-                    (s.height_mm != NO_SUPPORT_MM).then(|| f64::from(s.height_mm) / 1000.0);
-                if height.is_none_or(|h| h < self.platform_height_m) {
-                    if self.re_stand_each_trial {
-                        let mut world = World::new(
-                            &self.robot,
-                            self.servo_map.clone(),
-                            &self.standing_q,
-                            self.stance_height_m,
-                        )?;
-                        world.continue_from(&self.world);
-                        self.world = world;
-                        self.stats.re_stands += 1;
-                    }
-                    self.world.set_support(height);
-                    self.world.mark_wear_segment();
-                    self.sensors.align(self.world.time_s());
-                }
+                answer_set_support(self, s)?;
             }
             // The trial's wear ends with its servos' power (the firmware's own watchdog is not
             // seen here: a limp robot after it stays in the trial's segment).
@@ -355,5 +339,37 @@ impl FirmwareDevice {
         on_period: &mut dyn FnMut(GroundTruth),
     ) -> Result<(), DeviceError> {
         self.run_to(cycles(t_s), out, on_period)
+    }
+}
+
+impl SupportRig for FirmwareDevice {
+    type Error = DeviceError;
+
+    fn platform_height_m(&self) -> f64 {
+        self.platform_height_m
+    }
+
+    fn re_stands_each_trial(&self) -> bool {
+        self.re_stand_each_trial
+    }
+
+    fn stand_up_again(&mut self) -> Result<(), DeviceError> {
+        self.world = stand_again(
+            &self.robot,
+            &self.servo_map,
+            &self.standing_q,
+            self.stance_height_m,
+            &self.world,
+        )?;
+        self.stats.re_stands += 1;
+        Ok(())
+    }
+
+    fn rig_world(&mut self) -> &mut World {
+        &mut self.world
+    }
+
+    fn trial_starts(&mut self) {
+        self.sensors.align(self.world.time_s());
     }
 }

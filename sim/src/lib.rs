@@ -14,6 +14,6 @@ pub mod operator;
 pub mod rope;
 pub mod selftest;
 pub mod sensors;
-pub mod truth;
+pub use slimdog_rundir::truth;
 pub mod wear;
 pub mod writer;

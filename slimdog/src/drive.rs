@@ -5,6 +5,7 @@
 //! `PlanKind::Drive` plans (a change of parameters goes to the running trial in place) and
 //! `PlanKind::Stand`, and `Done` for the stop (ramp to standing, hold, servos off).
 
+use slimdog_rundir::RunDir;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -12,12 +13,12 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use rt_controller::report::ControllerReport;
 use slimdog_config::{ExperimentConfig, RobotConfig};
 use slimdog_protocol::shm::{
     ControlState, EpisodeSummary, PARAM_COUNT, PlanKind, ServiceKind, StallCause, Telemetry,
     TrialEnd, TrialPhase, TrialPlan, open_service,
 };
+use slimdog_rundir::controller_report::ControllerReport;
 
 use crate::run::{Proc, spawn};
 use crate::term::{RawTerminal, read_keys};
@@ -67,7 +68,7 @@ fn initial_params(args: &DriveArgs, exp: &ExperimentConfig) -> anyhow::Result<([
         return Ok((x, "--params".to_string()));
     }
     if let Some(best) = &args.best {
-        let file = slimdog_optimizer::daemon::BestFile::load(best)?;
+        let file = slimdog_rundir::BestFile::load(best)?;
         let m = file.get(&args.which).with_context(|| {
             format!("slimdog drive: {} has no [{}]", best.display(), args.which)
         })?;
@@ -218,17 +219,17 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         );
     }
     let dir = std::env::temp_dir().join(format!("slimdog-drive-{}", std::process::id()));
-    std::fs::create_dir_all(dir.join("logs"))
+    std::fs::create_dir_all(RunDir::new(&dir).logs())
         .with_context(|| format!("creating {}", dir.display()))?;
     let instance = format!("drive-{}", std::process::id());
-    let experiment = dir.join("experiment.toml");
+    let experiment = RunDir::new(&dir).experiment();
     std::fs::write(&experiment, text)?;
     let robot_args: Vec<String> = args
         .robot
         .as_ref()
         .map(|p| vec!["--robot".to_string(), p.display().to_string()])
         .unwrap_or_default();
-    let link = dir.join("serial.link");
+    let link = RunDir::new(&dir).serial_link();
     let mut procs: Vec<Proc> = Vec::new();
     let mut ctl_args = vec![
         "--experiment".to_string(),
@@ -238,7 +239,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         "--instance".to_string(),
         instance.clone(),
         "--report".to_string(),
-        dir.join("controller-report.json").display().to_string(),
+        RunDir::new(&dir).controller_report().display().to_string(),
     ];
     match &args.serial {
         Some(port) => ctl_args.extend(["--port".to_string(), port.clone()]),
@@ -254,7 +255,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
                 "sim",
                 "slimdog-sim",
                 &sim_args,
-                &dir.join("logs"),
+                &RunDir::new(&dir).logs(),
                 false,
                 false,
             )?);
@@ -266,7 +267,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         "controller",
         "rt-controller",
         &ctl_args,
-        &dir.join("logs"),
+        &RunDir::new(&dir).logs(),
         false,
         false,
     )?);
@@ -286,7 +287,7 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         &source,
         &mut procs,
     );
-    let report = ControllerReport::load(&dir.join(ControllerReport::NAME));
+    let report = ControllerReport::load(&RunDir::new(&dir).controller_report());
     let tail = procs
         .iter()
         .find(|p| p.name() == "controller")

@@ -4,7 +4,6 @@ mod bench;
 mod calibrate;
 mod drive;
 mod fall_detection;
-mod files;
 mod firmware;
 mod report;
 mod run;
@@ -13,6 +12,7 @@ mod sweep;
 mod term;
 mod wear;
 
+use slimdog_rundir::RunDir;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -324,12 +324,14 @@ fn main() -> anyhow::Result<()> {
                         );
                         std::process::exit(0);
                     }
-                    let mut args = run::RunArgs::load(&dir)?;
+                    let mut args = run::RunArgs::load(&dir).with_context(|| {
+                        format!("slimdog: {} is not a run directory", dir.display())
+                    })?;
                     // The directory's own copies of the experiment and the robot, wherever it
                     // is run from (runs from before the robot was copied keep their path).
-                    args.experiment = dir.join("experiment.toml");
-                    if dir.join("robot.toml").exists() {
-                        args.robot = Some(absolute(dir.join("robot.toml")));
+                    args.experiment = RunDir::new(&dir).experiment();
+                    if RunDir::new(&dir).robot().exists() {
+                        args.robot = Some(absolute(RunDir::new(&dir).robot()));
                     }
                     args.out = dir;
                     if firmware.is_some() {
@@ -350,7 +352,7 @@ fn main() -> anyhow::Result<()> {
                     refuse_used_directory(&out)?;
                     std::fs::create_dir_all(&out)
                         .with_context(|| format!("creating {}", out.display()))?;
-                    let path = out.join("experiment.toml");
+                    let path = RunDir::new(&out).experiment();
                     run::write_atomic(&path, text.as_bytes())?;
                     // The robot description goes with the run: a resume, a replay or a reader
                     // a year later finds the robot the run ran, whatever became of the file.
@@ -359,7 +361,7 @@ fn main() -> anyhow::Result<()> {
                             .with_context(|| format!("reading {}", p.display()))?,
                         None => slimdog_config::DEFAULT_ROBOT_TOML.to_string(),
                     };
-                    let robot_copy = out.join("robot.toml");
+                    let robot_copy = RunDir::new(&out).robot();
                     run::write_atomic(&robot_copy, robot_text.as_bytes())?;
                     let mode = mode.unwrap_or(if serial.is_some() {
                         run::Mode::Realtime

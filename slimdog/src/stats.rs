@@ -282,6 +282,24 @@ pub fn spearman(x: &[f64], y: &[f64]) -> Option<f64> {
     Some(cov / (vx * vy).sqrt())
 }
 
+/// Holm's step-down adjustment of `p` (None: not tested, left out of the family).
+pub fn holm(p: &[Option<f64>]) -> Vec<Option<f64>> {
+    let mut order: Vec<(usize, f64)> = p
+        .iter()
+        .enumerate()
+        .filter_map(|(i, v)| v.map(|v| (i, v)))
+        .collect();
+    order.sort_by(|x, y| x.1.total_cmp(&y.1));
+    let m = order.len();
+    let mut out = vec![None; p.len()];
+    let mut running: f64 = 0.0;
+    for (rank, (i, v)) in order.iter().enumerate() {
+        running = running.max(((m - rank) as f64 * v).min(1.0));
+        out[*i] = Some(running);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

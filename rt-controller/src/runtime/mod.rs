@@ -28,28 +28,31 @@
 //! device health), `trial` (plans and summaries), `stop` (holds and stops), `telemetry`.
 
 mod arming;
+mod config;
 mod events;
 mod fall;
 mod handshake;
 mod identity;
 mod link;
+mod stats;
 mod stop;
 mod telemetry;
+mod tick;
 mod trial;
 
 use std::time::Duration;
 
 pub use arming::Arming;
+pub use config::RuntimeConfig;
 pub use events::{Event, PlanRefusal};
 pub use handshake::{latency_timer_fix, latency_timer_ms};
 pub use identity::{DeviceIdentity, FirmwareCheck};
+pub use stats::RunStats;
 
-use slimdog_config::{
-    ExperimentConfig, FallPolicy, ParameterBounds, RobotConfig, SERVO_COUNT, StandingRopeLoad,
-};
+use slimdog_config::RobotConfig;
 use slimdog_protocol::LinkBudget;
 use slimdog_protocol::shm::{
-    ControlState, EpisodeSummary, StallCause, Telemetry, TrialEnd, TrialPhase, TrialPlan,
+    ControlState, EpisodeSummary, StallCause, Telemetry, TrialEnd, TrialPlan,
 };
 use slimdog_protocol::wire::Sensor;
 use slimdog_robot::{ServoMap, ServoMapError};
@@ -59,10 +62,10 @@ use crate::device::{Device, LinkError};
 use crate::episode::{FitnessMeter, LatencyHistogram, ProxyMeter};
 use crate::estimator::{Estimator, ImuScale};
 use crate::falls::FallWatch;
-use crate::law::{RateLimiter, SoftStart, TrotLaw};
-use crate::sensors::{SensorFault, SensorLimits, SensorWatch};
+use crate::law::{RateLimiter, TrotLaw};
+use crate::sensors::{SensorFault, SensorWatch};
 
-use link::{Awaited, SendLog};
+use link::SendLog;
 use trial::Trial;
 
 /// Where plans come from and telemetry, summaries and events go. In the product a bounded,
@@ -216,175 +219,6 @@ pub enum Stop {
     Terminated,
     /// The tick limit given to [`Runtime::run`] was reached.
     TickLimit,
-}
-
-/// Counts and timing over the whole run.
-#[derive(Debug, Clone, Default)]
-pub struct RunStats {
-    /// Ticks run.
-    pub ticks: u64,
-    /// Trials stopped by a failed sensor check.
-    pub sensor_faults: u64,
-    /// Ticks whose answer had not arrived (last frame reused).
-    pub stale: u64,
-    /// Deadlines skipped because a tick overran or woke late.
-    pub overruns: u64,
-    /// IMU samples rejected (NaN, saturated).
-    pub rejected_samples: u64,
-    /// Plans refused (outside the bounds, bad kind).
-    pub rejected_plans: u64,
-    /// Plans of an already completed trial, answered with its summary again.
-    pub repeated_summaries: u64,
-    /// Trials completed.
-    pub trials: u64,
-    /// Trials cut short (any reason).
-    pub cut_trials: u64,
-    /// Safe stops (servos disabled at once).
-    pub safe_stops: u64,
-    /// Holds (gait frozen, standing, waiting for fresh answers).
-    pub holds: u64,
-    /// Ticks spent holding.
-    pub hold_ticks: u64,
-    /// Holds by cause, indexed by [`StallCause`] code.
-    pub stalls_by_cause: [u64; 4],
-    /// Answers that arrived after their tick (used for the estimate and the episode, but stale).
-    pub late_answers: u64,
-    /// Sensor frames with the device's PULSE_CLAMPED flag.
-    pub device_clamps: u64,
-    /// Bad frames the device counted (its wrapping u8 counter, accumulated).
-    pub device_rx_errors: u64,
-    /// Frames that did not fit the loop's per-poll buffer (never expected: counted).
-    pub dropped_frames: u64,
-    /// Whether the servos were disabled (by a stop or a safe stop).
-    pub servos_disabled: bool,
-    /// Wake-up lateness, µs.
-    pub lateness: LatencyHistogram,
-    /// Compute time per tick, µs.
-    pub compute: LatencyHistogram,
-    /// Serial round trip, command sent to its answer's arrival, µs.
-    pub round_trip: LatencyHistogram,
-    /// The start-up probe's round trips, µs.
-    pub probe: LatencyHistogram,
-    /// What the device said of itself at the hello.
-    pub device: Option<DeviceIdentity>,
-}
-
-/// What the runtime needs from the configuration (all of it from `controller.*` and the
-/// experiment; see config/slimdog.toml for the reasoning behind each number).
-#[derive(Debug, Clone)]
-pub struct RuntimeConfig {
-    /// Control period, µs.
-    pub period_us: Micros,
-    /// Periods without an on-time fresh answer before the loop holds.
-    pub stale_limit: u32,
-    /// Fresh answers in a row that end a hold.
-    pub resume_after_fresh: u32,
-    /// Silence that counts as a lost link (servos off), µs.
-    pub link_loss_us: Micros,
-    /// Lockstep: the longest wait for one answer from a peer process known to be alive, µs.
-    pub lockstep_patience_us: Micros,
-    /// The search box: plans outside it are refused.
-    pub bounds: ParameterBounds,
-    /// Robot weight, N.
-    pub weight_n: f64,
-    /// Gauge tare, counts.
-    pub gauge_offset_counts: f64,
-    /// Gauge scale, counts per N.
-    pub gauge_counts_per_newton: f64,
-    /// Gauge noise level, N (keeps the paper's 1/force finite).
-    pub gauge_floor_n: f64,
-    /// The load cell's rated capacity, N (the wear ledger's overload).
-    pub gauge_capacity_n: f64,
-    /// The gauge's sample period, s.
-    pub gauge_period_s: f64,
-    /// The wear ledger's fall angle, as the up axis' world z.
-    pub fall_up_z: f64,
-    /// The wear ledger's fall recovery time, s.
-    pub fall_recovery_s: f64,
-    /// Ticks of a stop's ramp to the standing pose through the rate limiter.
-    pub stop_ramp_ticks: u32,
-    /// Ticks the standing pose is then held before the servos are disabled.
-    pub stop_hold_ticks: u32,
-    /// The highest support height a plan may ask for, m: the robot's height with its legs
-    /// straight (the experiments' own rule).
-    pub max_support_m: f64,
-    /// The longest settle, trot or rest, s.
-    pub plan_max_s: f64,
-    /// Hellos sent before giving up.
-    pub hello_tries: u32,
-    /// Wait for each hello's answer.
-    pub hello_wait: Duration,
-    /// Pings of the start-up probe (0: none).
-    pub probe_round_trips: u32,
-    /// The probe's p99 limit as a share of the period.
-    pub probe_max_share: f64,
-    /// Share of the period the frames may take on the wire.
-    pub link_share: f64,
-    /// After an overrun, the least time left between the send and the next deadline, µs.
-    pub overrun_margin_us: Micros,
-    /// Longest step the attitude filter integrates, s.
-    pub max_filter_dt_s: f64,
-    /// The USB adapter's latency timer, ms, when the port is one (named by a failing probe).
-    pub adapter_latency_timer_ms: Option<u32>,
-    /// The command that sets that latency timer to 1 ms.
-    pub port_fix: Option<String>,
-    /// The sensor checks' limits.
-    pub sensor_limits: SensorLimits,
-    /// The rope's load standing at a support height (the dead-gauge check).
-    pub rope_load: StandingRopeLoad,
-    /// The robot numbers the device's firmware must have been built for.
-    pub firmware: FirmwareCheck,
-    /// The soft start (None: the servos are enabled at the handshake, in the standing pose).
-    pub soft_start: Option<SoftStart>,
-    /// What a fall does (`[falls] policy`).
-    pub fall_policy: FallPolicy,
-    /// Real time: periods an answer may come late by design and still be fresh (0, or 1 on a
-    /// Mega's own USB link, `serial.transport = "mega-usb"`); the probe accepts that much more.
-    pub answer_lag: u32,
-}
-
-impl RuntimeConfig {
-    /// From the robot and the experiment (for the bounds).
-    pub fn new(robot: &RobotConfig, experiment: &ExperimentConfig) -> Self {
-        let c = &robot.controller;
-        let period_s = c.period_s();
-        let ticks = |s: f64| (s * c.rate_hz).round() as u32;
-        Self {
-            period_us: (period_s * 1e6).round() as Micros,
-            stale_limit: c.stale_limit_ticks,
-            resume_after_fresh: c.resume_after_fresh,
-            link_loss_us: (c.link_loss_s * 1e6).round() as Micros,
-            lockstep_patience_us: (c.lockstep_patience_s * 1e6).round() as Micros,
-            bounds: experiment.bounds.clone(),
-            weight_n: robot.weight_n(),
-            gauge_offset_counts: robot.gauge.offset_counts,
-            gauge_counts_per_newton: robot.gauge.counts_per_newton,
-            gauge_floor_n: (robot.gauge.noise_counts / robot.gauge.counts_per_newton).max(1e-3),
-            gauge_capacity_n: robot.gauge.rated_capacity_n,
-            gauge_period_s: 1.0 / robot.gauge.sample_rate_hz,
-            fall_up_z: robot.wear.fall_up_z(),
-            fall_recovery_s: robot.wear.fall_recovery_s,
-            stop_ramp_ticks: ticks(c.stop_ramp_s),
-            stop_hold_ticks: ticks(c.stop_hold_s),
-            max_support_m: robot.robot.extended_height_m,
-            plan_max_s: c.plan_max_s,
-            hello_tries: c.hello_tries,
-            hello_wait: Duration::from_secs_f64(c.hello_wait_s),
-            probe_round_trips: c.probe_round_trips,
-            probe_max_share: c.probe_max_share,
-            link_share: c.link_share,
-            overrun_margin_us: (c.overrun_margin_share * period_s * 1e6).round() as Micros,
-            max_filter_dt_s: c.max_filter_dt_s,
-            adapter_latency_timer_ms: None,
-            port_fix: None,
-            sensor_limits: SensorLimits::new(robot),
-            rope_load: robot.standing_rope_load(),
-            firmware: FirmwareCheck::new(robot),
-            soft_start: Some(SoftStart::new(robot)),
-            fall_policy: robot.falls.policy,
-            answer_lag: 0,
-        }
-    }
 }
 
 /// A hold in progress.
@@ -686,311 +520,6 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 Err(self.safe_stop(TrialEnd::LinkFailed, format!("the serial link failed: {e}")))
             }
             other => other,
-        }
-    }
-
-    fn tick_inner(&mut self) -> Result<Option<Stop>, RuntimeError> {
-        // Lockstep idles in wall time while no trial runs (device time stands still), except
-        // while the soft start stands the robot up.
-        let rising = matches!(self.arming, Arming::Rising { .. });
-        if let Pacing::Lockstep { .. } = self.pacing
-            && self.trial.is_none()
-            && !rising
-        {
-            match self.bus.poll_plan() {
-                Some(plan) => {
-                    if let Some(stop) = self.take_plan(plan)? {
-                        return Ok(Some(stop));
-                    }
-                    if self.trial.is_none() && !matches!(self.arming, Arming::Rising { .. }) {
-                        return Ok(None);
-                    }
-                }
-                None => {
-                    self.clock.idle_us(1000);
-                    return Ok(None);
-                }
-            }
-        }
-
-        let deadline = self.next_deadline;
-        let p = self.cfg.period_us;
-        let lateness;
-        match self.pacing {
-            Pacing::Realtime => {
-                // Wait on the port for the last command's answer (stamping its arrival), then
-                // to the deadline.
-                self.await_answer_until(deadline)?;
-                self.clock.sleep_until_us(deadline);
-                let now = self.clock.now_us();
-                lateness = now.saturating_sub(deadline);
-                self.drain(Duration::ZERO)?;
-            }
-            Pacing::Lockstep { timeout } => {
-                lateness = 0;
-                if self.sent_command {
-                    match self.await_answer(timeout)? {
-                        Awaited::Answered => {}
-                        Awaited::Silent => {
-                            return Err(self.safe_stop(
-                                TrialEnd::LinkLoss,
-                                format!(
-                                    "no sensor frame within the lockstep timeout of {:.1} s (link lost)",
-                                    timeout.as_secs_f64()
-                                ),
-                            ));
-                        }
-                        Awaited::Unanswered { pid, waited_s } => {
-                            return Err(self.safe_stop(
-                                TrialEnd::LinkLoss,
-                                format!(
-                                    "the simulator (pid {pid}) is alive but has not answered for {waited_s:.0} s (controller.lockstep_patience_s): it is hung"
-                                ),
-                            ));
-                        }
-                        Awaited::PeerGone { pid } => {
-                            return Err(self.safe_stop(
-                                TrialEnd::LinkFailed,
-                                format!(
-                                    "the simulator (pid {pid}) is gone: the serial link failed"
-                                ),
-                            ));
-                        }
-                    }
-                }
-            }
-        }
-        let start = self.clock.stopwatch_us();
-        let now = self.clock.now_us();
-
-        // Device health first: these go limp at once. The device's watchdog going off just
-        // after the loop woke far too late is the PC's stall, and is told as such.
-        if lateness >= self.cfg.link_loss_us / 2 {
-            self.long_wake = Some((self.tick, lateness));
-        }
-        if let Some(fault) = self.fault.take() {
-            return Err(match self.long_wake {
-                Some((at, late))
-                    if fault.cause == TrialEnd::DeviceWatchdog
-                        && self.tick.saturating_sub(at) <= LONG_WAKE_TICKS =>
-                {
-                    let what = self.pc_stall_reason(late);
-                    self.safe_stop(TrialEnd::HostStall, what)
-                }
-                _ => self.safe_stop(fault.cause, fault.what.to_string()),
-            });
-        }
-        // Then the sensors: a failed one ends the trial unscored and the run with a stop that
-        // leaves the robot standing.
-        if self.sensor_fault.is_none()
-            && self.trial.is_some()
-            && let Some(f) = self.sensors.check_time(self.device_time_us)
-        {
-            self.sensor_fault = Some(f);
-        }
-        if let Some(f) = self.sensor_fault.take() {
-            return Err(self.sensor_stop(f)?);
-        }
-        let silent = now.saturating_sub(self.last_answer_us);
-        if self.pacing == Pacing::Realtime && self.sent_command && silent >= self.cfg.link_loss_us {
-            // Whose silence: when this tick itself woke late by (nearly) all of it, the PC did
-            // not run and sent no commands; otherwise the device stopped answering a loop that
-            // was on time.
-            if lateness + 2 * p >= silent {
-                let what = self.pc_stall_reason(lateness);
-                return Err(self.safe_stop(TrialEnd::HostStall, what));
-            }
-            return Err(self.safe_stop(
-                TrialEnd::LinkLoss,
-                format!(
-                    "the device has been silent for {} ms (controller.link_loss_s, its own watchdog time): the link is lost",
-                    silent / 1000
-                ),
-            ));
-        }
-
-        // The reading of this tick, and the stall watch.
-        if lateness > p {
-            self.watch.late_wake = true;
-        }
-        let fresh = std::mem::take(&mut self.fresh);
-        if self.sent_command {
-            if fresh {
-                self.stale_run = 0;
-            } else {
-                self.stale_run += 1;
-                self.stats.stale += 1;
-            }
-        }
-        let on_time = lateness <= p;
-        let good = (fresh || !self.sent_command) && on_time;
-        let gap = now.saturating_sub(self.watch.last_good_us);
-        match &mut self.hold {
-            Some(h) => {
-                self.stats.hold_ticks += 1;
-                if good {
-                    h.fresh_in_row += 1;
-                } else {
-                    h.fresh_in_row = 0;
-                }
-                if h.fresh_in_row >= self.cfg.resume_after_fresh {
-                    let held = self.tick - h.since_tick;
-                    self.hold = None;
-                    self.bus.event(Event::HoldEnded {
-                        tick: self.tick,
-                        held_ticks: held,
-                    });
-                }
-            }
-            None if !good && gap >= u64::from(self.cfg.stale_limit) * p => {
-                self.start_hold(gap);
-            }
-            None => {}
-        }
-        if good {
-            self.watch = StallWatch {
-                last_good_us: now,
-                cause: self.watch.cause,
-                ..StallWatch::default()
-            };
-        }
-
-        // A refused support height ends the trial: it would not run at the planned support.
-        if let Some((seq, status)) = self.support_ack.take()
-            && seq == self.support_seq
-            && status != slimdog_protocol::wire::ACK_OK
-            && self.trial.is_some()
-        {
-            self.finish_trial(TrialEnd::SupportRefused);
-        }
-
-        // Plans (real time polls every tick; lockstep took its plan above). None while holding.
-        // A plan that comes during a trial waits for its end, unless it is the operator's
-        // change to the running drive trial.
-        if self.hold.is_none() && self.pacing == Pacing::Realtime && !rising {
-            if self.pending_plan.is_none() {
-                self.pending_plan = self.bus.poll_plan();
-            }
-            if let Some(plan) = self.pending_plan {
-                if self.trial.is_none() {
-                    self.pending_plan = None;
-                    if let Some(stop) = self.take_plan(plan)? {
-                        return Ok(Some(stop));
-                    }
-                } else if self.live_change(plan)? {
-                    self.pending_plan = None;
-                }
-            }
-        }
-
-        // The command.
-        let (phase, target, stance_mask, gait_phase) = self.target();
-        let joints = self.limiter.apply(&target);
-        let pulses = self.servo_map.pulses_for(&joints);
-        self.send_command(pulses)?;
-        self.send_pending_enable()?;
-
-        // Bookkeeping.
-        let end = self.clock.stopwatch_us();
-        let compute = end.saturating_sub(start);
-        self.stats.lateness.record(lateness);
-        self.stats.compute.record(compute);
-        self.trial_lateness.record(lateness);
-        self.trial_compute.record(compute);
-        self.publish_telemetry(
-            deadline,
-            lateness,
-            phase,
-            &joints,
-            &pulses,
-            stance_mask,
-            gait_phase,
-        );
-        self.last_compute_us = compute;
-        self.stats.ticks += 1;
-        self.tick += 1;
-
-        if self.trial.is_some() {
-            let a = self.estimator.attitude();
-            self.proxy
-                .add_attitude(a.roll_rad, a.pitch_rad, self.device_time_us);
-        }
-        self.watch_falls()?;
-        if let Some(t) = &mut self.trial {
-            t.ticks += 1;
-            if t.done() {
-                let trot_s = t.plan.trot_s;
-                match self.sensors.trot_ended(trot_s) {
-                    Some(f) => self.sensor_fault = Some(f),
-                    None => self.finish_trial(TrialEnd::Completed),
-                }
-            }
-        }
-
-        self.next_deadline = match self.pacing {
-            Pacing::Realtime => self.deadline_after(deadline),
-            Pacing::Lockstep { .. } => deadline + p,
-        };
-        // The soft start is over: the plan that woke the servos runs.
-        if self.arming == Arming::Ready
-            && let Some(plan) = self.armed_plan.take()
-            && let Some(stop) = self.take_plan(plan)?
-        {
-            return Ok(Some(stop));
-        }
-        Ok(None)
-    }
-
-    /// The words for a PC stall of `lateness_us` past the device's watchdog.
-    fn pc_stall_reason(&self, lateness_us: Micros) -> String {
-        format!(
-            "the PC stalled: the loop woke {} ms late, past the device's watchdog time ({} ms, controller.link_loss_s), so the device has disabled its servos; give the controller real-time priority (docs/HARDWARE.md) or find what stalls the PC",
-            lateness_us / 1000,
-            self.cfg.link_loss_us / 1000
-        )
-    }
-
-    /// The next deadline after the tick of `deadline`: one period on, unless the tick ran (or
-    /// woke) so late that its answer could not arrive before it; then the first deadline on the
-    /// grid at least `overrun_margin_us` after now, the skipped ones counted as overruns.
-    fn deadline_after(&mut self, deadline: Micros) -> Micros {
-        let p = self.cfg.period_us;
-        let now = self.clock.now_us();
-        let earliest = now + self.cfg.overrun_margin_us;
-        let next = deadline + p;
-        if earliest <= next {
-            return next;
-        }
-        let k = (earliest - deadline).div_ceil(p);
-        self.stats.overruns += k - 1;
-        self.watch.late_wake = true;
-        deadline + k * p
-    }
-
-    /// The joint targets of this tick: the trial's phase, or standing (idle, holding).
-    fn target(&mut self) -> (TrialPhase, [f64; SERVO_COUNT], u8, f64) {
-        let attitude = self.estimator.attitude();
-        match &mut self.trial {
-            Some(t) => {
-                let phase = t.phase();
-                if phase == TrialPhase::Trot {
-                    let k = t.ticks - t.settle_ticks;
-                    if k == 0 {
-                        t.trot_start_us = self.device_time_us;
-                    }
-                    t.trot_end_us = self.device_time_us;
-                    let time_s = (k * self.cfg.period_us) as f64 / 1e6;
-                    let out = self.law.step(time_s, &t.params, &attitude);
-                    self.law_saturated = out.corrections_saturated;
-                    (phase, out.joints_rad, out.stance_mask, out.gait_phase)
-                } else {
-                    (phase, self.law.standing(), 0x0f, 0.0)
-                }
-            }
-            None => {
-                let q = self.arming_target().unwrap_or(self.law.standing());
-                (TrialPhase::Idle, q, 0x0f, 0.0)
-            }
         }
     }
 }

@@ -4,6 +4,8 @@
 //! each one's wall time and whether its `trials.csv` is byte-identical to the quiet run's (a
 //! lockstep run is deterministic: load may slow it, never change it), medians and the ratio.
 
+use slimdog_rundir::RunDir;
+use slimdog_rundir::summary::Summary;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Instant;
@@ -85,18 +87,14 @@ fn one_run(
         .status()
         .context("slimdog bench load: cannot start slimdog run")?;
     let wall_s = start.elapsed().as_secs_f64();
-    let summary: serde_json::Value = std::fs::read_to_string(out.join("summary.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or_default();
-    let trials = std::fs::read_to_string(out.join("trials.csv")).unwrap_or_default();
+    let summary = Summary::load(out).ok();
+    let trials = std::fs::read_to_string(RunDir::new(out).trials()).unwrap_or_default();
     Ok(RunOutcome {
-        complete: status.success() && summary["complete"] == true,
+        complete: status.success() && summary.as_ref().is_some_and(|s| s.complete),
         wall_s,
         identical_trials: quiet.is_none_or(|q| q == trials),
-        error: summary["error"]
-            .as_str()
-            .map(String::from)
+        error: summary
+            .and_then(|s| s.error)
             .or_else(|| (!status.success()).then(|| format!("slimdog run exited ({status})"))),
     })
 }
@@ -131,7 +129,7 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
             quiet.error.as_deref().unwrap_or("(no error given)")
         );
     }
-    let reference = std::fs::read_to_string(dir.join("quiet").join("trials.csv"))?;
+    let reference = std::fs::read_to_string(RunDir::new(dir.join("quiet")).trials())?;
 
     let scratch = dir.join("stress-scratch");
     std::fs::create_dir_all(&scratch)?;

@@ -5,12 +5,13 @@
 
 mod load;
 
+use slimdog_rundir::RunDir;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use rt_controller::report::ControllerReport;
+use slimdog_rundir::controller_report::ControllerReport;
 
 /// Benchmarks.
 #[derive(Debug, clap::Subcommand)]
@@ -51,8 +52,8 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
     let dir = std::env::temp_dir().join(format!("slimdog-jitter-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let instance = format!("jitter-{}", std::process::id());
-    let link = dir.join("serial.link");
-    let report = dir.join("controller-report.json");
+    let link = RunDir::new(&dir).serial_link();
+    let report = RunDir::new(&dir).controller_report();
     let robot_args: Vec<String> = robot
         .map(|p| vec!["--robot".to_string(), p.display().to_string()])
         .unwrap_or_default();
@@ -67,7 +68,7 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
         .spawn()
         .context("slimdog bench: cannot start slimdog-sim (build the workspace)")?;
     // The controller reads its trial timing from an experiment; it runs no trial here.
-    let experiment = dir.join("experiment.toml");
+    let experiment = RunDir::new(&dir).experiment();
     let text = slimdog_config::embedded_experiment_text("reducing-support").unwrap_or_default();
     std::fs::write(&experiment, text)?;
     let mut ctl_cmd = Command::new(bin("rt-controller"));

@@ -1,0 +1,415 @@
+//! Starting the child processes of a run: the simulator, the viewer bridge, the optimizer and
+//! the controller ([`Proc`], [`spawn`], [`die_with_parent`]; also used by `drive`, `report` and
+//! `sweep`), each with the arguments of its invocation.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::Sender;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use slimdog_rundir::RunDir;
+use slimdog_rundir::run_args::SimLink;
+
+use super::Invocation;
+use super::operator::{Prompt, forward_optimizer_output};
+
+/// The simulator's arguments for its link.
+fn sim_link_args(link: &SimLink) -> Vec<String> {
+    let mut args = Vec::new();
+    if let Some(ms) = link.usb_cdc_latency_ms {
+        args.extend(["--usb-cdc-latency-ms".to_string(), ms.to_string()]);
+    }
+    if link.reset_on_open {
+        args.push("--reset-on-open".to_string());
+    }
+    args
+}
+
+pub(crate) struct Proc {
+    name: &'static str,
+    pub(crate) child: Child,
+    log: PathBuf,
+}
+
+impl Proc {
+    pub(crate) fn name(&self) -> &'static str {
+        self.name
+    }
+
+    pub(crate) fn tail(&self) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(15)..].join("\n")
+    }
+
+    /// Stop the child (SIGTERM, then SIGKILL after 5 s); its exit status when it could be read.
+    pub(crate) fn terminate(&mut self) -> Option<std::process::ExitStatus> {
+        if let Some(status) = self.child.try_wait().ok().flatten() {
+            return Some(status);
+        }
+        // SAFETY: kill with a pid we spawned and a standard signal.
+        unsafe {
+            libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM);
+        }
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(5) {
+            if let Some(status) = self.child.try_wait().ok().flatten() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        self.child.wait().ok()
+    }
+}
+
+/// A child left running when `run` returns early (an error while starting the others) is
+/// stopped, not orphaned.
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.terminate();
+    }
+}
+
+pub(crate) fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
+    let dir = exe
+        .parent()
+        .context("slimdog: its executable has no directory")?;
+    let path = dir.join(name);
+    if !path.exists() {
+        bail!(
+            "slimdog: {} is not built beside {} (build the workspace: cargo build --release)",
+            name,
+            exe.display()
+        );
+    }
+    Ok(path)
+}
+
+/// Which CPU a child runs on with `--pin`: the simulator and the controller, which take turns
+/// in lockstep, share CPU 0; the optimizer and the bridge get CPU 1.
+fn pinned_cpu(name: &str) -> usize {
+    match name {
+        "sim" | "controller" => 0,
+        _ => 1,
+    }
+}
+
+/// Start the workspace binary `binary` as the child `name`, its stderr (and stdout, unless
+/// `piped`) in `logs`. The child gets SIGTERM when `slimdog` dies, however it dies
+/// (`PR_SET_PDEATHSIG`), so no simulator or controller outlives the run.
+pub(crate) fn spawn(
+    name: &'static str,
+    binary: &str,
+    args: &[String],
+    logs: &Path,
+    piped: bool,
+    pin: bool,
+) -> anyhow::Result<Proc> {
+    let log = logs.join(format!("{name}.log"));
+    let err = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+    let mut cmd = Command::new(sibling(binary)?);
+    cmd.args(args).stderr(err);
+    let cpu = pin.then(|| pinned_cpu(name));
+    // SAFETY: getpid before the fork; between fork and exec the closure only makes
+    // async-signal-safe system calls (prctl, signal, setpgid, getppid, sched_setaffinity) with data on its own
+    // stack.
+    let parent = unsafe { libc::getpid() };
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut cmd, move || {
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            // A closed terminal's SIGHUP reaches the whole process group: the children ignore it
+            // (an ignored signal stays ignored across exec) and `slimdog`, which takes it as a
+            // stop, stops them in order.
+            libc::signal(libc::SIGHUP, libc::SIG_IGN);
+            // Ctrl-C at the terminal goes to its foreground process group: the children are
+            // in a group of their own, so that only `slimdog` gets it and stops them in order
+            // (the controller's ramp to standing before the simulator goes).
+            if libc::setpgid(0, 0) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent died before the prctl: do not start an orphan.
+            if libc::getppid() != parent {
+                // (No allocation after the fork: a plain errno.)
+                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
+            }
+            if let Some(cpu) = cpu {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+            }
+            Ok(())
+        });
+    }
+    if piped {
+        cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
+    } else {
+        let out = File::create(logs.join(format!("{name}.out")))?;
+        cmd.stdin(Stdio::null()).stdout(out);
+    }
+    let child = cmd
+        .spawn()
+        .with_context(|| format!("slimdog: cannot start {binary}"))?;
+    // For operators (and the fault tests): which process is which.
+    let _ = std::fs::write(
+        logs.join(format!("{name}.pid")),
+        format!("{}\n", child.id()),
+    );
+    Ok(Proc { name, child, log })
+}
+
+/// Have `cmd`'s process get SIGTERM when this process dies, however it dies
+/// (`PR_SET_PDEATHSIG`), and ignore a closed terminal's SIGHUP (this process stops it).
+pub(crate) fn die_with_parent(cmd: &mut Command) {
+    // SAFETY: between fork and exec the closure only makes async-signal-safe system calls
+    // (prctl, signal) with no allocation.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(cmd, || {
+            libc::signal(libc::SIGHUP, libc::SIG_IGN);
+            if libc::prctl(
+                libc::PR_SET_PDEATHSIG,
+                libc::SIGTERM as libc::c_ulong,
+                0,
+                0,
+                0,
+            ) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+}
+
+/// The simulator's arguments for this invocation.
+fn sim_args(inv: &Invocation) -> Vec<String> {
+    let args = inv.args;
+    let mut sim_args = vec![
+        "--mode".into(),
+        inv.mode.clone(),
+        "--instance".into(),
+        inv.instance.clone(),
+        "--link-file".into(),
+        inv.link.display().to_string(),
+        "--seed".into(),
+        inv.seed.to_string(),
+    ];
+    if !inv.experiment.timing.re_stand {
+        sim_args.push("--carry-over".into());
+    }
+    sim_args.extend([
+        "--wear-file".into(),
+        RunDir::new(inv.dir).wear_truth().display().to_string(),
+        "--wear-session".into(),
+        inv.invocation.to_string(),
+    ]);
+    if args.truth_csv {
+        sim_args.extend([
+            "--truth-csv".into(),
+            RunDir::new(inv.dir).ground_truth().display().to_string(),
+        ]);
+    }
+    sim_args.extend(inv.robot_args.clone());
+    if let Some(elf) = &args.firmware {
+        sim_args.extend(["--firmware".into(), elf.display().to_string()]);
+    }
+    sim_args.extend(sim_link_args(&args.sim_link));
+    sim_args
+}
+
+/// Start the simulator (into `procs`) and wait until its link is up.
+pub(super) fn start_sim(procs: &mut Vec<Proc>, inv: &Invocation) -> anyhow::Result<()> {
+    procs.push(spawn(
+        "sim",
+        "slimdog-sim",
+        &sim_args(inv),
+        &inv.logs,
+        false,
+        inv.args.pin,
+    )?);
+    let ready = Instant::now();
+    while !inv.link.exists() {
+        if let Some(status) = procs[0].child.try_wait()? {
+            bail!(
+                "slimdog: slimdog-sim exited ({status}) before its link was up:\n{}",
+                procs[0].tail()
+            );
+        }
+        if ready.elapsed() > Duration::from_secs(30) {
+            bail!("slimdog: slimdog-sim did not open its link within 30 s");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(())
+}
+
+/// Start the viewer bridge (into `procs`) and wait until it is subscribed, so that the
+/// recording holds the run from its first tick. Why the recording was lost, when the bridge
+/// cannot write it (then the run goes on without the bridge).
+pub(super) fn start_bridge(
+    procs: &mut Vec<Proc>,
+    inv: &Invocation,
+) -> anyhow::Result<Option<String>> {
+    let mut a = vec![
+        "--instance".into(),
+        inv.instance.clone(),
+        "--rrd".into(),
+        inv.recording.display().to_string(),
+        // One Rerun recording id for the run: the viewer merges the recordings of its
+        // resumptions into one.
+        "--recording-id".into(),
+        inv.instance.clone(),
+    ];
+    let ready = inv.logs.join("bridge.ready");
+    let _ = std::fs::remove_file(&ready);
+    a.extend(["--ready-file".into(), ready.display().to_string()]);
+    a.extend(inv.robot_args.clone());
+    procs.push(spawn(
+        "bridge",
+        "viewer-bridge",
+        &a,
+        &inv.logs,
+        false,
+        inv.args.pin,
+    )?);
+    let since = Instant::now();
+    while !ready.exists() {
+        if let Some(p) = procs.last_mut()
+            && let Some(status) = p.child.try_wait()?
+        {
+            if status.code() == Some(slimdog_protocol::exit::RECORDING_LOST) {
+                // The recording cannot be written (a full disk, an unwritable path): the
+                // experiment does not need it.
+                eprintln!(
+                    "slimdog: viewer-bridge cannot write the recording ({status}); the run goes on without one. Its last lines:\n{}",
+                    p.tail()
+                );
+                let lost = Some(format!("the recording could not be written ({status})"));
+                procs.pop();
+                return Ok(lost);
+            }
+            bail!(
+                "slimdog: viewer-bridge exited ({status}) before it was ready (--no-viewer runs without it):\n{}",
+                p.tail()
+            );
+        }
+        if since.elapsed() > Duration::from_secs(30) {
+            bail!("slimdog: viewer-bridge was not ready within 30 s");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(None)
+}
+
+/// How the optimizer is started, first and after a crash: its arguments, and where its
+/// support requests go (with `--confirm-support`, for a real robot).
+pub(super) struct Optimizer {
+    args: Vec<String>,
+    logs: PathBuf,
+    confirm: bool,
+    pin: bool,
+    prompts: Sender<Prompt>,
+}
+
+impl Optimizer {
+    pub(super) fn new(inv: &Invocation, prompts: Sender<Prompt>) -> Self {
+        let args = inv.args;
+        let mut opt_args = vec![
+            "--experiment".into(),
+            inv.exp.clone(),
+            "--instance".into(),
+            inv.instance.clone(),
+            "--run-dir".into(),
+            inv.dir.display().to_string(),
+            "--seed".into(),
+            inv.seed.to_string(),
+        ];
+        if let Some(t) = args.trials {
+            opt_args.extend(["--trials".into(), t.to_string()]);
+        }
+        if let Some(t) = args.trot_seconds {
+            opt_args.extend(["--trot-seconds".into(), t.to_string()]);
+        }
+        if let Some(f) = &args.fixed {
+            let x: Vec<String> = f.x.iter().map(f64::to_string).collect();
+            opt_args.push(format!("--fixed={}", x.join(",")));
+            if let Some(s) = &f.support {
+                opt_args.extend(["--support".into(), s.clone()]);
+            }
+        }
+        let confirm = args.serial.is_some();
+        if confirm {
+            opt_args.push("--confirm-support".into());
+        }
+        opt_args.extend(inv.robot_args.clone());
+        Self {
+            args: opt_args,
+            logs: inv.logs.clone(),
+            confirm,
+            pin: args.pin,
+            prompts,
+        }
+    }
+
+    /// Start the optimizer; its support requests (if it is piped) go to the prompt channel.
+    pub(super) fn start(&self) -> anyhow::Result<Proc> {
+        let mut optimizer = spawn(
+            "optimizer",
+            "optimizer",
+            &self.args,
+            &self.logs,
+            self.confirm,
+            self.pin,
+        )?;
+        if let (Some(stdout), Some(stdin)) =
+            (optimizer.child.stdout.take(), optimizer.child.stdin.take())
+        {
+            let out_path = self.logs.join("optimizer.out");
+            let tx = self.prompts.clone();
+            std::thread::spawn(move || forward_optimizer_output(stdout, stdin, out_path, tx));
+        }
+        Ok(optimizer)
+    }
+}
+
+/// Start the controller, on the simulator's link or the real robot's port.
+pub(super) fn start_controller(inv: &Invocation) -> anyhow::Result<Proc> {
+    let args = inv.args;
+    let mut ctl_args = vec![
+        "--experiment".into(),
+        inv.exp.clone(),
+        "--instance".into(),
+        inv.instance.clone(),
+        "--mode".into(),
+        inv.mode.clone(),
+        "--report".into(),
+        inv.report_path.display().to_string(),
+    ];
+    match &args.serial {
+        Some(port) => ctl_args.extend(["--port".into(), port.clone()]),
+        None => ctl_args.extend(["--link-file".into(), inv.link.display().to_string()]),
+    }
+    ctl_args.extend(inv.robot_args.clone());
+    spawn(
+        "controller",
+        "rt-controller",
+        &ctl_args,
+        &inv.logs,
+        false,
+        args.pin,
+    )
+}
