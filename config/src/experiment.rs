@@ -59,6 +59,29 @@ pub enum SupportWord {
     None,
 }
 
+/// A support height on a command line that is neither a positive height in cm nor "none".
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0:?} is neither a height in cm nor \"none\"")]
+pub struct SupportParseError(pub String);
+
+impl std::str::FromStr for Support {
+    type Err = SupportParseError;
+
+    /// A command line's support: a positive, finite height in cm, or `none` (any case). The one
+    /// parser of `--support` (`slimdog replay`, `slimdog drive`, `optimizer --fixed`).
+    fn from_str(text: &str) -> Result<Self, Self::Err> {
+        let text = text.trim();
+        if text.eq_ignore_ascii_case("none") {
+            return Ok(Support::Word(SupportWord::None));
+        }
+        text.parse::<f64>()
+            .ok()
+            .filter(|cm| cm.is_finite() && *cm > 0.0)
+            .map(Support::Height)
+            .ok_or_else(|| SupportParseError(text.to_string()))
+    }
+}
+
 impl Support {
     /// The height in metres, or `None` when there is no rope.
     pub fn height_m(self) -> Option<f64> {
@@ -386,5 +409,25 @@ impl ExperimentConfig {
         check.within_int("evaluation.replays", u64::from(e.replays), 1, 50)?;
         check.within("evaluation.fall_up_z", e.fall_up_z, -1.0, 1.0)?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_command_line_support_is_a_positive_height_in_cm_or_none() {
+        assert_eq!("32.5".parse::<Support>().map(Support::height_m), Ok(Some(0.325)));
+        for none in ["none", "NONE", " None "] {
+            assert_eq!(none.parse::<Support>().map(Support::height_m), Ok(None));
+        }
+        for bad in ["-3", "0", "inf", "NaN", "abc", ""] {
+            let e = bad.parse::<Support>().unwrap_err();
+            assert_eq!(
+                e.to_string(),
+                format!("{:?} is neither a height in cm nor \"none\"", bad.trim())
+            );
+        }
     }
 }

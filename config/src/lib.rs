@@ -33,7 +33,7 @@ pub use error::ConfigError;
 pub use experiment::{
     Acquisition, Evaluation, ExperimentConfig, InitialDesign, KappaSchedule, Kernel,
     OptimizerSettings, OutputWarping, PARAM_COUNT, PARAM_NAMES, ParameterBounds, ScheduleBlock,
-    Support, SupportWord, TrialTiming,
+    Support, SupportParseError, SupportWord, TrialTiming,
 };
 pub use falls::{FallPolicy, FallsConfig};
 pub use mode::Mode;

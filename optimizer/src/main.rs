@@ -142,7 +142,7 @@ fn main() -> anyhow::Result<()> {
             spec.trials = cli.trials;
             spec.trot_s = cli.trot_seconds;
             if let Some(x) = cli.fixed {
-                let x: [f64; 5] = x
+                let x: [f64; slimdog_protocol::PARAM_COUNT] = x
                     .try_into()
                     .map_err(|_| anyhow::anyhow!("optimizer: --fixed takes five numbers"))?;
                 if let Some(bad) = x.iter().find(|v| !v.is_finite()) {
@@ -153,16 +153,10 @@ fn main() -> anyhow::Result<()> {
                         .experiment
                         .final_support()
                         .and_then(slimdog_config::Support::height_m),
-                    Some("none") => None,
-                    Some(cm) => Some(
-                        cm.parse::<f64>()
-                            .ok()
-                            .filter(|v| v.is_finite() && *v > 0.0)
-                            .with_context(|| {
-                                format!("optimizer: --support {cm:?} is neither a height in cm nor \"none\"")
-                            })?
-                            / 100.0,
-                    ),
+                    Some(text) => text
+                        .parse::<slimdog_config::Support>()
+                        .map_err(|e| anyhow::anyhow!("optimizer: --support {e}"))?
+                        .height_m(),
                 };
                 if let Some(m) = support_m
                     && m > spec.max_support_m

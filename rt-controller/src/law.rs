@@ -36,7 +36,7 @@ pub struct Params {
 
 impl Params {
     /// From the plan's `[h_mm, kp1, kv1, kp2, kv2]`.
-    pub fn from_plan(x: &[f64; 5]) -> Self {
+    pub fn from_plan(x: &[f64; slimdog_protocol::PARAM_COUNT]) -> Self {
         Self {
             h_m: x[0] / 1000.0,
             kp1: x[1],

@@ -64,7 +64,7 @@ pub struct BestFile {
 
 impl Merit {
     /// The parameters: h (mm), kp1, kv1, kp2, kv2.
-    pub fn x(&self) -> [f64; 5] {
+    pub fn x(&self) -> [f64; slimdog_protocol::PARAM_COUNT] {
         [self.h_mm, self.kp1, self.kv1, self.kp2, self.kv2]
     }
 }

@@ -12,7 +12,7 @@ use crate::{FileError, RunDir};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FixedRun {
     /// h (mm), kp1, kv1, kp2, kv2.
-    pub x: [f64; 5],
+    pub x: [f64; slimdog_protocol::PARAM_COUNT],
     /// The support, cm, or "none" (None: the experiment's final support).
     pub support: Option<String>,
 }

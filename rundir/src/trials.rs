@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use slimdog_protocol::PARAM_NAMES;
+use slimdog_protocol::{PARAM_COUNT, PARAM_NAMES};
 
 use crate::RunDir;
 use crate::csv::{self, CsvError, Table};
@@ -19,7 +19,7 @@ pub struct TrialRow {
     /// The support height, cm (None: no rope).
     pub support_cm: Option<f64>,
     /// h (mm), kp1, kv1, kp2, kv2.
-    pub x: [f64; 5],
+    pub x: [f64; PARAM_COUNT],
     /// Fitness, %.
     pub fitness_pct: f64,
     /// Mean rope force, N.
@@ -62,7 +62,7 @@ impl TrialRow {
     /// The row of a journaled trial.
     pub fn from_record(r: &TrialRecord) -> Self {
         let g = &r.figures;
-        let mut x = [0.0; 5];
+        let mut x = [0.0; PARAM_COUNT];
         for (d, s) in x.iter_mut().zip(&r.x) {
             *d = *s;
         }

@@ -57,7 +57,10 @@ const STEP_SHARE: f64 = 0.05;
 /// The view is redrawn this often.
 const FRAME: Duration = Duration::from_millis(100);
 
-fn initial_params(args: &DriveArgs, exp: &ExperimentConfig) -> anyhow::Result<([f64; 5], String)> {
+fn initial_params(
+    args: &DriveArgs,
+    exp: &ExperimentConfig,
+) -> anyhow::Result<([f64; PARAM_COUNT], String)> {
     if let Some(p) = &args.params {
         let x: [f64; PARAM_COUNT] = p.as_slice().try_into().map_err(|_| {
             anyhow::anyhow!(
@@ -473,15 +476,12 @@ fn console(
     }
 }
 
-/// The support argument: centimetres, or "none".
+/// The support argument (centimetres, or "none"), m.
 pub fn parse_support(text: &str) -> anyhow::Result<Option<f64>> {
-    if text.eq_ignore_ascii_case("none") {
-        return Ok(None);
-    }
-    let cm: f64 = text
+    let support: slimdog_config::Support = text
         .parse()
-        .with_context(|| format!("slimdog drive: --support {text:?} is neither cm nor none"))?;
-    Ok(Some(cm / 100.0))
+        .map_err(|e| anyhow::anyhow!("slimdog drive: --support {e}"))?;
+    Ok(support.height_m())
 }
 
 /// The parameters argument: five comma-separated numbers.

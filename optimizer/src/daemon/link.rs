@@ -69,8 +69,8 @@ impl Link {
         support: Option<f64>,
     ) -> TrialPlan {
         let timing = &spec.experiment.timing;
-        let mut params = [0.0; 5];
-        params.copy_from_slice(&x[..5]);
+        let mut params = [0.0; slimdog_protocol::PARAM_COUNT];
+        params.copy_from_slice(&x[..slimdog_protocol::PARAM_COUNT]);
         TrialPlan {
             trial,
             kind: kind as u32,

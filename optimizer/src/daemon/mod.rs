@@ -174,7 +174,7 @@ fn finish(
     let last = records
         .last()
         .map(|r| r.x.clone())
-        .unwrap_or_else(|| vec![0.0; 5]);
+        .unwrap_or_else(|| vec![0.0; slimdog_protocol::PARAM_COUNT]);
     link.publish(link.plan(spec, total, PlanKind::Done, &last, None))?;
     // Linger a moment so the controller takes the last plan before this publisher goes away.
     std::thread::sleep(Duration::from_millis(300));

@@ -45,7 +45,7 @@ pub struct Written {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Fixed {
     /// h (mm), kp1, kv1, kp2, kv2.
-    pub x: [f64; 5],
+    pub x: [f64; slimdog_protocol::PARAM_COUNT],
     /// The support height, m (None: no rope).
     pub support_m: Option<f64>,
 }

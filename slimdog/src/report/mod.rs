@@ -127,7 +127,7 @@ struct RunData {
     records: Vec<TrialRow>,
     best: BestFile,
     /// The bounds of the five parameters (for distances in the unit cube).
-    bounds: [[f64; 2]; 5],
+    bounds: [[f64; 2]; slimdog_protocol::PARAM_COUNT],
     /// Search trials before this index are "trials 1-50" (the experiment's `p2_trials`, scaled
     /// as the optimizer scales it for a shorter run).
     early_trials: u32,
@@ -177,7 +177,7 @@ impl RunData {
     }
 
     /// P1 in the unit cube of the bounds.
-    fn p1_unit(&self) -> [f64; 5] {
+    fn p1_unit(&self) -> [f64; slimdog_protocol::PARAM_COUNT] {
         let x = self.p1.merit.x();
         std::array::from_fn(|i| {
             let [lo, hi] = self.bounds[i];

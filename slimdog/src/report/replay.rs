@@ -87,10 +87,9 @@ pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
         None => run_experiment(run_dir, &name, r.robot_cfg)?.0,
     };
     if let Some(s) = r.support
-        && s != "none"
-        && !s.parse::<f64>().is_ok_and(|v| v.is_finite() && v > 0.0)
+        && let Err(e) = s.parse::<slimdog_config::Support>()
     {
-        bail!("slimdog replay: --support {s:?} is neither a height in cm nor \"none\"");
+        bail!("slimdog replay: --support {e}");
     }
     if let Some(t) = r.seconds
         && !(t.is_finite() && t > 0.0)
