@@ -418,7 +418,10 @@ mod tests {
 
     #[test]
     fn a_command_line_support_is_a_positive_height_in_cm_or_none() {
-        assert_eq!("32.5".parse::<Support>().map(Support::height_m), Ok(Some(0.325)));
+        assert_eq!(
+            "32.5".parse::<Support>().map(Support::height_m),
+            Ok(Some(0.325))
+        );
         for none in ["none", "NONE", " None "] {
             assert_eq!(none.parse::<Support>().map(Support::height_m), Ok(None));
         }
