@@ -45,6 +45,9 @@ pub enum DeviceError {
     /// The physics world could not be built.
     #[error(transparent)]
     Model(#[from] crate::model::ModelError),
+    /// A shipped experiment the self-test reads its heights from could not be read.
+    #[error("slimdog-sim: the self-test's heights: {0}")]
+    Experiment(String),
     /// The emulated board (device-in-the-loop) failed.
     #[cfg(feature = "firmware")]
     #[error("slimdog-sim: {0}")]

@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use serde::Serialize;
-use slimdog_config::{RobotConfig, SERVO_COUNT};
+use slimdog_config::{ExperimentConfig, RobotConfig, SERVO_COUNT};
 use slimdog_protocol::wire::{
     Command, Decoder, EnableServos, Frame, Hello, MAX_WIRE_LEN, NO_SUPPORT_MM, PROTOCOL_VERSION,
     SetSupport, encode,
@@ -15,9 +15,6 @@ use crate::device::{Clocking, Device, DeviceError};
 use crate::model::World;
 
 pub mod failures;
-
-/// The support heights of the shipped schedules, m (reducing: 47.5 → 32.5 cm; minimum: 32.5).
-pub const SCHEDULE_HEIGHTS_M: [f64; 5] = [0.475, 0.45, 0.42, 0.39, 0.325];
 
 /// The sideways push of the knock test, N·s, at the top of the body: 0.48 m/s on the whole
 /// robot, a firm shove by hand.
@@ -216,72 +213,161 @@ pub fn up_z(world: &World) -> f64 {
     1.0 - 2.0 * (x * x + y * y)
 }
 
-/// Run the self-test for `robot` (its rig included).
-pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
-    let period = robot.controller.period_s();
-    let geometry = Geometry::new(robot);
-    let map = ServoMap::new(robot)?;
-    let stand = map.pulses_for(&geometry.standing_pose(robot.controller.stance_height_m));
-    let mut link_pen = 0.0f64;
-    let mut line_pen = 0.0f64;
+/// The support heights the self-test runs at, m, read from the shipped experiments
+/// (config/experiments/): every height of the reducing schedule, highest first (47.5 → 32.5 cm),
+/// whose last is the final support of all three schedules, and the minimum schedule's first
+/// (39 cm).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Heights {
+    /// The reducing schedule's heights, in its order.
+    pub reducing_m: Vec<f64>,
+    /// The minimum schedule's first height.
+    pub minimum_m: f64,
+}
 
-    // Limp on the rope at every schedule height, 10 s each.
-    let (mut limp_up_z_min, mut limp_rope_share, mut limp_body_height_39_m) =
-        (f64::INFINITY, 0.0, 0.0);
-    for height in SCHEDULE_HEIGHTS_M {
+impl Heights {
+    /// The heights of the shipped experiments.
+    pub fn shipped(robot: &RobotConfig) -> Result<Self, DeviceError> {
+        let heights = |name: &str| -> Result<Vec<f64>, DeviceError> {
+            let e = ExperimentConfig::embedded(name, robot)
+                .ok_or_else(|| DeviceError::Experiment(format!("no shipped experiment {name}")))?
+                .map_err(|e| DeviceError::Experiment(e.to_string()))?;
+            Ok(e.schedule
+                .iter()
+                .filter_map(|b| b.support_cm.height_m())
+                .collect())
+        };
+        let reducing_m = heights("reducing-support")?;
+        let minimum_m = *heights("minimum-support")?.first().ok_or_else(|| {
+            DeviceError::Experiment("the minimum-support schedule has no rope".to_string())
+        })?;
+        if reducing_m.is_empty() {
+            return Err(DeviceError::Experiment(
+                "the reducing-support schedule has no rope".to_string(),
+            ));
+        }
+        Ok(Self {
+            reducing_m,
+            minimum_m,
+        })
+    }
+
+    /// The final support (the reducing schedule's last height).
+    pub fn final_m(&self) -> f64 {
+        self.reducing_m[self.reducing_m.len() - 1]
+    }
+
+    /// The reducing schedule's first height.
+    pub fn first_m(&self) -> f64 {
+        self.reducing_m[0]
+    }
+}
+
+/// The deepest penetrations seen over the tests, m: of any link, and of a rope line into a part
+/// it wraps.
+#[derive(Debug, Clone, Copy, Default)]
+struct Depths {
+    link_m: f64,
+    line_m: f64,
+}
+
+impl Depths {
+    fn see(&mut self, w: &World) {
+        self.link_m = self.link_m.max(w.max_penetration_m());
+        self.line_m = self.line_m.max(w.rope_line_penetration_m());
+    }
+}
+
+/// What hanging limp showed: the lowest up-axis z at any height, the rope's share of the weight
+/// over the last second at the final support, and the body's height at the minimum schedule's.
+struct Limp {
+    up_z_min: f64,
+    rope_share: f64,
+    body_height_minimum_m: f64,
+}
+
+/// Limp on the rope at every schedule height, 10 s each.
+fn limp_hangs(
+    robot: &RobotConfig,
+    seed: u64,
+    heights: &Heights,
+    stand: [u16; SERVO_COUNT],
+    depths: &mut Depths,
+) -> Result<Limp, DeviceError> {
+    let period = robot.controller.period_s();
+    let mut limp = Limp {
+        up_z_min: f64::INFINITY,
+        rope_share: 0.0,
+        body_height_minimum_m: 0.0,
+    };
+    for &height in &heights.reducing_m {
         let mut d = Driver::new(robot, seed)?;
         d.setup(Some(height), false)?;
         let periods = (10.0 / period).round() as u64;
         let last_second = (1.0 / period).round() as u64;
         let (mut rope, mut n) = (0.0, 0.0);
         d.run(stand, 10.0, period, &mut |w, k| {
-            limp_up_z_min = limp_up_z_min.min(up_z(w));
-            link_pen = link_pen.max(w.max_penetration_m());
-            line_pen = line_pen.max(w.rope_line_penetration_m());
+            limp.up_z_min = limp.up_z_min.min(up_z(w));
+            depths.see(w);
             if k + last_second >= periods {
                 rope += w.rope().tension_n;
                 n += 1.0;
             }
         })?;
-        if (height - 0.325).abs() < 1e-9 {
-            limp_rope_share = rope / f64::max(n, 1.0) / d.weight_n();
+        if (height - heights.final_m()).abs() < 1e-9 {
+            limp.rope_share = rope / f64::max(n, 1.0) / d.weight_n();
         }
-        if (height - 0.39).abs() < 1e-9 {
-            limp_body_height_39_m = d.device.world().body_state().position[2];
+        if (height - heights.minimum_m).abs() < 1e-9 {
+            limp.body_height_minimum_m = d.device.world().body_state().position[2];
         }
     }
+    Ok(limp)
+}
 
-    // Standing at 32.5 cm: the rope slack unless the robot sags.
+/// A knock: standing at the minimum schedule's height, pushed sideways at the top of the body,
+/// then limp; the up-axis z 5 s later.
+fn knock(
+    robot: &RobotConfig,
+    seed: u64,
+    heights: &Heights,
+    stand: [u16; SERVO_COUNT],
+    depths: &mut Depths,
+) -> Result<f64, DeviceError> {
+    let period = robot.controller.period_s();
     let mut d = Driver::new(robot, seed)?;
-    d.setup(Some(0.325), true)?;
-    let (_, stand_robot_share, pen1) = d.hold(stand, 3.0, 1.0, period)?;
-    let stand_body_height_m = d.device.world().body_state().position[2];
-    link_pen = link_pen.max(d.device.world().max_penetration_m());
-
-    // Standing at the reducing schedule's first height.
-    let mut d = Driver::new(robot, seed)?;
-    d.setup(Some(0.475), true)?;
-    let (high_support_rope_share, _, pen2) = d.hold(stand, 3.0, 1.0, period)?;
-    link_pen = link_pen.max(d.device.world().max_penetration_m());
-
-    // A knock: standing at 39 cm, pushed sideways at the top of the body, then limp.
-    let mut d = Driver::new(robot, seed)?;
-    d.setup(Some(0.39), true)?;
+    d.setup(Some(heights.minimum_m), true)?;
     d.hold(stand, 1.0, 0.1, period)?;
     let top = robot.robot.body_thickness_m / 2.0;
     d.device
         .world_mut()
         .push_body([0.0, KNOCK_IMPULSE_N_S, 0.0], [0.0, 0.0, top]);
     d.enable(false)?;
-    d.run(stand, 5.0, period, &mut |w, _| {
-        link_pen = link_pen.max(w.max_penetration_m());
-        line_pen = line_pen.max(w.rope_line_penetration_m());
-    })?;
-    let knock_recovery_up_z = up_z(d.device.world());
+    d.run(stand, 5.0, period, &mut |w, _| depths.see(w))?;
+    Ok(up_z(d.device.world()))
+}
 
-    // A scripted trot: the diagonal pairs lift in turn, no attitude control.
+/// What the scripted trot showed (after its first second) and how fast it ran.
+struct ScriptedTrot {
+    min_body_height_m: f64,
+    robot_share: f64,
+    max_limit_excess_rad: f64,
+    period_us: f64,
+    realtime_factor: f64,
+}
+
+/// A scripted trot at the minimum schedule's height: the diagonal pairs lift in turn, no
+/// attitude control, 1000 periods, each timed.
+fn scripted_trot(
+    robot: &RobotConfig,
+    seed: u64,
+    heights: &Heights,
+    depths: &mut Depths,
+) -> Result<ScriptedTrot, DeviceError> {
+    let period = robot.controller.period_s();
+    let geometry = Geometry::new(robot);
+    let map = ServoMap::new(robot)?;
     let mut d = Driver::new(robot, seed)?;
-    d.setup(Some(0.39), true)?;
+    d.setup(Some(heights.minimum_m), true)?;
     let (mut min_height, mut excess, mut feet, mut n) = (f64::INFINITY, 0.0f64, 0.0, 0.0);
     let trot_periods = 1000u32;
     let mut samples = Vec::with_capacity(trot_periods as usize);
@@ -297,7 +383,7 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
             min_height = min_height.min(w.body_state().position[2]);
             feet += w.foot_vertical_force_n();
             n += 1.0;
-            link_pen = link_pen.max(w.max_penetration_m());
+            depths.link_m = depths.link_m.max(w.max_penetration_m());
             let (angles, _) = w.joint_states();
             for (j, a) in angles.iter().enumerate() {
                 let cal = &map.joints[j];
@@ -305,12 +391,26 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
             }
         }
     }
-    let trot_wall = start.elapsed().as_secs_f64();
-    let trot_period_us = median(&mut samples) * 1e6;
+    let wall = start.elapsed().as_secs_f64();
+    Ok(ScriptedTrot {
+        min_body_height_m: min_height,
+        robot_share: feet / f64::max(n, 1.0) / d.weight_n(),
+        max_limit_excess_rad: excess,
+        period_us: median(&mut samples) * 1e6,
+        realtime_factor: f64::from(trot_periods) * period / wall,
+    })
+}
 
-    // Speed standing, lockstep, one period per command.
+/// Speed standing at the minimum schedule's height, lockstep, one period per command: the
+/// median period, µs.
+fn standing_speed(
+    robot: &RobotConfig,
+    seed: u64,
+    heights: &Heights,
+    stand: [u16; SERVO_COUNT],
+) -> Result<f64, DeviceError> {
     let mut d = Driver::new(robot, seed)?;
-    d.setup(Some(0.39), true)?;
+    d.setup(Some(heights.minimum_m), true)?;
     let periods = 2000;
     let mut samples = Vec::with_capacity(periods);
     for _ in 0..periods {
@@ -318,27 +418,58 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
         d.command(stand)?;
         samples.push(t0.elapsed().as_secs_f64());
     }
+    Ok(median(&mut samples) * 1e6)
+}
+
+/// Run the self-test for `robot` with `seed`, at the shipped schedules' heights.
+pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
+    let period = robot.controller.period_s();
+    let heights = Heights::shipped(robot)?;
+    let geometry = Geometry::new(robot);
+    let map = ServoMap::new(robot)?;
+    let stand = map.pulses_for(&geometry.standing_pose(robot.controller.stance_height_m));
+    let mut depths = Depths::default();
+
+    let limp = limp_hangs(robot, seed, &heights, stand, &mut depths)?;
+
+    // Standing at the final support: the rope slack unless the robot sags.
+    let mut d = Driver::new(robot, seed)?;
+    d.setup(Some(heights.final_m()), true)?;
+    let (_, stand_robot_share, pen1) = d.hold(stand, 3.0, 1.0, period)?;
+    let stand_body_height_m = d.device.world().body_state().position[2];
+    depths.link_m = depths.link_m.max(d.device.world().max_penetration_m());
+
+    // Standing at the reducing schedule's first height.
+    let mut d = Driver::new(robot, seed)?;
+    d.setup(Some(heights.first_m()), true)?;
+    let (high_support_rope_share, _, pen2) = d.hold(stand, 3.0, 1.0, period)?;
+    depths.link_m = depths.link_m.max(d.device.world().max_penetration_m());
+
+    let knock_recovery_up_z = knock(robot, seed, &heights, stand, &mut depths)?;
+    let trot = scripted_trot(robot, seed, &heights, &mut depths)?;
+    let period_median_us = standing_speed(robot, seed, &heights, stand)?;
+    let half_body = robot.robot.body_thickness_m / 2.0;
 
     Ok(SelfTest {
         rig_lines: robot.rig.line_count(),
-        limp_up_z_min,
-        limp_rope_share,
-        limp_body_height_39_m,
+        limp_up_z_min: limp.up_z_min,
+        limp_rope_share: limp.rope_share,
+        limp_body_height_39_m: limp.body_height_minimum_m,
         stand_robot_share,
         high_support_rope_share,
         max_foot_penetration_mm: pen1.max(pen2) * 1000.0,
-        max_link_penetration_mm: link_pen * 1000.0,
-        rope_line_penetration_mm: line_pen * 1000.0,
+        max_link_penetration_mm: depths.link_m * 1000.0,
+        rope_line_penetration_mm: depths.line_m * 1000.0,
         stand_body_height_m,
-        stand_body_bottom_m: stand_body_height_m - robot.robot.body_thickness_m / 2.0,
-        full_weight_drop_m: 0.39 - (limp_body_height_39_m - robot.robot.body_thickness_m / 2.0),
+        stand_body_bottom_m: stand_body_height_m - half_body,
+        full_weight_drop_m: heights.minimum_m - (limp.body_height_minimum_m - half_body),
         knock_recovery_up_z,
-        scripted_trot_min_body_height_m: min_height,
-        scripted_trot_robot_share: feet / f64::max(n, 1.0) / d.weight_n(),
-        scripted_trot_max_limit_excess_rad: excess,
-        trot_period_us,
-        lockstep_realtime_factor: f64::from(trot_periods) * period / trot_wall,
-        period_median_us: median(&mut samples) * 1e6,
+        scripted_trot_min_body_height_m: trot.min_body_height_m,
+        scripted_trot_robot_share: trot.robot_share,
+        scripted_trot_max_limit_excess_rad: trot.max_limit_excess_rad,
+        trot_period_us: trot.period_us,
+        lockstep_realtime_factor: trot.realtime_factor,
+        period_median_us,
         optimized_build: !cfg!(debug_assertions),
         failures: failures::run(robot, seed)?,
     })

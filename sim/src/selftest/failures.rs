@@ -15,7 +15,7 @@ use slimdog_config::RobotConfig;
 use slimdog_protocol::wire::Frame;
 use slimdog_robot::{Geometry, ServoMap};
 
-use super::{Driver, SCHEDULE_HEIGHTS_M};
+use super::{Driver, Heights};
 use crate::device::DeviceError;
 use crate::model::World;
 
@@ -113,7 +113,7 @@ pub fn run_script(
     let map = ServoMap::new(robot)?;
     let stand_q = geometry.standing_pose(robot.controller.stance_height_m);
     let stand = map.pulses_for(&stand_q);
-    let final_support = SCHEDULE_HEIGHTS_M[SCHEDULE_HEIGHTS_M.len() - 1];
+    let final_support = Heights::shipped(robot)?.final_m();
     let powered = script != Script::TurnedOver;
     let mut d = Driver::new(robot, seed)?;
     d.setup(Some(final_support), powered)?;
