@@ -17,3 +17,4 @@ pub mod report;
 pub mod rt;
 pub mod runtime;
 pub mod sensors;
+pub mod stalls;

@@ -8,7 +8,7 @@ use std::time::Duration;
 use slimdog_protocol::wire::{Frame, Hello, PROTOCOL_VERSION};
 
 use super::link::Batch;
-use super::{Bus, Event, Runtime, RuntimeError, StallWatch};
+use super::{Bus, Event, Runtime, RuntimeError};
 use crate::clock::Clock;
 use crate::device::Device;
 use crate::episode::LatencyHistogram;
@@ -175,10 +175,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         let p = self.cfg.period_us;
         self.next_deadline = now.div_ceil(p) * p;
         self.last_answer_us = now;
-        self.watch = StallWatch {
-            last_good_us: now,
-            ..StallWatch::default()
-        };
+        self.stalls.start(now);
         self.bus.event(Event::Started {
             firmware_version: hello.firmware_version,
             servo_count: hello.servo_count,

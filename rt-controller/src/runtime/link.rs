@@ -232,7 +232,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         } else {
             // The answer to an older command: its tick is past.
             self.stats.late_answers += 1;
-            self.watch.late_answer = true;
+            self.stalls.answer_was_late();
         }
         let prev_t = self.device_time_us;
         let had = self.last_sensor.is_some();

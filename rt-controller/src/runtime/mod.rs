@@ -11,7 +11,8 @@
 //! marked stale and counted. Every frame that arrives, late or not, goes through the estimator
 //! and the episode; the sequence number decides only what counts as stale.
 //!
-//! When the loop has had no on-time fresh answer for `stale_limit` periods it *holds*: the gait
+//! When the loop has had no on-time fresh answer for `stale_limit` periods it *holds* (the pure
+//! stall watch, [`crate::stalls`], decides when and why): the gait
 //! freezes, the trial is cut short (unscored, with its cause: a host stall, a slow transport or
 //! a silent link) and the standing pose is commanded through the rate limiter; after
 //! `resume_after_fresh` fresh answers in a row it takes plans again. Only silence for the
@@ -51,9 +52,7 @@ pub use stats::RunStats;
 
 use slimdog_config::RobotConfig;
 use slimdog_protocol::LinkBudget;
-use slimdog_protocol::shm::{
-    ControlState, EpisodeSummary, StallCause, Telemetry, TrialEnd, TrialPlan,
-};
+use slimdog_protocol::shm::{ControlState, EpisodeSummary, Telemetry, TrialEnd, TrialPlan};
 use slimdog_protocol::wire::Sensor;
 use slimdog_robot::{ServoMap, ServoMapError};
 
@@ -64,6 +63,7 @@ use crate::estimator::{Estimator, ImuScale};
 use crate::falls::FallWatch;
 use crate::law::{RateLimiter, TrotLaw};
 use crate::sensors::{SensorFault, SensorWatch};
+use crate::stalls::{StallLimits, Stalls};
 
 use link::SendLog;
 use trial::Trial;
@@ -221,27 +221,6 @@ pub enum Stop {
     TickLimit,
 }
 
-/// A hold in progress.
-#[derive(Debug, Clone, Copy)]
-struct Hold {
-    cause: StallCause,
-    since_tick: u64,
-    fresh_in_row: u32,
-}
-
-/// What the loop knows about the link since the last on-time fresh answer.
-#[derive(Debug, Clone, Copy, Default)]
-struct StallWatch {
-    /// Clock time of the last tick that ran on time with a fresh answer, µs.
-    last_good_us: Micros,
-    /// A tick since then woke more than a period late (or overran).
-    late_wake: bool,
-    /// An answer since then arrived after its tick.
-    late_answer: bool,
-    /// The cause of the current or last run of stale ticks.
-    cause: StallCause,
-}
-
 /// Ticks after a long wake-up within which the device's watchdog going off is put down to it
 /// (the watchdog's flag comes in the answer to the first command after the stall).
 const LONG_WAKE_TICKS: u64 = 10;
@@ -311,9 +290,8 @@ pub struct Runtime<C, D, B> {
     enable_acked: Option<u16>,
     tick: u64,
     next_deadline: Micros,
-    stale_run: u32,
-    watch: StallWatch,
-    hold: Option<Hold>,
+    /// The stall watch (holds and their causes).
+    stalls: Stalls,
     stopping: bool,
     gauge_force_n: f64,
     trial: Option<Trial>,
@@ -360,6 +338,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             });
         }
         let law = TrotLaw::new(robot);
+        let stalls = Stalls::new(StallLimits {
+            period_us: cfg.period_us,
+            stale_limit: cfg.stale_limit,
+            resume_after_fresh: cfg.resume_after_fresh,
+        });
         let standing = law.standing();
         let period_s = cfg.period_us as f64 / 1e6;
         Ok(Self {
@@ -412,9 +395,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             enable_acked: None,
             tick: 0,
             next_deadline: 0,
-            stale_run: 0,
-            watch: StallWatch::default(),
-            hold: None,
+            stalls,
             stopping: false,
             gauge_force_n: 0.0,
             trial: None,
@@ -470,7 +451,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
 
     /// Whether the loop is holding (gait frozen after stale answers).
     pub fn holding(&self) -> bool {
-        self.hold.is_some()
+        self.stalls.holding()
     }
 
     /// The last safe stop's reason, if any.
@@ -486,7 +467,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     fn control_state(&self) -> ControlState {
         if self.stopping {
             ControlState::Stopping
-        } else if self.hold.is_some() {
+        } else if self.stalls.holding() {
             ControlState::Holding
         } else {
             ControlState::Running

@@ -6,32 +6,17 @@
 use slimdog_protocol::shm::{StallCause, TrialEnd};
 use slimdog_protocol::wire::{EnableServos, Frame};
 
-use super::{Bus, Event, Hold, Pacing, Runtime, RuntimeError};
+use super::{Bus, Event, Pacing, Runtime, RuntimeError};
 use crate::clock::Clock;
 use crate::device::{Device, LinkError};
 use crate::sensors::SensorFault;
 
 impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
-    /// The loop has had no on-time fresh answer for `gap_us`: hold. The stall is attributed to
-    /// the host when the loop itself woke (or ran) more than a period late since its last good
-    /// tick, to a slow transport when answers did come but after their tick, and otherwise to
-    /// a silent link. The trial is cut short with that cause.
-    pub(super) fn start_hold(&mut self, gap_us: u64) {
-        let cause = if self.watch.late_wake {
-            StallCause::HostStall
-        } else if self.watch.late_answer {
-            StallCause::SlowTransport
-        } else {
-            StallCause::LinkLoss
-        };
-        self.watch.cause = cause;
+    /// The stall watch began a hold (`gap_us` since the last good tick, put down to `cause`):
+    /// counted, told, and the trial cut short with that cause.
+    pub(super) fn on_hold_started(&mut self, cause: StallCause, gap_us: u64) {
         self.stats.holds += 1;
         self.stats.stalls_by_cause[cause as usize] += 1;
-        self.hold = Some(Hold {
-            cause,
-            since_tick: self.tick,
-            fresh_in_row: 0,
-        });
         self.bus.event(Event::HoldStarted {
             tick: self.tick,
             cause,
@@ -44,7 +29,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
 
     /// The cause of the current hold, if holding.
     pub fn hold_cause(&self) -> Option<StallCause> {
-        self.hold.map(|h| h.cause)
+        self.stalls.hold_cause()
     }
 
     /// A stop that leaves the robot standing: `stop_ramp_ticks` commands that take the joints to

@@ -8,9 +8,10 @@ use slimdog_config::SERVO_COUNT;
 use slimdog_protocol::shm::{TrialEnd, TrialPhase};
 
 use super::link::Awaited;
-use super::{Arming, Bus, Event, LONG_WAKE_TICKS, Pacing, Runtime, RuntimeError, StallWatch, Stop};
+use super::{Arming, Bus, Event, LONG_WAKE_TICKS, Pacing, Runtime, RuntimeError, Stop};
 use crate::clock::{Clock, Micros};
 use crate::device::Device;
+use crate::stalls::StallChange;
 
 impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// One tick, in its steps: wait for its time (and the answer), check the device and the
@@ -181,53 +182,26 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         Ok(())
     }
 
-    /// The reading of this tick and the stall watch: count a stale tick, start a hold after
-    /// `stale_limit` periods without a good tick, end it after `resume_after_fresh` good ones.
+    /// The reading of this tick through the stall watch: a stale tick counted, a hold begun
+    /// (the trial cut short with its cause) or ended.
     fn watch_stalls(&mut self, lateness: Micros, now: Micros) {
-        let p = self.cfg.period_us;
-        if lateness > p {
-            self.watch.late_wake = true;
-        }
         let fresh = std::mem::take(&mut self.fresh);
-        if self.sent_command {
-            if fresh {
-                self.stale_run = 0;
-            } else {
-                self.stale_run += 1;
-                self.stats.stale += 1;
-            }
+        let seen = self
+            .stalls
+            .observe(self.tick, now, lateness, fresh, self.sent_command);
+        if seen.stale {
+            self.stats.stale += 1;
         }
-        let on_time = lateness <= p;
-        let good = (fresh || !self.sent_command) && on_time;
-        let gap = now.saturating_sub(self.watch.last_good_us);
-        match &mut self.hold {
-            Some(h) => {
-                self.stats.hold_ticks += 1;
-                if good {
-                    h.fresh_in_row += 1;
-                } else {
-                    h.fresh_in_row = 0;
-                }
-                if h.fresh_in_row >= self.cfg.resume_after_fresh {
-                    let held = self.tick - h.since_tick;
-                    self.hold = None;
-                    self.bus.event(Event::HoldEnded {
-                        tick: self.tick,
-                        held_ticks: held,
-                    });
-                }
-            }
-            None if !good && gap >= u64::from(self.cfg.stale_limit) * p => {
-                self.start_hold(gap);
-            }
-            None => {}
+        if seen.held {
+            self.stats.hold_ticks += 1;
         }
-        if good {
-            self.watch = StallWatch {
-                last_good_us: now,
-                cause: self.watch.cause,
-                ..StallWatch::default()
-            };
+        match seen.change {
+            StallChange::HoldStarted { cause, gap_us } => self.on_hold_started(cause, gap_us),
+            StallChange::HoldEnded { held_ticks } => self.bus.event(Event::HoldEnded {
+                tick: self.tick,
+                held_ticks,
+            }),
+            StallChange::None => {}
         }
     }
 
@@ -235,7 +209,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// while holding. A plan that comes during a trial waits for its end, unless it is the
     /// operator's change to the running drive trial.
     fn poll_plan_realtime(&mut self, rising: bool) -> Result<Option<Stop>, RuntimeError> {
-        if self.hold.is_some() || self.pacing != Pacing::Realtime || rising {
+        if self.stalls.holding() || self.pacing != Pacing::Realtime || rising {
             return Ok(None);
         }
         if self.pending_plan.is_none() {
@@ -333,7 +307,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         }
         let k = (earliest - deadline).div_ceil(p);
         self.stats.overruns += k - 1;
-        self.watch.late_wake = true;
+        self.stalls.woke_late();
         deadline + k * p
     }
 
