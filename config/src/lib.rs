@@ -56,7 +56,7 @@ pub const DEFAULT_ROBOT_TOML: &str = include_str!("../slimdog.toml");
 
 /// The rig layouts shipped beside the robot description (`config/rigs/*.toml`, each a `[rig]`
 /// table): (name, file text). `slimdog.toml` holds the one in use (`two-ropes-four-lines`); the
-/// others are the alternatives that docs/ARCHITECTURE.md compares it with.
+/// others are the alternatives that docs/MEASUREMENTS.md ("The rig layouts' self-test") compares it with.
 pub const EMBEDDED_RIGS: [(&str, &str); 4] = [
     (
         "two-ropes-four-lines",

@@ -622,7 +622,7 @@ fn sensors_read_and_flagged_new_once() {
 
 /// The time from a command's last byte (its delimiter complete in the receiver) to the answer's
 /// first byte written to the UART, over 200 commands with the IMU and gauge being read. Printed
-/// for docs/ARCHITECTURE.md; bounded here by a tenth of the 5 ms period.
+/// for docs/MEASUREMENTS.md ("The firmware in simavr"); bounded here by a tenth of the 5 ms period.
 #[test]
 fn answer_latency_in_cycles() {
     let Some(mut b) = board("answer_latency_in_cycles") else {

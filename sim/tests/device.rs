@@ -98,7 +98,7 @@ fn self_test_figures_hold() {
 
 #[test]
 fn the_other_rig_layouts_fail_what_the_shipped_one_holds() {
-    // docs/ARCHITECTURE.md, "The rig": one belly rope, two lines on the centreline and two
+    // docs/MEASUREMENTS.md, "The rig layouts' self-test": one belly rope, two lines on the centreline and two
     // slings sliding over the hook each fail at least one of: upright when hung limp, upright
     // after a knock, lines clear of the body.
     for name in ["single-belly", "two-lines-centreline", "two-sliding-slings"] {

@@ -2,7 +2,7 @@
 //! quiet run and then the same run beside stress-ng loading every core, the memory and the
 //! disk; the loaded run must complete with byte-identical trials. Its own test binary, so that
 //! the load meets no other test of this suite. Needs stress-ng (CI installs it); without it the
-//! test says so and skips. The full figure (10 main jobs) is in docs/ARCHITECTURE.md.
+//! test says so and skips. The full figure (10 main jobs) is in docs/MEASUREMENTS.md ("The main job under load").
 
 #![allow(clippy::unwrap_used)] // test helpers panic on failure by design
 

@@ -44,7 +44,7 @@ pub struct BoConfig {
 
 impl BoConfig {
     /// Defaults for a box, chosen on the quality suite (`optimizer bench-quality`, 11 functions,
-    /// 20 seeds: the best mean rank of our settings, docs/ARCHITECTURE.md): Matérn 5/2, the
+    /// 20 seeds: the best mean rank of our settings, docs/MEASUREMENTS.md, "Optimizer speed and quality"): Matérn 5/2, the
     /// budget-aware policy (log-EI, then the best posterior mean), Yeo–Johnson output warping,
     /// 5 Sobol points, maximising. `kappa` 2.576 applies when `acquisition` is UCB.
     pub fn new(bounds: Vec<[f64; 2]>, seed: u64) -> Self {
