@@ -63,7 +63,29 @@ pub struct BestFile {
 }
 
 impl Merit {
-    /// The parameters: h (mm), kp1, kv1, kp2, kv2.
+    /// Trial `trial` with its fitness (%), support (cm; None: no rope) and parameters `x` in
+    /// the order of `PARAM_NAMES` (the named fields are best.toml's keys).
+    pub fn new(
+        trial: u32,
+        fitness_pct: f64,
+        support_cm: Option<f64>,
+        x: [f64; slimdog_protocol::PARAM_COUNT],
+    ) -> Self {
+        let [h_mm, kp1, kv1, kp2, kv2] = x;
+        Self {
+            trial,
+            fitness_pct,
+            support_cm,
+            h_mm,
+            kp1,
+            kv1,
+            kp2,
+            kv2,
+            posterior_mean_pct: None,
+        }
+    }
+
+    /// The parameters in the order of `PARAM_NAMES`: h (mm), kp1, kv1, kp2, kv2.
     pub fn x(&self) -> [f64; slimdog_protocol::PARAM_COUNT] {
         [self.h_mm, self.kp1, self.kv1, self.kp2, self.kv2]
     }

@@ -11,17 +11,16 @@ use crate::bo::{BoError, Optimizer};
 use crate::journal::TrialRecord;
 
 fn merit(r: &TrialRecord) -> Merit {
-    Merit {
-        trial: r.trial,
-        fitness_pct: r.figures.fitness_pct,
-        support_cm: r.support_m.map(|m| m * 100.0),
-        h_mm: r.x[0],
-        kp1: r.x[1],
-        kv1: r.x[2],
-        kp2: r.x[3],
-        kv2: r.x[4],
-        posterior_mean_pct: None,
+    let mut x = [0.0; slimdog_protocol::PARAM_COUNT];
+    for (d, s) in x.iter_mut().zip(&r.x) {
+        *d = *s;
     }
+    Merit::new(
+        r.trial,
+        r.figures.fitness_pct,
+        r.support_m.map(|m| m * 100.0),
+        x,
+    )
 }
 
 /// P1, P2 and P3 of the journaled trials.

@@ -140,12 +140,7 @@ fn next_trial(
         })?;
         let p2 = best.p2;
         let support = spec.experiment.final_support().and_then(Support::height_m);
-        (
-            PlanKind::Replay,
-            vec![p2.h_mm, p2.kp1, p2.kv1, p2.kp2, p2.kv2],
-            support,
-            None,
-        )
+        (PlanKind::Replay, p2.x().to_vec(), support, None)
     };
     Ok(NextTrial {
         kind,
