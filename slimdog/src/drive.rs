@@ -20,7 +20,7 @@ use slimdog_protocol::shm::{
 };
 use slimdog_rundir::controller_report::ControllerReport;
 
-use crate::run::{Proc, spawn};
+use crate::run::{Proc, RobotLink, controller_args, sim_base_args, spawn};
 use crate::term::{RawTerminal, read_keys};
 
 /// What `slimdog drive` was asked.
@@ -234,38 +234,28 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         .unwrap_or_default();
     let link = RunDir::new(&dir).serial_link();
     let mut procs: Vec<Proc> = Vec::new();
-    let mut ctl_args = vec![
-        "--experiment".to_string(),
-        experiment.display().to_string(),
-        "--mode".to_string(),
-        "realtime".to_string(),
-        "--instance".to_string(),
-        instance.clone(),
-        "--report".to_string(),
-        RunDir::new(&dir).controller_report().display().to_string(),
-    ];
-    match &args.serial {
-        Some(port) => ctl_args.extend(["--port".to_string(), port.clone()]),
+    let robot_link = match &args.serial {
+        Some(port) => RobotLink::Port(port),
         None => {
-            let mut sim_args = vec![
-                "--mode".to_string(),
-                "realtime".to_string(),
-                "--link-file".to_string(),
-                link.display().to_string(),
-            ];
-            sim_args.extend(robot_args.iter().cloned());
             procs.push(spawn(
                 "sim",
                 "slimdog-sim",
-                &sim_args,
+                &sim_base_args("realtime", &link, &robot_args),
                 &RunDir::new(&dir).logs(),
                 false,
                 false,
             )?);
-            ctl_args.extend(["--link-file".to_string(), link.display().to_string()]);
+            RobotLink::Sim(&link)
         }
-    }
-    ctl_args.extend(robot_args.iter().cloned());
+    };
+    let ctl_args = controller_args(
+        &experiment.display().to_string(),
+        &instance,
+        "realtime",
+        &RunDir::new(&dir).controller_report(),
+        robot_link,
+        &robot_args,
+    );
     procs.push(spawn(
         "controller",
         "rt-controller",

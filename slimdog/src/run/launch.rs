@@ -195,19 +195,67 @@ pub(crate) fn die_with_parent(cmd: &mut Command) {
     }
 }
 
+/// Where the controller finds the robot.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum RobotLink<'a> {
+    /// A real robot's serial port.
+    Port(&'a str),
+    /// The simulator's link file (the pty it serves).
+    Sim(&'a Path),
+}
+
+/// The controller's command line (`rt-controller`), the one `slimdog run` and `slimdog drive`
+/// start: the experiment file, the iceoryx2 instance, the pacing (`lockstep` or `realtime`),
+/// where its report goes, the robot's link, and the robot description's arguments.
+pub(crate) fn controller_args(
+    experiment: &str,
+    instance: &str,
+    mode: &str,
+    report: &Path,
+    link: RobotLink<'_>,
+    robot_args: &[String],
+) -> Vec<String> {
+    let mut a: Vec<String> = vec![
+        "--experiment".into(),
+        experiment.into(),
+        "--instance".into(),
+        instance.into(),
+        "--mode".into(),
+        mode.into(),
+        "--report".into(),
+        report.display().to_string(),
+    ];
+    match link {
+        RobotLink::Port(port) => a.extend(["--port".into(), port.into()]),
+        RobotLink::Sim(file) => a.extend(["--link-file".into(), file.display().to_string()]),
+    }
+    a.extend(robot_args.iter().cloned());
+    a
+}
+
+/// The simulator's command line that every start shares: its pacing, the link file it writes,
+/// and the robot description's arguments (`slimdog drive` starts it with these alone).
+pub(crate) fn sim_base_args(mode: &str, link: &Path, robot_args: &[String]) -> Vec<String> {
+    let mut a: Vec<String> = vec![
+        "--mode".into(),
+        mode.into(),
+        "--link-file".into(),
+        link.display().to_string(),
+    ];
+    a.extend(robot_args.iter().cloned());
+    a
+}
+
 /// The simulator's arguments for this invocation.
 fn sim_args(inv: &Invocation) -> Vec<String> {
     let args = inv.args;
-    let mut sim_args = vec![
-        "--mode".into(),
-        inv.mode.clone(),
+    let mut sim_args = sim_base_args(&inv.mode, &inv.link, &inv.robot_args);
+    sim_args.extend([
         "--instance".into(),
         inv.instance.clone(),
-        "--link-file".into(),
-        inv.link.display().to_string(),
         "--seed".into(),
         inv.seed.to_string(),
-    ];
+    ]);
     if !inv.experiment.timing.re_stand {
         sim_args.push("--carry-over".into());
     }
@@ -223,7 +271,6 @@ fn sim_args(inv: &Invocation) -> Vec<String> {
             RunDir::new(inv.dir).ground_truth().display().to_string(),
         ]);
     }
-    sim_args.extend(inv.robot_args.clone());
     if let Some(elf) = &args.firmware {
         sim_args.extend(["--firmware".into(), elf.display().to_string()]);
     }
@@ -389,21 +436,18 @@ impl Optimizer {
 /// Start the controller, on the simulator's link or the real robot's port.
 pub(super) fn start_controller(inv: &Invocation) -> anyhow::Result<Proc> {
     let args = inv.args;
-    let mut ctl_args = vec![
-        "--experiment".into(),
-        inv.exp.clone(),
-        "--instance".into(),
-        inv.instance.clone(),
-        "--mode".into(),
-        inv.mode.clone(),
-        "--report".into(),
-        inv.report_path.display().to_string(),
-    ];
-    match &args.serial {
-        Some(port) => ctl_args.extend(["--port".into(), port.clone()]),
-        None => ctl_args.extend(["--link-file".into(), inv.link.display().to_string()]),
-    }
-    ctl_args.extend(inv.robot_args.clone());
+    let link = match &args.serial {
+        Some(port) => RobotLink::Port(port),
+        None => RobotLink::Sim(&inv.link),
+    };
+    let ctl_args = controller_args(
+        &inv.exp,
+        &inv.instance,
+        &inv.mode,
+        &inv.report_path,
+        link,
+        &inv.robot_args,
+    );
     spawn(
         "controller",
         "rt-controller",
