@@ -320,6 +320,16 @@ impl ExperimentConfig {
 
     /// Second loading step: every rule an experiment file must keep, given the robot it runs on.
     pub(crate) fn validate(&self, check: &Check, robot: &RobotConfig) -> Result<(), ConfigError> {
+        self.validate_name(check)?;
+        self.validate_schedule(check, robot)?;
+        self.validate_bounds(check)?;
+        self.validate_timing(check, robot)?;
+        self.validate_optimizer(check)?;
+        self.validate_evaluation(check)
+    }
+
+    /// `name`: not empty, and only what a directory name may safely hold.
+    fn validate_name(&self, check: &Check) -> Result<(), ConfigError> {
         if self.name.trim().is_empty() {
             return Err(check.fail("name", "\"\"", "must not be empty"));
         }
@@ -334,6 +344,12 @@ impl ExperimentConfig {
                 "may hold only ASCII letters, digits, '-' and '_' (it names directories)",
             ));
         }
+        Ok(())
+    }
+
+    /// `schedule`: at least one block, each of at least one trial at a support within the
+    /// robot's extended height, and 1..10000 trials in all.
+    fn validate_schedule(&self, check: &Check, robot: &RobotConfig) -> Result<(), ConfigError> {
         if self.schedule.is_empty() {
             return Err(check.fail("schedule", "[]", "must have at least one block"));
         }
@@ -348,14 +364,22 @@ impl ExperimentConfig {
         }
         let total = self.trial_count();
         check.within_int("schedule", u64::from(total), 1, 10_000)?;
+        Ok(())
+    }
 
+    /// `bounds`: each an interval, the trot height's within 0..300 mm.
+    fn validate_bounds(&self, check: &Check) -> Result<(), ConfigError> {
         for (name, range) in PARAM_NAMES.iter().zip(self.bounds.as_array()) {
             check.interval(&format!("bounds.{name}"), range)?;
         }
         let [hlo, hhi] = self.bounds.h_mm;
         check.within("bounds.h_mm[0]", hlo, 0.0, 300.0)?;
         check.within("bounds.h_mm[1]", hhi, 0.0, 300.0)?;
+        Ok(())
+    }
 
+    /// `timing`: no negative times, and a trot of at least two of the robot's gait periods.
+    fn validate_timing(&self, check: &Check, robot: &RobotConfig) -> Result<(), ConfigError> {
         let t = &self.timing;
         check.non_negative("timing.settle_s", t.settle_s)?;
         check.positive("timing.trot_s", t.trot_s)?;
@@ -370,7 +394,11 @@ impl ExperimentConfig {
                 ),
             ));
         }
+        Ok(())
+    }
 
+    /// `optimizer`: a positive kappa and each count within its range.
+    fn validate_optimizer(&self, check: &Check) -> Result<(), ConfigError> {
         let o = &self.optimizer;
         check.positive("optimizer.kappa", o.kappa)?;
         check.within_int(
@@ -398,13 +426,18 @@ impl ExperimentConfig {
             1,
             100,
         )?;
+        Ok(())
+    }
 
+    /// `evaluation`: P2's trials among the scheduled ones, 1..50 replays, `fall_up_z` a
+    /// cosine.
+    fn validate_evaluation(&self, check: &Check) -> Result<(), ConfigError> {
         let e = &self.evaluation;
         check.within_int(
             "evaluation.p2_trials",
             u64::from(e.p2_trials),
             1,
-            u64::from(total),
+            u64::from(self.trial_count()),
         )?;
         check.within_int("evaluation.replays", u64::from(e.replays), 1, 50)?;
         check.within("evaluation.fall_up_z", e.fall_up_z, -1.0, 1.0)?;

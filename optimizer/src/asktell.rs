@@ -105,72 +105,7 @@ impl Session {
             return error("expected a JSON object");
         };
         if obj.contains_key("bounds") {
-            if self.optimizer.is_some() {
-                return error("already initialised");
-            }
-            let init: Init = match serde_json::from_value(value) {
-                Ok(i) => i,
-                Err(e) => return error(format!("bad init line: {e}")),
-            };
-            let maximize = match (init.maximize, init.minimize) {
-                (Some(a), Some(b)) if a == b => {
-                    return error(format!(
-                        "\"maximize\": {a} and \"minimize\": {b} contradict each other"
-                    ));
-                }
-                (Some(a), _) => a,
-                (None, Some(b)) => !b,
-                (None, None) => true,
-            };
-            let mut cfg = BoConfig::new(init.bounds, init.seed);
-            cfg.maximize = maximize;
-            cfg.budget = init.budget;
-            if let Some(a) = init.acquisition {
-                cfg.acquisition = a;
-            }
-            if let Some(w) = init.output_warping {
-                cfg.output_warping = w;
-            }
-            if let Some(p) = init.hp_period {
-                cfg.hp_period = p;
-            }
-            if let Some(k) = init.kernel {
-                cfg.kernel = k;
-            }
-            if let Some(k) = init.kappa {
-                cfg.kappa = k;
-            }
-            if let Some(k) = init.kappa_schedule {
-                cfg.kappa_schedule = k;
-            }
-            if let Some(d) = init.initial_design {
-                cfg.initial_design = d;
-            }
-            if let Some(n) = init.initial_points {
-                cfg.initial_points = n;
-            }
-            if let Some(n) = init.hyper_restarts {
-                cfg.hyper_restarts = n;
-            }
-            if let Some(n) = init.candidates {
-                cfg.candidates = n;
-            }
-            let acquisition = serde_json::to_value(cfg.acquisition).unwrap_or(Value::Null);
-            let warping = serde_json::to_value(cfg.output_warping).unwrap_or(Value::Null);
-            return match Optimizer::new(cfg) {
-                Ok(o) => {
-                    self.optimizer = Some(o);
-                    self.budget = init.budget;
-                    json!({
-                        "ok": true,
-                        "maximize": maximize,
-                        "acquisition": acquisition,
-                        "output_warping": warping,
-                        "budget": init.budget,
-                    })
-                }
-                Err(e) => error(e),
-            };
+            return self.init(value);
         }
         let Some(opt) = self.optimizer.as_mut() else {
             return error("not initialised: the first line must give the bounds");
@@ -179,50 +114,148 @@ impl Session {
             return error("expected one of {\"ask\": true}, {\"tell\": {...}}, {\"best\": true}");
         }
         if obj.get("ask") == Some(&Value::Bool(true)) {
-            return match opt.ask(None) {
-                Ok(s) => {
-                    let mut reply = json!({ "x": s.x, "policy": s.policy });
-                    if let Some(m) = &s.model {
-                        reply["model"] = serde_json::to_value(m).unwrap_or(Value::Null);
-                    }
-                    if s.policy == "ucb" {
-                        reply["kappa"] = json!(s.kappa);
-                    }
-                    if s.repeat {
-                        reply["repeat"] = json!(true);
-                    }
-                    reply
-                }
-                Err(e) => error(e),
-            };
+            return ask(opt);
         }
         if obj.get("best") == Some(&Value::Bool(true)) {
-            return match opt.best() {
-                Some((x, y)) => {
-                    let mut reply = json!({ "x": x, "y": y });
-                    match opt.best_mean(opt.len()) {
-                        Ok(Some(r)) => {
-                            reply["best_mean"] = json!({ "x": r.x, "y": r.y, "mean": r.mean });
-                        }
-                        Ok(None) => {}
-                        Err(e) => reply["best_mean_error"] = json!(e.to_string()),
-                    }
-                    reply
-                }
-                None => error("nothing told yet"),
-            };
+            return best(opt);
         }
         if let Some(t) = obj.get("tell") {
-            let tell: Tell = match serde_json::from_value(t.clone()) {
-                Ok(t) => t,
-                Err(e) => return error(format!("bad tell: {e}")),
-            };
-            return match opt.tell(&tell.x, None, tell.y) {
-                Ok(()) => json!({ "ok": true }),
-                Err(e) => error(e),
-            };
+            return tell(opt, t);
         }
         error("expected one of {\"ask\": true}, {\"tell\": {...}}, {\"best\": true}")
+    }
+
+    /// Answer the init line `value` (the one with the bounds): start the optimiser, or say why
+    /// not (a second init line, a malformed one, contradicting directions, refused settings).
+    fn init(&mut self, value: Value) -> Value {
+        if self.optimizer.is_some() {
+            return error("already initialised");
+        }
+        let init: Init = match serde_json::from_value(value) {
+            Ok(i) => i,
+            Err(e) => return error(format!("bad init line: {e}")),
+        };
+        let maximize = match (init.maximize, init.minimize) {
+            (Some(a), Some(b)) if a == b => {
+                return error(format!(
+                    "\"maximize\": {a} and \"minimize\": {b} contradict each other"
+                ));
+            }
+            (Some(a), _) => a,
+            (None, Some(b)) => !b,
+            (None, None) => true,
+        };
+        let budget = init.budget;
+        let cfg = init.config(maximize);
+        let acquisition = serde_json::to_value(cfg.acquisition).unwrap_or(Value::Null);
+        let warping = serde_json::to_value(cfg.output_warping).unwrap_or(Value::Null);
+        match Optimizer::new(cfg) {
+            Ok(o) => {
+                self.optimizer = Some(o);
+                self.budget = budget;
+                json!({
+                    "ok": true,
+                    "maximize": maximize,
+                    "acquisition": acquisition,
+                    "output_warping": warping,
+                    "budget": budget,
+                })
+            }
+            Err(e) => error(e),
+        }
+    }
+}
+
+impl Init {
+    /// The optimiser's configuration: the bounds, seed and budget, the direction `maximize`,
+    /// and each optional setting the line gives over the default.
+    fn config(self, maximize: bool) -> BoConfig {
+        let mut cfg = BoConfig::new(self.bounds, self.seed);
+        cfg.maximize = maximize;
+        cfg.budget = self.budget;
+        if let Some(a) = self.acquisition {
+            cfg.acquisition = a;
+        }
+        if let Some(w) = self.output_warping {
+            cfg.output_warping = w;
+        }
+        if let Some(p) = self.hp_period {
+            cfg.hp_period = p;
+        }
+        if let Some(k) = self.kernel {
+            cfg.kernel = k;
+        }
+        if let Some(k) = self.kappa {
+            cfg.kappa = k;
+        }
+        if let Some(k) = self.kappa_schedule {
+            cfg.kappa_schedule = k;
+        }
+        if let Some(d) = self.initial_design {
+            cfg.initial_design = d;
+        }
+        if let Some(n) = self.initial_points {
+            cfg.initial_points = n;
+        }
+        if let Some(n) = self.hyper_restarts {
+            cfg.hyper_restarts = n;
+        }
+        if let Some(n) = self.candidates {
+            cfg.candidates = n;
+        }
+        cfg
+    }
+}
+
+/// Answer `{"ask": true}`: the next point, its policy and, past the initial design, the
+/// fitted model (with UCB's kappa, and `repeat` when it is a point already asked).
+fn ask(opt: &mut Optimizer) -> Value {
+    match opt.ask(None) {
+        Ok(s) => {
+            let mut reply = json!({ "x": s.x, "policy": s.policy });
+            if let Some(m) = &s.model {
+                reply["model"] = serde_json::to_value(m).unwrap_or(Value::Null);
+            }
+            if s.policy == "ucb" {
+                reply["kappa"] = json!(s.kappa);
+            }
+            if s.repeat {
+                reply["repeat"] = json!(true);
+            }
+            reply
+        }
+        Err(e) => error(e),
+    }
+}
+
+/// Answer `{"best": true}`: the best observed point and the tried point with the best
+/// posterior mean.
+fn best(opt: &mut Optimizer) -> Value {
+    match opt.best() {
+        Some((x, y)) => {
+            let mut reply = json!({ "x": x, "y": y });
+            match opt.best_mean(opt.len()) {
+                Ok(Some(r)) => {
+                    reply["best_mean"] = json!({ "x": r.x, "y": r.y, "mean": r.mean });
+                }
+                Ok(None) => {}
+                Err(e) => reply["best_mean_error"] = json!(e.to_string()),
+            }
+            reply
+        }
+        None => error("nothing told yet"),
+    }
+}
+
+/// Answer `{"tell": t}`: record the observation, or say why it is refused.
+fn tell(opt: &mut Optimizer, t: &Value) -> Value {
+    let tell: Tell = match serde_json::from_value(t.clone()) {
+        Ok(t) => t,
+        Err(e) => return error(format!("bad tell: {e}")),
+    };
+    match opt.tell(&tell.x, None, tell.y) {
+        Ok(()) => json!({ "ok": true }),
+        Err(e) => error(e),
     }
 }
 

@@ -12,8 +12,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
-use slimdog_config::{ExperimentConfig, RobotConfig};
-use slimdog_optimizer::daemon::{Outcome, RunSpec, run, run_gated};
+use slimdog_config::{Acquisition, ExperimentConfig, OutputWarping, RobotConfig};
+use slimdog_optimizer::bench::{RunResult, SUITE, Setting, bo_run, quantile, random_run};
+use slimdog_optimizer::daemon::{Fixed, Outcome, RunSpec, run, run_gated};
 
 /// Gaussian-process Bayesian optimisation with UCB for Slimdog's gait parameters.
 #[derive(Debug, Parser)]
@@ -89,18 +90,7 @@ fn main() -> anyhow::Result<()> {
     slimdog_config::logging::init();
     let cli = Cli::parse();
     match cli.command {
-        Some(Command::AskTell) => {
-            let mut session = slimdog_optimizer::asktell::Session::new();
-            let stdin = std::io::stdin();
-            let mut out = std::io::stdout().lock();
-            for line in stdin.lock().lines() {
-                let line = line.context("reading stdin")?;
-                let answer = session.handle(&line);
-                writeln!(out, "{answer}")?;
-                out.flush()?;
-            }
-            Ok(())
-        }
+        Some(Command::AskTell) => ask_tell(),
         Some(Command::BenchQuality {
             budget,
             seeds,
@@ -109,97 +99,122 @@ fn main() -> anyhow::Result<()> {
             out,
             candidates,
         }) => bench_quality(budget, seeds, functions, &settings, out, candidates),
-        None => {
-            let (Some(exp), Some(instance), Some(run_dir)) =
-                (cli.experiment, cli.instance, cli.run_dir)
-            else {
-                bail!(
-                    "optimizer: the daemon needs --experiment, --instance and --run-dir (or use `optimizer ask-tell`)"
-                );
-            };
-            // A config that does not load, or a run directory that is not this run's, will not
-            // change by starting again: say "do not retry" to `slimdog run`.
-            let refuse = |e: &dyn std::fmt::Display| -> ! {
-                eprintln!("{e:#}");
-                std::process::exit(slimdog_protocol::exit::DO_NOT_RETRY)
-            };
-            let robot =
-                RobotConfig::load_or_default(cli.robot.as_deref()).unwrap_or_else(|e| refuse(&e));
-            let mut experiment =
-                ExperimentConfig::load(&exp, &robot).unwrap_or_else(|e| refuse(&e));
-            if let Some(seed) = cli.seed {
-                experiment.seed = seed;
-            }
-            let experiment_text = std::fs::read_to_string(&exp)
-                .with_context(|| format!("optimizer: reading {}", exp.display()))?;
-            let robot_text = match &cli.robot {
-                Some(p) => std::fs::read_to_string(p)
-                    .with_context(|| format!("optimizer: reading {}", p.display()))?,
-                None => slimdog_config::DEFAULT_ROBOT_TOML.to_string(),
-            };
-            let mut spec = RunSpec::new(experiment, &robot, instance, run_dir)
-                .with_files(&experiment_text, &robot_text);
-            spec.trials = cli.trials;
-            spec.trot_s = cli.trot_seconds;
-            if let Some(x) = cli.fixed {
-                let x: [f64; slimdog_protocol::PARAM_COUNT] = x
-                    .try_into()
-                    .map_err(|_| anyhow::anyhow!("optimizer: --fixed takes five numbers"))?;
-                if let Some(bad) = x.iter().find(|v| !v.is_finite()) {
-                    bail!("optimizer: --fixed has a value that is not a finite number: {bad}");
-                }
-                let support_m = match cli.support.as_deref() {
-                    None => spec
-                        .experiment
-                        .final_support()
-                        .and_then(slimdog_config::Support::height_m),
-                    Some(text) => text
-                        .parse::<slimdog_config::Support>()
-                        .map_err(|e| anyhow::anyhow!("optimizer: --support {e}"))?
-                        .height_m(),
-                };
-                if let Some(m) = support_m
-                    && m > spec.max_support_m
-                {
-                    bail!(
-                        "optimizer: --support {:.1} cm is above the robot's extended height ({:.1} cm)",
-                        m * 100.0,
-                        spec.max_support_m * 100.0
-                    );
-                }
-                spec.fixed = Some(slimdog_optimizer::daemon::Fixed { x, support_m });
-            }
-            let outcome = if cli.confirm_support {
-                run_gated(&spec, &mut ask_operator)
-            } else {
-                run(&spec)
-            };
-            let outcome = match outcome {
-                Ok(o) => o,
-                Err(e) if e.is_permanent() => refuse(&e),
-                Err(e) => return Err(e.into()),
-            };
-            match outcome {
-                Outcome::Done(best) => {
-                    // The result is best.toml in the run directory (BestFile); this line is
-                    // for people.
-                    eprintln!(
-                        "optimizer: done: P1 {:.2}% (trial {}); {} written",
-                        best.p1.fitness_pct,
-                        best.p1.trial + 1,
-                        slimdog_rundir::RunDir::new(&spec.run_dir).best().display()
-                    );
-                    Ok(())
-                }
-                Outcome::Interrupted => {
-                    eprintln!("optimizer: interrupted; resume with the same --run-dir");
-                    std::process::exit(130);
-                }
-            }
+        None => daemon(cli),
+    }
+}
+
+/// `optimizer ask-tell`: one JSON answer on stdout for each JSON line on stdin.
+fn ask_tell() -> anyhow::Result<()> {
+    let mut session = slimdog_optimizer::asktell::Session::new();
+    let stdin = std::io::stdin();
+    let mut out = std::io::stdout().lock();
+    for line in stdin.lock().lines() {
+        let line = line.context("reading stdin")?;
+        let answer = session.handle(&line);
+        writeln!(out, "{answer}")?;
+        out.flush()?;
+    }
+    Ok(())
+}
+
+/// Print `e` and exit with "do not retry": a config that does not load, or a run directory
+/// that is not this run's, will not change by starting again; this tells `slimdog run` so.
+fn refuse(e: &dyn std::fmt::Display) -> ! {
+    eprintln!("{e:#}");
+    std::process::exit(slimdog_protocol::exit::DO_NOT_RETRY)
+}
+
+/// The daemon (no subcommand): load the experiment and robot, run the search (or the
+/// `--fixed` set) and say how it ended.
+fn daemon(cli: Cli) -> anyhow::Result<()> {
+    let (Some(exp), Some(instance), Some(run_dir)) = (cli.experiment, cli.instance, cli.run_dir)
+    else {
+        bail!(
+            "optimizer: the daemon needs --experiment, --instance and --run-dir (or use `optimizer ask-tell`)"
+        );
+    };
+    let robot = RobotConfig::load_or_default(cli.robot.as_deref()).unwrap_or_else(|e| refuse(&e));
+    let mut experiment = ExperimentConfig::load(&exp, &robot).unwrap_or_else(|e| refuse(&e));
+    if let Some(seed) = cli.seed {
+        experiment.seed = seed;
+    }
+    let experiment_text = std::fs::read_to_string(&exp)
+        .with_context(|| format!("optimizer: reading {}", exp.display()))?;
+    let robot_text = match &cli.robot {
+        Some(p) => std::fs::read_to_string(p)
+            .with_context(|| format!("optimizer: reading {}", p.display()))?,
+        None => slimdog_config::DEFAULT_ROBOT_TOML.to_string(),
+    };
+    let mut spec = RunSpec::new(experiment, &robot, instance, run_dir)
+        .with_files(&experiment_text, &robot_text);
+    spec.trials = cli.trials;
+    spec.trot_s = cli.trot_seconds;
+    if let Some(x) = cli.fixed {
+        spec.fixed = Some(fixed_run(x, cli.support.as_deref(), &spec)?);
+    }
+    let outcome = if cli.confirm_support {
+        run_gated(&spec, &mut ask_operator)
+    } else {
+        run(&spec)
+    };
+    let outcome = match outcome {
+        Ok(o) => o,
+        Err(e) if e.is_permanent() => refuse(&e),
+        Err(e) => return Err(e.into()),
+    };
+    match outcome {
+        Outcome::Done(best) => {
+            // The result is best.toml in the run directory (BestFile); this line is
+            // for people.
+            eprintln!(
+                "optimizer: done: P1 {:.2}% (trial {}); {} written",
+                best.p1.fitness_pct,
+                best.p1.trial + 1,
+                slimdog_rundir::RunDir::new(&spec.run_dir).best().display()
+            );
+            Ok(())
+        }
+        Outcome::Interrupted => {
+            eprintln!("optimizer: interrupted; resume with the same --run-dir");
+            std::process::exit(130);
         }
     }
 }
 
+/// The `--fixed` run of parameter set `x` at `--support` (cm or "none"; default the
+/// experiment's final support), or why it cannot be run.
+fn fixed_run(x: Vec<f64>, support: Option<&str>, spec: &RunSpec) -> anyhow::Result<Fixed> {
+    let x: [f64; slimdog_protocol::PARAM_COUNT] = x
+        .try_into()
+        .map_err(|_| anyhow::anyhow!("optimizer: --fixed takes five numbers"))?;
+    if let Some(bad) = x.iter().find(|v| !v.is_finite()) {
+        bail!("optimizer: --fixed has a value that is not a finite number: {bad}");
+    }
+    let support_m = match support {
+        None => spec
+            .experiment
+            .final_support()
+            .and_then(slimdog_config::Support::height_m),
+        Some(text) => text
+            .parse::<slimdog_config::Support>()
+            .map_err(|e| anyhow::anyhow!("optimizer: --support {e}"))?
+            .height_m(),
+    };
+    if let Some(m) = support_m
+        && m > spec.max_support_m
+    {
+        bail!(
+            "optimizer: --support {:.1} cm is above the robot's extended height ({:.1} cm)",
+            m * 100.0,
+            spec.max_support_m * 100.0
+        );
+    }
+    Ok(Fixed { x, support_m })
+}
+
+/// `optimizer bench-quality`: the suite's functions (or those named), each run with every
+/// setting and with random search over the seeds; a table on stdout, with `out` a JSON line
+/// per run.
 fn bench_quality(
     budget: u32,
     seeds: u64,
@@ -208,28 +223,7 @@ fn bench_quality(
     out: Option<PathBuf>,
     candidates: Option<u32>,
 ) -> anyhow::Result<()> {
-    use slimdog_config::{Acquisition, OutputWarping};
-    use slimdog_optimizer::bench::{RunResult, SUITE, Setting, bo_run, quantile, random_run};
-    let settings: Vec<Setting> = settings
-        .iter()
-        .map(|s| {
-            let (a, w) = match s.strip_suffix("+yj") {
-                Some(a) => (a, OutputWarping::YeoJohnson),
-                None => (s.as_str(), OutputWarping::None),
-            };
-            let acquisition = match a {
-                "ucb" => Acquisition::Ucb,
-                "log-ei" => Acquisition::LogEi,
-                "budget" => Acquisition::Budget,
-                other => bail!("optimizer: unknown setting {other:?} (ucb, log-ei, budget, each optionally +yj)"),
-            };
-            Ok(Setting {
-                acquisition,
-                warping: w,
-                candidates,
-            })
-        })
-        .collect::<anyhow::Result<_>>()?;
+    let settings = parse_settings(settings, candidates)?;
     let suite: Vec<_> = SUITE
         .iter()
         .filter(|tf| {
@@ -266,32 +260,67 @@ fn bench_quality(
         }
         rows.push((0..seeds).map(|s| random_run(tf, budget, s)).collect());
         for runs in rows {
-            if let Some(f) = file.as_mut() {
-                for r in &runs {
-                    writeln!(f, "{}", serde_json::to_string(r)?)?;
-                }
-            }
-            let mut regrets: Vec<f64> = runs.iter().map(|r| r.regret).collect();
-            let ms = 1e3 * runs.iter().map(|r| r.seconds_per_suggestion).sum::<f64>()
-                / runs.len().max(1) as f64;
-            let cpu_ms = 1e3
-                * runs
-                    .iter()
-                    .map(|r| r.cpu_seconds_per_suggestion)
-                    .sum::<f64>()
-                / runs.len().max(1) as f64;
-            let evals =
-                runs.iter().map(|r| r.evaluations_per_fit).sum::<f64>() / runs.len().max(1) as f64;
-            println!(
-                "| {} | {} | {:.4} | {:.4} | {:.4} | {ms:.2} | {cpu_ms:.2} | {evals:.1} |",
-                tf.name,
-                runs.first().map_or("", |r| r.peer.as_str()),
-                quantile(&mut regrets, 0.5),
-                quantile(&mut regrets, 0.25),
-                quantile(&mut regrets, 0.75),
-            );
+            bench_row(tf.name, &runs, file.as_mut())?;
         }
     }
+    Ok(())
+}
+
+/// The `--settings` of bench-quality (acquisition, optionally `+yj`), with `candidates` per
+/// acquisition.
+fn parse_settings(settings: &[String], candidates: Option<u32>) -> anyhow::Result<Vec<Setting>> {
+    settings
+        .iter()
+        .map(|s| {
+            let (a, w) = match s.strip_suffix("+yj") {
+                Some(a) => (a, OutputWarping::YeoJohnson),
+                None => (s.as_str(), OutputWarping::None),
+            };
+            let acquisition = match a {
+                "ucb" => Acquisition::Ucb,
+                "log-ei" => Acquisition::LogEi,
+                "budget" => Acquisition::Budget,
+                other => bail!("optimizer: unknown setting {other:?} (ucb, log-ei, budget, each optionally +yj)"),
+            };
+            Ok(Setting {
+                acquisition,
+                warping: w,
+                candidates,
+            })
+        })
+        .collect::<anyhow::Result<_>>()
+}
+
+/// One peer's runs of function `name`: their JSON lines to `file`, if any, and the table's
+/// row (regret quantiles, time per suggestion, likelihood evaluations per fit).
+fn bench_row(
+    name: &str,
+    runs: &[RunResult],
+    file: Option<&mut std::fs::File>,
+) -> anyhow::Result<()> {
+    if let Some(f) = file {
+        for r in runs {
+            writeln!(f, "{}", serde_json::to_string(r)?)?;
+        }
+    }
+    let mut regrets: Vec<f64> = runs.iter().map(|r| r.regret).collect();
+    let ms =
+        1e3 * runs.iter().map(|r| r.seconds_per_suggestion).sum::<f64>() / runs.len().max(1) as f64;
+    let cpu_ms = 1e3
+        * runs
+            .iter()
+            .map(|r| r.cpu_seconds_per_suggestion)
+            .sum::<f64>()
+        / runs.len().max(1) as f64;
+    let evals = runs.iter().map(|r| r.evaluations_per_fit).sum::<f64>() / runs.len().max(1) as f64;
+    println!(
+        "| {} | {} | {:.4} | {:.4} | {:.4} | {ms:.2} | {cpu_ms:.2} | {evals:.1} |",
+        name,
+        runs.first().map_or("", |r| r.peer.as_str()),
+        quantile(&mut regrets, 0.5),
+        quantile(&mut regrets, 0.25),
+        quantile(&mut regrets, 0.75),
+    );
     Ok(())
 }
 

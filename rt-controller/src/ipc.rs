@@ -18,6 +18,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2_bb_posix::signal::SignalHandler;
+use slimdog_protocol::identity::ResetCause;
 use slimdog_protocol::shm::{
     EpisodeSummary, ServiceKind, ShmError, Telemetry, TrialEnd, TrialPlan, open_service,
 };
@@ -332,6 +333,8 @@ fn work(shared: &Shared, mut ports: IpcPorts) {
     }
 }
 
+// One `match` that only maps each event to its log line (the two with more to say have their
+// own functions below): kept whole so that every line the loop can log reads in one place.
 /// One event as a log line.
 pub fn log_event(e: &Event) {
     match *e {
@@ -339,22 +342,13 @@ pub fn log_event(e: &Event) {
             firmware_version,
             servo_count,
             reset_cause,
-            probe_round_trip_us: p,
-        } => {
-            tracing::info!(
-                "rt-controller: device firmware {firmware_version:#06x} built for this robot description, {servo_count} servos, reset cause: {reset_cause}; round trip p50 {} µs, p99 {} µs, max {} µs; servos enabled",
-                p[0],
-                p[1],
-                p[3]
-            );
-            if reset_cause.is_alarming() {
-                tracing::warn!(
-                    "rt-controller: the device last reset by {}: {}",
-                    reset_cause.name(),
-                    reset_cause.meaning()
-                );
-            }
-        }
+            probe_round_trip_us,
+        } => log_started(
+            firmware_version,
+            servo_count,
+            reset_cause,
+            probe_round_trip_us,
+        ),
         Event::TrialStarted {
             trial,
             params,
@@ -374,28 +368,7 @@ pub fn log_event(e: &Event) {
             fitness_pct,
             mean_force_n,
             samples,
-        } => {
-            if end == TrialEnd::Completed {
-                tracing::info!(
-                    "rt-controller: trial {trial} done: fitness {fitness_pct:.2}% (mean rope force {mean_force_n:.2} N over {samples} gauge samples)"
-                );
-            } else if end.fall() {
-                tracing::info!(
-                    "rt-controller: trial {trial} done ({}): fitness {fitness_pct:.2}% (the fall policy's; mean rope force {mean_force_n:.2} N over {samples} gauge samples)",
-                    end.name()
-                );
-            } else {
-                tracing::warn!(
-                    "rt-controller: trial {trial} cut short ({}): not scored{}",
-                    end.name(),
-                    if end.retryable() {
-                        "; it may be run again"
-                    } else {
-                        ""
-                    }
-                );
-            }
-        }
+        } => log_trial_ended(trial, end, fitness_pct, mean_force_n, samples),
         Event::ParamsChanged { trial, params } => tracing::info!(
             "rt-controller: trial {trial} now trots h {:.1} mm, kp1 {:.3}, kv1 {:.3}, kp2 {:.3}, kv2 {:.3}",
             params[0],
@@ -461,5 +434,48 @@ pub fn log_event(e: &Event) {
             waited_ms as f64 / 1000.0,
             crate::device::Peer::state_name(state)
         ),
+    }
+}
+
+/// The session started: the device's firmware, servos, reset cause and probed round trips
+/// (p50, p99, max of `p`), and a warning where the reset cause is alarming.
+fn log_started(firmware_version: u16, servo_count: u8, reset_cause: ResetCause, p: [u32; 4]) {
+    tracing::info!(
+        "rt-controller: device firmware {firmware_version:#06x} built for this robot description, {servo_count} servos, reset cause: {reset_cause}; round trip p50 {} µs, p99 {} µs, max {} µs; servos enabled",
+        p[0],
+        p[1],
+        p[3]
+    );
+    if reset_cause.is_alarming() {
+        tracing::warn!(
+            "rt-controller: the device last reset by {}: {}",
+            reset_cause.name(),
+            reset_cause.meaning()
+        );
+    }
+}
+
+/// A trial ended: its score when completed or scored by the fall policy, else why it was
+/// cut short and whether it may be run again.
+fn log_trial_ended(trial: u32, end: TrialEnd, fitness_pct: f64, mean_force_n: f64, samples: u32) {
+    if end == TrialEnd::Completed {
+        tracing::info!(
+            "rt-controller: trial {trial} done: fitness {fitness_pct:.2}% (mean rope force {mean_force_n:.2} N over {samples} gauge samples)"
+        );
+    } else if end.fall() {
+        tracing::info!(
+            "rt-controller: trial {trial} done ({}): fitness {fitness_pct:.2}% (the fall policy's; mean rope force {mean_force_n:.2} N over {samples} gauge samples)",
+            end.name()
+        );
+    } else {
+        tracing::warn!(
+            "rt-controller: trial {trial} cut short ({}): not scored{}",
+            end.name(),
+            if end.retryable() {
+                "; it may be run again"
+            } else {
+                ""
+            }
+        );
     }
 }

@@ -24,8 +24,9 @@ use rt_controller::runtime::{
     Pacing, RunStats, Runtime, RuntimeConfig, RuntimeError, Stop, latency_timer_fix,
     latency_timer_ms,
 };
-use slimdog_config::{ExperimentConfig, Mode, RobotConfig};
+use slimdog_config::{ExperimentConfig, Mode, RobotConfig, TransportUse};
 use slimdog_protocol::files::LinkFile;
+use slimdog_protocol::shm::TrialEnd;
 
 /// The 200 Hz controller: Raibert in-place trot through the serial link.
 #[derive(Debug, Parser)]
@@ -99,12 +100,48 @@ fn main() {
     }
 }
 
+/// Parse the command line, run the experiment and print (and with `--report` write) the
+/// shutdown report; the run's error, if any, after the report.
 fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
     let experiment = ExperimentConfig::load(&cli.experiment, &robot)?;
+    let (port, peer_pid) = serial_port(&cli, &robot)?;
+    // The bus's worker thread first: it keeps the normal scheduling policy (threads started
+    // after the set-up below would inherit SCHED_FIFO).
+    let bus = WorkerBus::open(&cli.instance)?;
+    let fifo = set_up_scheduling(&cli, &robot);
+    let transport = robot.serial.transport_for(&port);
+    let device = open_device(&robot, &port, peer_pid, &transport)?;
+    let cfg = runtime_config(&cli, &robot, &experiment, &port, &transport);
+    tracing::info!(
+        "rt-controller: {:?} on {port}, instance {}",
+        cli.mode,
+        cli.instance
+    );
+    let memory = match rt_controller::rt::lock_memory() {
+        Ok(m) => m,
+        Err(w) => {
+            tracing::warn!("rt-controller: {w}");
+            w
+        }
+    };
+    let (result, stats, bus) = run_session(cli.mode, &robot, cfg, device, bus)?;
+    let (stop, safe_stop) = stop_of(&result);
+    let report = rt_controller::report::of_run(&stats, stop, safe_stop, fifo, memory, bus);
+    println!("{}", serde_json::to_string(&report)?);
+    if let Some(path) = &cli.report {
+        report.write(path)?;
+    }
+    result?;
+    Ok(())
+}
+
+/// The serial port to open and the process behind it, if known: `--port`, the port a
+/// `--link-file` names, or the robot description's `serial.port`.
+fn serial_port(cli: &Cli, robot: &RobotConfig) -> anyhow::Result<(String, Option<u32>)> {
     // The simulator's link file also names its process, which a lockstep wait looks at.
-    let (port, peer_pid) = match (&cli.port, &cli.link_file) {
+    Ok(match (&cli.port, &cli.link_file) {
         (Some(p), _) => (p.clone(), None),
         (None, Some(f)) => {
             let link = read_link_file(f)?;
@@ -118,12 +155,12 @@ fn run() -> anyhow::Result<()> {
             }
             (robot.serial.port.clone(), None)
         }
-    };
-    // The bus's worker thread first: it keeps the normal scheduling policy (threads started
-    // after the set-up below would inherit SCHED_FIFO).
-    let bus = WorkerBus::open(&cli.instance)?;
-    let write_timeout =
-        Duration::from_secs_f64(robot.controller.write_timeout_share * robot.controller.period_s());
+    })
+}
+
+/// Set up real-time scheduling (realtime mode) or only the CPU pinning (lockstep with
+/// `--cpu`), warning about what could not be had; whether the loop runs under SCHED_FIFO.
+fn set_up_scheduling(cli: &Cli, robot: &RobotConfig) -> bool {
     let mut fifo = false;
     if cli.mode == Mode::Realtime {
         let status = rt_controller::rt::setup(robot.controller.rt_priority, cli.cpu);
@@ -144,9 +181,21 @@ fn run() -> anyhow::Result<()> {
             status.pinned_cpu
         );
     }
-    let transport = robot.serial.transport_for(&port);
+    fifo
+}
+
+/// Open the serial link on `port`, wait out its transport's settling time and drop what
+/// arrived meanwhile where the transport asks for it; the framed device on it.
+fn open_device(
+    robot: &RobotConfig,
+    port: &str,
+    peer_pid: Option<u32>,
+    transport: &TransportUse,
+) -> anyhow::Result<FramedDevice<SerialLink>> {
+    let write_timeout =
+        Duration::from_secs_f64(robot.controller.write_timeout_share * robot.controller.period_s());
     let mut link =
-        SerialLink::open(&port, robot.serial.baud, write_timeout)?.with_peer_pid(peer_pid);
+        SerialLink::open(port, robot.serial.baud, write_timeout)?.with_peer_pid(peer_pid);
     if transport.settle_ms > 0 {
         tracing::info!(
             "rt-controller: {port} is a {} link: waiting {} ms after opening it{}",
@@ -163,21 +212,32 @@ fn run() -> anyhow::Result<()> {
     if transport.flush_input {
         link.discard_input()?;
     }
-    let device = FramedDevice::new(link);
-    let mut cfg = RuntimeConfig::new(&robot, &experiment);
+    Ok(FramedDevice::new(link))
+}
+
+/// The loop's configuration for this robot, experiment and port: the transport's answer lag
+/// (realtime), the adapter's latency timer (warned about above 1 ms) and how to reflash.
+fn runtime_config(
+    cli: &Cli,
+    robot: &RobotConfig,
+    experiment: &ExperimentConfig,
+    port: &str,
+    transport: &TransportUse,
+) -> RuntimeConfig {
+    let mut cfg = RuntimeConfig::new(robot, experiment);
     if cli.mode == Mode::Realtime {
         cfg.answer_lag = transport.answer_lag_periods;
     }
-    cfg.adapter_latency_timer_ms = latency_timer_ms(&port);
+    cfg.adapter_latency_timer_ms = latency_timer_ms(port);
     // What to run when the device's firmware was built for other robot numbers: the
     // simulator's port (its link file) runs an emulated firmware ELF, a robot's is flashed.
     cfg.firmware = if cli.link_file.is_some() {
         cfg.firmware.emulated(cli.robot.as_deref())
     } else {
-        cfg.firmware.board(&port, cli.robot.as_deref())
+        cfg.firmware.board(port, cli.robot.as_deref())
     };
     if let Some(ms) = cfg.adapter_latency_timer_ms {
-        let fix = latency_timer_fix(&port);
+        let fix = latency_timer_fix(port);
         if ms > 1 {
             tracing::warn!(
                 "rt-controller: {port} is a USB-serial adapter with a {ms} ms latency timer: every answer may wait that long; set it to 1 ms with `{fix}`"
@@ -185,22 +245,21 @@ fn run() -> anyhow::Result<()> {
         }
         cfg.port_fix = Some(fix);
     }
-    tracing::info!(
-        "rt-controller: {:?} on {port}, instance {}",
-        cli.mode,
-        cli.instance
-    );
-    let memory = match rt_controller::rt::lock_memory() {
-        Ok(m) => m,
-        Err(w) => {
-            tracing::warn!("rt-controller: {w}");
-            w
-        }
-    };
-    let (result, stats, bus) = match cli.mode {
+    cfg
+}
+
+/// Build the runtime on the clock `mode` calls for and drive it (see [`drive`]).
+fn run_session(
+    mode: Mode,
+    robot: &RobotConfig,
+    cfg: RuntimeConfig,
+    device: FramedDevice<SerialLink>,
+    bus: WorkerBus,
+) -> anyhow::Result<(Result<Stop, RuntimeError>, RunStats, BusCounts)> {
+    Ok(match mode {
         Mode::Realtime => {
             let rt = Runtime::new(
-                &robot,
+                robot,
                 cfg,
                 MonotonicClock::new(),
                 device,
@@ -212,7 +271,7 @@ fn run() -> anyhow::Result<()> {
         Mode::Lockstep => {
             let timeout = Duration::from_secs_f64(robot.controller.lockstep_timeout_s);
             let rt = Runtime::new(
-                &robot,
+                robot,
                 cfg,
                 LockstepClock::new(),
                 device,
@@ -221,8 +280,13 @@ fn run() -> anyhow::Result<()> {
             )?;
             drive(rt)
         }
-    };
-    let stop = match &result {
+    })
+}
+
+/// How the run stopped, for the report, and for a safe stop or sensor fault its reason and
+/// cause.
+fn stop_of(result: &Result<Stop, RuntimeError>) -> (StopKind, Option<(String, TrialEnd)>) {
+    let stop = match result {
         Ok(Stop::Done) => StopKind::Done,
         Ok(Stop::Terminated) => StopKind::Terminated,
         Ok(Stop::TickLimit) => StopKind::TickLimit,
@@ -231,16 +295,10 @@ fn run() -> anyhow::Result<()> {
         Err(RuntimeError::SensorFault { .. }) => StopKind::SensorFault,
         Err(_) => StopKind::Error,
     };
-    let safe_stop = match &result {
+    let safe_stop = match result {
         Err(RuntimeError::SafeStop { reason, cause, .. }) => Some((reason.clone(), *cause)),
         Err(RuntimeError::SensorFault { what, cause, .. }) => Some((what.clone(), *cause)),
         _ => None,
     };
-    let report = rt_controller::report::of_run(&stats, stop, safe_stop, fifo, memory, bus);
-    println!("{}", serde_json::to_string(&report)?);
-    if let Some(path) = &cli.report {
-        report.write(path)?;
-    }
-    result?;
-    Ok(())
+    (stop, safe_stop)
 }

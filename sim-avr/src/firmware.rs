@@ -13,6 +13,11 @@ use std::process::{Command, Output};
 
 use slimdog_protocol::identity::{FirmwareNumbers, KeyGroup};
 
+// The header's sections, one a table of the description; beside this file by path, as it is
+// also compiled into build.rs.
+#[path = "firmware_sections.rs"]
+mod sections;
+
 /// The board's clock the header's figures are computed for, Hz (an Arduino Mega 2560).
 pub const F_CPU_HZ: f64 = 16_000_000.0;
 
@@ -188,138 +193,25 @@ pub fn header(text: &str, file: &Path, generated_by: &str) -> Result<String, Hea
             path: file.to_path_buf(),
             message: e.to_string(),
         })?;
-    let n = |s: &str, k: &str| number(&t, file, s, k);
-
-    let baud = n("serial", "baud")?;
-    let ubrr = (F_CPU_HZ / (8.0 * baud)).round() - 1.0;
-    if !(0.0..=4095.0).contains(&ubrr) {
-        return Err(refuse(
-            file,
-            "serial",
-            "baud",
-            baud,
-            "a rate the U2X UART reaches at 16 MHz (1953..2000000)",
-        ));
-    }
-    let actual = F_CPU_HZ / (8.0 * (ubrr + 1.0));
-    if ((actual - baud) / baud).abs() > 0.02 {
-        return Err(refuse(
-            file,
-            "serial",
-            "baud",
-            baud,
-            "at most 2 % baud error at 16 MHz with U2X (16e6 / (8 (UBRR + 1)))",
-        ));
-    }
-
-    let refresh = n("servo_model", "refresh_hz")?;
-    let pmin = n("servo_model", "pulse_min_us")?;
-    let pmax = n("servo_model", "pulse_max_us")?;
-    if pmin.fract() != 0.0 || pmin < 1.0 {
-        return Err(refuse(
-            file,
-            "servo_model",
-            "pulse_min_us",
-            pmin,
-            "a whole number of µs, at least 1",
-        ));
-    }
-    if pmax.fract() != 0.0 || pmax <= pmin {
-        return Err(refuse(
-            file,
-            "servo_model",
-            "pulse_max_us",
-            pmax,
-            "a whole number of µs above pulse_min_us",
-        ));
-    }
-    // Timer ticks of 0.5 µs a servo period.
-    let ticks = 2.0e6 / refresh;
-    if (ticks - ticks.round()).abs() > 1e-6
-        || ticks.round() % 2.0 != 0.0
-        || ticks > 65536.0
-        || ticks < 2.0 * pmax + 1024.0
-    {
-        return Err(refuse(
-            file,
-            "servo_model",
-            "refresh_hz",
-            refresh,
-            "a period of an even number of 0.5 µs timer ticks, at most 32.768 ms and 0.5 ms longer than pulse_max_us (e.g. 50)",
-        ));
-    }
-
-    let watchdog_ms = n("sim", "watchdog_ms")?;
-    let watchdog_us = watchdog_ms * 1000.0;
-    if watchdog_us.fract() != 0.0 || watchdog_us < 1000.0 {
-        return Err(refuse(
-            file,
-            "sim",
-            "watchdog_ms",
-            watchdog_ms,
-            "a whole number of µs, at least 1 ms",
-        ));
-    }
-
-    let gyro = n("imu", "gyro_range_dps")?;
-    let gyro_fs = choice(
-        file,
-        "imu",
-        "gyro_range_dps",
-        gyro,
-        &[250.0, 500.0, 1000.0, 2000.0],
-    )?;
-    let accel = n("imu", "accel_range_g")?;
-    let accel_fs = choice(file, "imu", "accel_range_g", accel, &[2.0, 4.0, 8.0, 16.0])?;
-    let dlpf = n("imu", "dlpf_hz")?;
-    let dlpf_cfg = choice(
-        file,
-        "imu",
-        "dlpf_hz",
-        dlpf,
-        &[260.0, 184.0, 94.0, 44.0, 21.0, 10.0, 5.0],
-    )?;
-    let rate = n("imu", "sample_rate_hz")?;
-    // With the low-pass filter on (DLPF_CFG 1..6) the gyro's output rate is 1 kHz; at 0, 8 kHz.
-    let base = if dlpf_cfg == 0 { 8000.0 } else { 1000.0 };
-    let div = base / rate - 1.0;
-    if (div - div.round()).abs() > 1e-9 || !(0.0..=255.0).contains(&div) {
-        return Err(refuse(
-            file,
-            "imu",
-            "sample_rate_hz",
-            rate,
-            &format!("{base} Hz / (1 + SMPLRT_DIV), SMPLRT_DIV 0..255"),
-        ));
-    }
-    let gauge_rate = n("gauge", "sample_rate_hz")?;
-    // The HX711's RATE pin (10 or 80 samples/s) is wired on its board, not set by the firmware.
-    choice(file, "gauge", "sample_rate_hz", gauge_rate, &[10.0, 80.0])?;
-    let platform = n("rig", "platform_height_m")?;
-    let platform_mm = (platform * 1000.0 - 1e-9).ceil();
-    if !(1.0..65535.0).contains(&platform_mm) {
-        return Err(refuse(
-            file,
-            "rig",
-            "platform_height_m",
-            platform,
-            "1 mm .. 65.5 m",
-        ));
-    }
+    let serial = sections::Serial::read(&t, file)?;
+    let servo = sections::Servo::read(&t, file)?;
+    let watchdog = sections::Watchdog::read(&t, file)?;
+    let imu = sections::Imu::read(&t, file)?;
+    sections::check_gauge(&t, file)?;
+    let rig = sections::Rig::read(&t, file)?;
 
     let numbers = FirmwareNumbers {
-        serial_baud: baud,
-        servo_refresh_hz: refresh,
-        servo_pulse_min_us: pmin,
-        servo_pulse_max_us: pmax,
-        watchdog_ms,
-        imu_gyro_range_dps: gyro,
-        imu_accel_range_g: accel,
-        imu_sample_rate_hz: rate,
-        imu_dlpf_hz: dlpf,
-        rig_platform_height_m: platform,
+        serial_baud: serial.baud,
+        servo_refresh_hz: servo.refresh,
+        servo_pulse_min_us: servo.pmin,
+        servo_pulse_max_us: servo.pmax,
+        watchdog_ms: watchdog.ms,
+        imu_gyro_range_dps: imu.gyro,
+        imu_accel_range_g: imu.accel,
+        imu_sample_rate_hz: imu.rate,
+        imu_dlpf_hz: imu.dlpf,
+        rig_platform_height_m: rig.platform,
     };
-    let fingerprint = numbers.fingerprint();
 
     let mut h = String::new();
     let _ = writeln!(
@@ -328,44 +220,21 @@ pub fn header(text: &str, file: &Path, generated_by: &str) -> Result<String, Hea
         file.display()
     );
     let _ = writeln!(h, "#ifndef SLIMDOG_CONFIG_H\n#define SLIMDOG_CONFIG_H");
-    let _ = writeln!(
-        h,
-        "/* [serial] baud = {baud}: UBRR with U2X ({actual} baud at 16 MHz) */"
-    );
-    let _ = writeln!(h, "#define CFG_UBRR {}u", ubrr as u32);
-    let _ = writeln!(
-        h,
-        "/* [servo_model] refresh_hz = {refresh}: 0.5 us timer ticks a servo period */"
-    );
-    let _ = writeln!(
-        h,
-        "#define CFG_SERVO_PERIOD_TICKS {}u",
-        ticks.round() as u32
-    );
-    let _ = writeln!(
-        h,
-        "/* [servo_model] pulse_min_us, pulse_max_us: the clamp */"
-    );
-    let _ = writeln!(h, "#define CFG_PULSE_MIN_US {}u", pmin as u32);
-    let _ = writeln!(h, "#define CFG_PULSE_MAX_US {}u", pmax as u32);
-    let _ = writeln!(
-        h,
-        "/* [sim] watchdog_ms = {watchdog_ms}: the command watchdog, us */"
-    );
-    let _ = writeln!(h, "#define CFG_WATCHDOG_US {}UL", watchdog_us as u32);
-    let _ = writeln!(
-        h,
-        "/* [imu] sample_rate_hz = {rate}, dlpf_hz = {dlpf}, gyro_range_dps = {gyro}, accel_range_g = {accel} */"
-    );
-    let _ = writeln!(h, "#define CFG_MPU_SMPLRT_DIV {}u", div.round() as u32);
-    let _ = writeln!(h, "#define CFG_MPU_DLPF_CFG {dlpf_cfg}u");
-    let _ = writeln!(h, "#define CFG_MPU_GYRO_FS_SEL {gyro_fs}u");
-    let _ = writeln!(h, "#define CFG_MPU_ACCEL_AFS_SEL {accel_fs}u");
-    let _ = writeln!(
-        h,
-        "/* [rig] platform_height_m = {platform}: SetSupport heights at or above are refused */"
-    );
-    let _ = writeln!(h, "#define CFG_PLATFORM_HEIGHT_MM {}u", platform_mm as u32);
+    serial.write(&mut h);
+    servo.write(&mut h);
+    watchdog.write(&mut h);
+    imu.write(&mut h);
+    rig.write(&mut h);
+    fingerprint_section(&mut h, &numbers);
+    wire_section(&mut h);
+    let _ = writeln!(h, "#endif");
+    Ok(h)
+}
+
+/// The robot fingerprint of `numbers` (one hash a [`KeyGroup`], which the firmware sends in
+/// its HelloAck): the comment describing each group, and `CFG_FINGERPRINT`.
+fn fingerprint_section(h: &mut String, numbers: &FirmwareNumbers) {
+    let fingerprint = numbers.fingerprint();
     let _ = writeln!(
         h,
         "/* The robot fingerprint of these numbers (slimdog_protocol::identity), sent in the\n * HelloAck: one hash a key group, in this order:"
@@ -383,9 +252,6 @@ pub fn header(text: &str, file: &Path, generated_by: &str) -> Result<String, Hea
     let _ = writeln!(h, "#define CFG_FINGERPRINT_GROUPS {}u", KeyGroup::ALL.len());
     let hashes: Vec<String> = fingerprint.0.iter().map(|x| format!("{x:#06x}u")).collect();
     let _ = writeln!(h, "#define CFG_FINGERPRINT {{{}}}", hashes.join(", "));
-    wire_section(&mut h);
-    let _ = writeln!(h, "#endif");
-    Ok(h)
 }
 
 /// The wire format's numbers as `slimdog_protocol::wire` has them (docs/PROTOCOL.md): the

@@ -11,6 +11,8 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use slimdog_config::{ExperimentConfig, RobotConfig};
@@ -206,64 +208,14 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
     let exp = ExperimentConfig::embedded("reducing-support", &robot)
         .context("slimdog drive: the shipped reducing-support experiment is missing")??;
     let (x, source) = initial_params(args, &exp)?;
-    if !exp.bounds.contains(&x) {
-        bail!(
-            "slimdog drive: the parameters {x:?} are outside the bounds {:?} (Table 1)",
-            exp.bounds.as_array()
-        );
-    }
-    if let Some(m) = args.support_m
-        && !(m.is_finite() && (0.0..=robot.robot.extended_height_m).contains(&m))
-    {
-        bail!(
-            "slimdog drive: --support {} cm is not between 0 and the robot's extended height ({} cm)",
-            m * 100.0,
-            robot.robot.extended_height_m * 100.0
-        );
-    }
+    refuse_out_of_bounds(args, &robot, &exp, &x)?;
     let dir = std::env::temp_dir().join(format!("slimdog-drive-{}", std::process::id()));
     std::fs::create_dir_all(RunDir::new(&dir).logs())
         .with_context(|| format!("creating {}", dir.display()))?;
     let instance = format!("drive-{}", std::process::id());
     let experiment = RunDir::new(&dir).experiment();
     std::fs::write(&experiment, text)?;
-    let robot_args: Vec<String> = args
-        .robot
-        .as_ref()
-        .map(|p| vec!["--robot".to_string(), p.display().to_string()])
-        .unwrap_or_default();
-    let link = RunDir::new(&dir).serial_link();
-    let mut procs: Vec<Proc> = Vec::new();
-    let robot_link = match &args.serial {
-        Some(port) => RobotLink::Port(port),
-        None => {
-            procs.push(spawn(
-                "sim",
-                "slimdog-sim",
-                &sim_base_args("realtime", &link, &robot_args),
-                &RunDir::new(&dir).logs(),
-                false,
-                false,
-            )?);
-            RobotLink::Sim(&link)
-        }
-    };
-    let ctl_args = controller_args(
-        &experiment.display().to_string(),
-        &instance,
-        "realtime",
-        &RunDir::new(&dir).controller_report(),
-        robot_link,
-        &robot_args,
-    );
-    procs.push(spawn(
-        "controller",
-        "rt-controller",
-        &ctl_args,
-        &RunDir::new(&dir).logs(),
-        false,
-        false,
-    )?);
+    let mut procs = start_chain(args, &dir, &instance, &experiment)?;
     let status = console(
         &instance,
         Console {
@@ -290,7 +242,89 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
         p.terminate();
     }
     let code = status?;
-    match &report {
+    tell_how_it_stopped(&report, &tail);
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(code)
+}
+
+/// An error when the parameters are outside the bounds (Table 1) or the support is not
+/// between 0 and the robot's extended height.
+fn refuse_out_of_bounds(
+    args: &DriveArgs,
+    robot: &RobotConfig,
+    exp: &ExperimentConfig,
+    x: &[f64; PARAM_COUNT],
+) -> anyhow::Result<()> {
+    if !exp.bounds.contains(x) {
+        bail!(
+            "slimdog drive: the parameters {x:?} are outside the bounds {:?} (Table 1)",
+            exp.bounds.as_array()
+        );
+    }
+    if let Some(m) = args.support_m
+        && !(m.is_finite() && (0.0..=robot.robot.extended_height_m).contains(&m))
+    {
+        bail!(
+            "slimdog drive: --support {} cm is not between 0 and the robot's extended height ({} cm)",
+            m * 100.0,
+            robot.robot.extended_height_m * 100.0
+        );
+    }
+    Ok(())
+}
+
+/// Start the chain in the scratch directory `dir`: the real-time simulator (unless a robot's
+/// port was given) and the controller on `experiment`; the processes, in start order.
+fn start_chain(
+    args: &DriveArgs,
+    dir: &std::path::Path,
+    instance: &str,
+    experiment: &std::path::Path,
+) -> anyhow::Result<Vec<Proc>> {
+    let robot_args: Vec<String> = args
+        .robot
+        .as_ref()
+        .map(|p| vec!["--robot".to_string(), p.display().to_string()])
+        .unwrap_or_default();
+    let link = RunDir::new(dir).serial_link();
+    let mut procs: Vec<Proc> = Vec::new();
+    let robot_link = match &args.serial {
+        Some(port) => RobotLink::Port(port),
+        None => {
+            procs.push(spawn(
+                "sim",
+                "slimdog-sim",
+                &sim_base_args("realtime", &link, &robot_args),
+                &RunDir::new(dir).logs(),
+                false,
+                false,
+            )?);
+            RobotLink::Sim(&link)
+        }
+    };
+    let ctl_args = controller_args(
+        &experiment.display().to_string(),
+        instance,
+        "realtime",
+        &RunDir::new(dir).controller_report(),
+        robot_link,
+        &robot_args,
+    );
+    procs.push(spawn(
+        "controller",
+        "rt-controller",
+        &ctl_args,
+        &RunDir::new(dir).logs(),
+        false,
+        false,
+    )?);
+    Ok(procs)
+}
+
+/// Print how the controller stopped, from its report (and the controller's log tail when it
+/// left none).
+fn tell_how_it_stopped<E: std::fmt::Display>(report: &Result<ControllerReport, E>, tail: &str) {
+    match report {
         Ok(r) => println!(
             "slimdog drive: the controller stopped ({}){}; servos {}",
             serde_json::to_value(r.stop)
@@ -309,156 +343,235 @@ pub fn drive(args: &DriveArgs) -> anyhow::Result<i32> {
             eprintln!("{tail}");
         }
     }
-    let _ = std::fs::remove_dir_all(&dir);
-    Ok(code)
 }
 
 fn ipc_err<E: std::fmt::Debug>(what: &'static str) -> impl Fn(E) -> anyhow::Error {
     move |e| anyhow::anyhow!("slimdog drive: {what}: {e:?}")
 }
 
-fn console(
-    instance: &str,
-    mut c: Console,
-    source: &str,
-    procs: &mut [Proc],
-) -> anyhow::Result<i32> {
-    let node = NodeBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(ipc_err("iceoryx2 node"))?;
-    let plans = open_service::<TrialPlan>(&node, instance, ServiceKind::TrialPlan)?
-        .publisher_builder()
-        .create()
-        .map_err(ipc_err("plan publisher"))?;
-    let telemetry = open_service::<Telemetry>(&node, instance, ServiceKind::Telemetry)?
-        .subscriber_builder()
-        .create()
-        .map_err(ipc_err("telemetry subscriber"))?;
-    let summaries = open_service::<EpisodeSummary>(&node, instance, ServiceKind::EpisodeSummary)?
-        .subscriber_builder()
-        .create()
-        .map_err(ipc_err("summary subscriber"))?;
-    let send = |p: TrialPlan| -> anyhow::Result<()> {
-        plans
+/// The console's iceoryx2 ports (the node last, so that it is dropped after them).
+struct Ports {
+    summaries: Subscriber<ipc::Service, EpisodeSummary, ()>,
+    telemetry: Subscriber<ipc::Service, Telemetry, ()>,
+    plans: Publisher<ipc::Service, TrialPlan, ()>,
+    _node: Node<ipc::Service>,
+}
+
+impl Ports {
+    /// Open the instance's plan publisher and its telemetry and summary subscribers.
+    fn open(instance: &str) -> anyhow::Result<Self> {
+        let node = NodeBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(ipc_err("iceoryx2 node"))?;
+        let plans = open_service::<TrialPlan>(&node, instance, ServiceKind::TrialPlan)?
+            .publisher_builder()
+            .create()
+            .map_err(ipc_err("plan publisher"))?;
+        let telemetry = open_service::<Telemetry>(&node, instance, ServiceKind::Telemetry)?
+            .subscriber_builder()
+            .create()
+            .map_err(ipc_err("telemetry subscriber"))?;
+        let summaries =
+            open_service::<EpisodeSummary>(&node, instance, ServiceKind::EpisodeSummary)?
+                .subscriber_builder()
+                .create()
+                .map_err(ipc_err("summary subscriber"))?;
+        Ok(Self {
+            summaries,
+            telemetry,
+            plans,
+            _node: node,
+        })
+    }
+
+    /// Publish one plan.
+    fn send(&self, p: TrialPlan) -> anyhow::Result<()> {
+        self.plans
             .loan_uninit()
             .map_err(ipc_err("plan loan"))?
             .write_payload(p)
             .send()
             .map_err(ipc_err("plan send"))?;
         Ok(())
-    };
-    let _raw = RawTerminal::enter();
-    let mut last_t: Option<Telemetry> = None;
-    let mut last_s: Option<EpisodeSummary> = None;
-    // Nothing moves until the operator asks: the servos are limp until the first plan (the
-    // controller's soft start), and the first plan is the operator's `s` or `t`.
-    let mut asked = false;
-    let mut started = false;
-    crate::run::install_signal_handlers();
-    c.message = "servos limp: put the robot in its rest pose (crouched on its feet), then press s to stand it up or t to trot".to_string();
-    let mut stopping = false;
-    let mut keys = [0u8; 64];
-    let mut last_send = Instant::now() - Duration::from_secs(1);
-    let mut frame = Instant::now() - FRAME;
-    loop {
-        // The controller gone: the console's work is done.
-        for p in procs.iter_mut() {
-            if let Ok(Some(status)) = p.child.try_wait() {
-                if p.name() == "controller" {
-                    print!("{}", view(&c, last_t.as_ref(), last_s.as_ref(), source));
-                    return Ok(if stopping {
-                        0
-                    } else {
-                        status.code().unwrap_or(1)
-                    });
-                }
-                bail!(
-                    "slimdog drive: the {} stopped ({status}):\n{}",
-                    p.name(),
-                    p.tail()
-                );
-            }
+    }
+}
+
+/// Where the operator's session stands: what the controller last published, and whether a
+/// trot was asked, has started, or the stop is under way.
+struct Session {
+    last_t: Option<Telemetry>,
+    last_s: Option<EpisodeSummary>,
+    asked: bool,
+    started: bool,
+    stopping: bool,
+    last_send: Instant,
+}
+
+impl Session {
+    /// Take in the telemetry and this run's trial summaries (a trial cut short by a hold
+    /// says so in the message).
+    fn receive(&mut self, ports: &Ports, c: &mut Console) {
+        while let Ok(Some(s)) = ports.telemetry.receive() {
+            self.last_t = Some(*s.payload());
         }
-        while let Ok(Some(s)) = telemetry.receive() {
-            last_t = Some(*s.payload());
-        }
-        while let Ok(Some(s)) = summaries.receive() {
+        while let Ok(Some(s)) = ports.summaries.receive() {
             let s = *s.payload();
             if s.run_id == c.run_id {
                 let end = TrialEnd::from_code(s.end_reason);
-                if s.trial == c.trial && end.is_some_and(TrialEnd::retryable) && !stopping {
+                if s.trial == c.trial && end.is_some_and(TrialEnd::retryable) && !self.stopping {
                     c.message = format!(
                         "trial {} was cut short by a hold ({}): the robot stands; press t to trot again",
                         s.trial,
                         end.map_or("?", TrialEnd::name)
                     );
                 }
-                last_s = Some(s);
+                self.last_s = Some(s);
             }
         }
-        let _ = plans.update_connections();
-        // Until the controller has taken the first plan, send it again now and then (it may
-        // subscribe after the first one went out).
-        if asked && !started && !stopping {
-            if last_t.is_some_and(|t| t.trial == c.trial as i32) {
-                started = true;
+    }
+
+    /// Until the controller has taken the first plan, send it again now and then (it may
+    /// subscribe after the first one went out).
+    fn resend_first_plan(&mut self, ports: &Ports, c: &mut Console) -> anyhow::Result<()> {
+        if self.asked && !self.started && !self.stopping {
+            if self.last_t.is_some_and(|t| t.trial == c.trial as i32) {
+                self.started = true;
                 c.message = format!("trial {} trotting", c.trial);
-            } else if last_t.is_some() && last_send.elapsed() > Duration::from_millis(200) {
-                send(c.plan(PlanKind::Drive))?;
-                last_send = Instant::now();
+            } else if self.last_t.is_some() && self.last_send.elapsed() > Duration::from_millis(200)
+            {
+                ports.send(c.plan(PlanKind::Drive))?;
+                self.last_send = Instant::now();
             }
         }
+        Ok(())
+    }
+
+    /// One key of the operator's.
+    fn key(&mut self, k: u8, ports: &Ports, c: &mut Console) -> anyhow::Result<()> {
+        match k {
+            b'1'..=b'5' => c.selected = usize::from(k - b'1'),
+            b'+' | b'=' | b'-' | b'_' => {
+                c.nudge(matches!(k, b'+' | b'='));
+                if self.started && !self.stopping {
+                    ports.send(c.plan(PlanKind::Drive))?;
+                    c.message = format!(
+                        "{} = {:.4} sent to trial {}",
+                        NAMES[c.selected].0, c.x[c.selected], c.trial
+                    );
+                }
+            }
+            b's' if !self.stopping => {
+                ports.send(c.plan(PlanKind::Stand))?;
+                c.message = "standing (press t to trot)".to_string();
+            }
+            b't' if !self.stopping => {
+                if self.asked {
+                    c.trial += 1;
+                }
+                self.asked = true;
+                self.started = false;
+                ports.send(c.plan(PlanKind::Drive))?;
+                self.last_send = Instant::now();
+                c.message = format!("trial {} asked", c.trial);
+            }
+            // Ctrl-C (and SIGTERM, a closed terminal) stops as `x` does.
+            b'x' | b'q' | 0x03 if !self.stopping => {
+                self.stop(
+                    ports,
+                    c,
+                    "stopping: ramp to standing, hold, then servos off",
+                )?;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// The stop: stand, then `Done` (ramp to standing, hold, servos off); `message` says so.
+    fn stop(&mut self, ports: &Ports, c: &mut Console, message: &str) -> anyhow::Result<()> {
+        self.stopping = true;
+        ports.send(c.plan(PlanKind::Stand))?;
+        ports.send(TrialPlan {
+            trial: c.trial + 1,
+            ..c.plan(PlanKind::Done)
+        })?;
+        c.message = message.to_string();
+        Ok(())
+    }
+}
+
+/// A chain process that has exited: the controller's exit ends the console with its status
+/// (0 after the operator's stop), after a last view; any other's is an error.
+fn controller_gone(
+    procs: &mut [Proc],
+    c: &Console,
+    s: &Session,
+    source: &str,
+) -> anyhow::Result<Option<i32>> {
+    for p in procs.iter_mut() {
+        if let Ok(Some(status)) = p.child.try_wait() {
+            if p.name() == "controller" {
+                print!("{}", view(c, s.last_t.as_ref(), s.last_s.as_ref(), source));
+                return Ok(Some(if s.stopping {
+                    0
+                } else {
+                    status.code().unwrap_or(1)
+                }));
+            }
+            bail!(
+                "slimdog drive: the {} stopped ({status}):\n{}",
+                p.name(),
+                p.tail()
+            );
+        }
+    }
+    Ok(None)
+}
+
+/// The console's loop: the view redrawn, the keys and the controller's news handled, until
+/// the controller exits; its exit status.
+fn console(
+    instance: &str,
+    mut c: Console,
+    source: &str,
+    procs: &mut [Proc],
+) -> anyhow::Result<i32> {
+    let ports = Ports::open(instance)?;
+    let _raw = RawTerminal::enter();
+    // Nothing moves until the operator asks: the servos are limp until the first plan (the
+    // controller's soft start), and the first plan is the operator's `s` or `t`.
+    let mut s = Session {
+        last_t: None,
+        last_s: None,
+        asked: false,
+        started: false,
+        stopping: false,
+        last_send: Instant::now() - Duration::from_secs(1),
+    };
+    crate::run::install_signal_handlers();
+    c.message = "servos limp: put the robot in its rest pose (crouched on its feet), then press s to stand it up or t to trot".to_string();
+    let mut keys = [0u8; 64];
+    let mut frame = Instant::now() - FRAME;
+    loop {
+        // The controller gone: the console's work is done.
+        if let Some(code) = controller_gone(procs, &c, &s, source)? {
+            return Ok(code);
+        }
+        s.receive(&ports, &mut c);
+        let _ = ports.plans.update_connections();
+        s.resend_first_plan(&ports, &mut c)?;
         for &k in read_keys(&mut keys) {
-            match k {
-                b'1'..=b'5' => c.selected = usize::from(k - b'1'),
-                b'+' | b'=' | b'-' | b'_' => {
-                    c.nudge(matches!(k, b'+' | b'='));
-                    if started && !stopping {
-                        send(c.plan(PlanKind::Drive))?;
-                        c.message = format!(
-                            "{} = {:.4} sent to trial {}",
-                            NAMES[c.selected].0, c.x[c.selected], c.trial
-                        );
-                    }
-                }
-                b's' if !stopping => {
-                    send(c.plan(PlanKind::Stand))?;
-                    c.message = "standing (press t to trot)".to_string();
-                }
-                b't' if !stopping => {
-                    if asked {
-                        c.trial += 1;
-                    }
-                    asked = true;
-                    started = false;
-                    send(c.plan(PlanKind::Drive))?;
-                    last_send = Instant::now();
-                    c.message = format!("trial {} asked", c.trial);
-                }
-                // Ctrl-C (and SIGTERM, a closed terminal) stops as `x` does.
-                b'x' | b'q' | 0x03 if !stopping => {
-                    stopping = true;
-                    send(c.plan(PlanKind::Stand))?;
-                    send(TrialPlan {
-                        trial: c.trial + 1,
-                        ..c.plan(PlanKind::Done)
-                    })?;
-                    c.message = "stopping: ramp to standing, hold, then servos off".to_string();
-                }
-                _ => {}
-            }
+            s.key(k, &ports, &mut c)?;
         }
-        if crate::run::stop_requested() && !stopping {
-            stopping = true;
-            send(c.plan(PlanKind::Stand))?;
-            send(TrialPlan {
-                trial: c.trial + 1,
-                ..c.plan(PlanKind::Done)
-            })?;
-            c.message = "Ctrl-C: stopping: ramp to standing, hold, then servos off".to_string();
+        if crate::run::stop_requested() && !s.stopping {
+            s.stop(
+                &ports,
+                &mut c,
+                "Ctrl-C: stopping: ramp to standing, hold, then servos off",
+            )?;
         }
         if frame.elapsed() >= FRAME {
-            print!("{}", view(&c, last_t.as_ref(), last_s.as_ref(), source));
+            print!("{}", view(&c, s.last_t.as_ref(), s.last_s.as_ref(), source));
             let _ = std::io::stdout().flush();
             frame = Instant::now();
         }

@@ -125,51 +125,7 @@ pub fn views_json(compared: &[u32]) -> String {
 
 /// Send the layout with `compared` in the comparison view, made the active and default one.
 pub(crate) fn send(rec: &RecordingStream, compared: &[u32]) -> Result<(), BridgeError> {
-    let specs = views(compared);
-    // FL hip pitch and knee of the 12 joints.
-    let fl_hip_knee = rerun::SeriesLines::new()
-        .with_visible_series((0..SERVO_COUNT).map(|j| j == FL_HIP_PITCH || j == FL_KNEE));
-    let falls = |colour: [u8; 3], name: &str| {
-        rerun::SeriesPoints::new()
-            .with_colors([rerun::Color::from_rgb(colour[0], colour[1], colour[2])])
-            .with_marker_sizes([6.0])
-            .with_names([name.to_string()])
-    };
-    let mut built: Vec<ContainerLike> = Vec::new();
-    for s in &specs {
-        let view: ContainerLike = match s.kind {
-            "3d" => Spatial3DView::new(s.title.clone())
-                .with_contents(s.contents.clone())
-                .into(),
-            "text" => TextDocumentView::new(s.title.clone())
-                .with_contents(s.contents.clone())
-                .into(),
-            "log" => TextLogView::new(s.title.clone())
-                .with_contents(s.contents.clone())
-                .into(),
-            _ => {
-                let mut v = TimeSeriesView::new(s.title.clone()).with_contents(s.contents.clone());
-                if s.contents.iter().any(|c| c == "/truth/joints_rad") {
-                    v = v
-                        .with_override("/truth/joints_rad", &fl_hip_knee)
-                        .with_override("/telemetry/joints_cmd_rad", &fl_hip_knee);
-                }
-                if s.contents.iter().any(|c| c.ends_with(TRUTH_FALL_ENTITY)) {
-                    v = v
-                        .with_override(
-                            format!("/{TRUTH_FALL_ENTITY}"),
-                            &falls([230, 40, 40], "fall (ground truth)"),
-                        )
-                        .with_override(
-                            format!("/{CONTROLLER_FALL_ENTITY}"),
-                            &falls([250, 170, 30], "fall called by the controller"),
-                        );
-                }
-                v.into()
-            }
-        };
-        built.push(view);
-    }
+    let built: Vec<ContainerLike> = views(compared).iter().map(view).collect();
     let mut it = built.into_iter();
     let mut next = || it.next().ok_or_else(|| rr("the layout lost a view"));
     let (scene, info, fitness, attitude, force, cog, joints, compare, log) = (
@@ -203,4 +159,52 @@ pub(crate) fn send(rec: &RecordingStream, compared: &[u32]) -> Result<(), Bridge
             },
         )
         .map_err(rr)
+}
+
+/// The viewer's view for `s`, of its kind, with its title and contents.
+fn view(s: &ViewSpec) -> ContainerLike {
+    match s.kind {
+        "3d" => Spatial3DView::new(s.title.clone())
+            .with_contents(s.contents.clone())
+            .into(),
+        "text" => TextDocumentView::new(s.title.clone())
+            .with_contents(s.contents.clone())
+            .into(),
+        "log" => TextLogView::new(s.title.clone())
+            .with_contents(s.contents.clone())
+            .into(),
+        _ => series_view(s),
+    }
+}
+
+/// A time-series view for `s`: of the joints' series only FL hip pitch and knee shown, and
+/// falls as coloured markers.
+fn series_view(s: &ViewSpec) -> ContainerLike {
+    // FL hip pitch and knee of the 12 joints.
+    let fl_hip_knee = rerun::SeriesLines::new()
+        .with_visible_series((0..SERVO_COUNT).map(|j| j == FL_HIP_PITCH || j == FL_KNEE));
+    let falls = |colour: [u8; 3], name: &str| {
+        rerun::SeriesPoints::new()
+            .with_colors([rerun::Color::from_rgb(colour[0], colour[1], colour[2])])
+            .with_marker_sizes([6.0])
+            .with_names([name.to_string()])
+    };
+    let mut v = TimeSeriesView::new(s.title.clone()).with_contents(s.contents.clone());
+    if s.contents.iter().any(|c| c == "/truth/joints_rad") {
+        v = v
+            .with_override("/truth/joints_rad", &fl_hip_knee)
+            .with_override("/telemetry/joints_cmd_rad", &fl_hip_knee);
+    }
+    if s.contents.iter().any(|c| c.ends_with(TRUTH_FALL_ENTITY)) {
+        v = v
+            .with_override(
+                format!("/{TRUTH_FALL_ENTITY}"),
+                &falls([230, 40, 40], "fall (ground truth)"),
+            )
+            .with_override(
+                format!("/{CONTROLLER_FALL_ENTITY}"),
+                &falls([250, 170, 30], "fall called by the controller"),
+            );
+    }
+    v.into()
 }

@@ -42,55 +42,70 @@ pub fn write(path: &Path, traces: &[Trace]) -> Result<(), BridgeError> {
     rec.set_log_time_enabled(false);
     rec.set_log_tick_enabled(false);
     for t in traces {
-        let n = t
-            .t_s
-            .len()
-            .min(t.hip_rad.len())
-            .min(t.knee_rad.len())
-            .min(t.cog_m.len());
-        if n == 0 {
-            continue;
-        }
-        let times = || {
-            [TimeColumn::new_duration_secs(
-                TIMELINE,
-                t.t_s[..n].iter().copied(),
-            )]
-        };
-        let hip_knee = format!("compare/{}/hip_knee_rad", t.entity);
-        rec.log_static(
-            hip_knee.as_str(),
-            &rerun::SeriesLines::new().with_names([
-                format!("{} FL hip pitch", t.label),
-                format!("{} FL knee", t.label),
-            ]),
-        )
-        .map_err(rr)?;
-        rec.send_columns(
-            hip_knee.as_str(),
-            times(),
-            rerun::Scalars::update_fields()
-                .with_scalars((0..n).flat_map(|i| [t.hip_rad[i], t.knee_rad[i]]))
-                .columns(std::iter::repeat_n(2, n))
-                .map_err(rr)?,
-        )
-        .map_err(rr)?;
-        let cog = format!("compare/{}/cog_height_m", t.entity);
-        rec.log_static(
-            cog.as_str(),
-            &rerun::SeriesLines::new().with_names([format!("{} CoG height", t.label)]),
-        )
-        .map_err(rr)?;
-        rec.send_columns(
-            cog.as_str(),
-            times(),
-            rerun::Scalars::update_fields()
-                .with_scalars(t.cog_m[..n].iter().copied())
-                .columns(std::iter::repeat_n(1, n))
-                .map_err(rr)?,
-        )
-        .map_err(rr)?;
+        log_trace(&rec, t)?;
     }
+    send_layout(&rec, traces)?;
+    rec.flush_with_timeout(std::time::Duration::from_secs(60))
+        .map_err(rr)
+}
+
+/// One trace's hip pitch and knee, and its CoG height, on the [`TIMELINE`] (its samples up to
+/// the shortest of its series; nothing for an empty trace).
+fn log_trace(rec: &rerun::RecordingStream, t: &Trace) -> Result<(), BridgeError> {
+    let n = t
+        .t_s
+        .len()
+        .min(t.hip_rad.len())
+        .min(t.knee_rad.len())
+        .min(t.cog_m.len());
+    if n == 0 {
+        return Ok(());
+    }
+    let times = || {
+        [TimeColumn::new_duration_secs(
+            TIMELINE,
+            t.t_s[..n].iter().copied(),
+        )]
+    };
+    let hip_knee = format!("compare/{}/hip_knee_rad", t.entity);
+    rec.log_static(
+        hip_knee.as_str(),
+        &rerun::SeriesLines::new().with_names([
+            format!("{} FL hip pitch", t.label),
+            format!("{} FL knee", t.label),
+        ]),
+    )
+    .map_err(rr)?;
+    rec.send_columns(
+        hip_knee.as_str(),
+        times(),
+        rerun::Scalars::update_fields()
+            .with_scalars((0..n).flat_map(|i| [t.hip_rad[i], t.knee_rad[i]]))
+            .columns(std::iter::repeat_n(2, n))
+            .map_err(rr)?,
+    )
+    .map_err(rr)?;
+    let cog = format!("compare/{}/cog_height_m", t.entity);
+    rec.log_static(
+        cog.as_str(),
+        &rerun::SeriesLines::new().with_names([format!("{} CoG height", t.label)]),
+    )
+    .map_err(rr)?;
+    rec.send_columns(
+        cog.as_str(),
+        times(),
+        rerun::Scalars::update_fields()
+            .with_scalars(t.cog_m[..n].iter().copied())
+            .columns(std::iter::repeat_n(1, n))
+            .map_err(rr)?,
+    )
+    .map_err(rr)?;
+    Ok(())
+}
+
+/// The layout: every trace's hip pitch and knee in one view, CoG heights in another, opening
+/// on the [`TIMELINE`].
+fn send_layout(rec: &rerun::RecordingStream, traces: &[Trace]) -> Result<(), BridgeError> {
     let hip_knee: Vec<String> = traces
         .iter()
         .map(|t| format!("/compare/{}/hip_knee_rad", t.entity))
@@ -110,13 +125,11 @@ pub fn write(path: &Path, traces: &[Trace]) -> Result<(), BridgeError> {
     Blueprint::new(root)
         .with_time_panel(TimePanel::new().with_timeline(TIMELINE))
         .send(
-            &rec,
+            rec,
             BlueprintActivation {
                 make_active: true,
                 make_default: true,
             },
         )
-        .map_err(rr)?;
-    rec.flush_with_timeout(std::time::Duration::from_secs(60))
         .map_err(rr)
 }

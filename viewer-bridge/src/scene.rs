@@ -10,6 +10,7 @@
 //! contact. So each scene frame costs one pose and twelve angles, not the parts' points.
 
 use rerun::RecordingStream;
+use rerun::components::FillMode;
 use slimdog_config::{Leg, RobotConfig, SERVO_COUNT};
 use slimdog_protocol::shm::{GroundTruth, LEG_COUNT};
 use slimdog_robot::Geometry;
@@ -142,92 +143,69 @@ impl Scene {
         rec: &RecordingStream,
         robot: &RobotConfig,
     ) -> Result<(), BridgeError> {
-        use rerun::components::FillMode;
         rec.log_static("/", &rerun::ViewCoordinates::FLU())
             .map_err(rr)?;
-        let p = robot.rig.platform_height_m as f32;
-        rec.log_static(
-            "rig/platform",
-            &rerun::Boxes3D::from_centers_and_half_sizes(
-                [[0.0, 0.0, p + 0.02]],
-                [[0.15, 0.15, 0.02]],
-            )
-            .with_colors([rgb(PLATFORM_RGB)])
-            .with_fill_mode(FillMode::Solid),
-        )
-        .map_err(rr)?;
-        // A patch of floor about the robot's footprint: a larger one would only push the
-        // viewer's default camera away from the robot.
-        let r = &robot.robot;
-        let half = [
-            (r.body_length_m * 0.9) as f32,
-            (r.body_width_m * 0.9) as f32,
-            0.005,
-        ];
-        rec.log_static(
-            "ground",
-            &rerun::Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, -0.005]], [half])
-                .with_colors([rgb(GROUND_RGB)])
-                .with_fill_mode(FillMode::Solid),
-        )
-        .map_err(rr)?;
-        rec.log_static(
-            "robot/body/box",
-            &rerun::Boxes3D::from_half_sizes([[
-                (r.body_length_m / 2.0) as f32,
-                robot.geometry.hip_y_m as f32,
-                (r.body_thickness_m / 2.0) as f32,
-            ]])
-            .with_colors([rgb(BODY_RGB)])
-            .with_fill_mode(FillMode::Solid),
-        )
-        .map_err(rr)?;
-        let g = &self.geometry;
+        log_platform_and_ground(rec, robot)?;
+        log_body(rec, robot)?;
         let link_r = robot.geometry.link_radius_m as f32;
         let shank_r = robot.geometry.shank_radius_m as f32;
         for leg in 0..LEG_COUNT {
-            let s = g.side[leg];
-            // The hip bracket from the hip-roll axis out to the leg's plane: a capsule along z
-            // turned onto ±y.
-            rec.log_static(
-                format!("{}/bracket", joint_entity(leg, 0)),
-                &rerun::Capsules3D::from_lengths_and_radii([g.hip_offset as f32], [link_r])
-                    .with_rotation_axis_angles([rerun::RotationAxisAngle::new(
-                        [1.0, 0.0, 0.0],
-                        rerun::Angle::from_degrees((-s * 90.0) as f32),
-                    )])
-                    .with_colors([rgb(LINK_RGB)])
-                    .with_fill_mode(FillMode::Solid),
-            )
-            .map_err(rr)?;
-            // The upper leg and the shank hang along -z of their joints' frames.
-            for (joint, length, radius, colour) in [
-                (1, g.upper, link_r, LINK_RGB),
-                (2, g.lower, shank_r, SHANK_RGB),
-            ] {
-                rec.log_static(
-                    format!("{}/link", joint_entity(leg, joint)),
-                    &rerun::Capsules3D::from_lengths_and_radii([length as f32], [radius])
-                        .with_translations([[0.0, 0.0, -length as f32]])
-                        .with_colors([rgb(colour)])
-                        .with_fill_mode(FillMode::Solid),
-                )
-                .map_err(rr)?;
-            }
-            rec.log_static(
-                foot_entity(leg),
-                &rerun::Ellipsoids3D::from_centers_and_radii(
-                    [[0.0, 0.0, -g.lower as f32]],
-                    [g.foot_radius as f32],
-                )
-                .with_fill_mode(FillMode::Solid),
-            )
-            .map_err(rr)?;
+            self.log_leg(rec, leg, link_r, shank_r)?;
         }
         rec.log_static(
             "rig/support_height",
             &rerun::Boxes3D::update_fields()
                 .with_colors([rerun::Color::from_unmultiplied_rgba(200, 200, 80, 60)]),
+        )
+        .map_err(rr)?;
+        Ok(())
+    }
+
+    /// One leg's shapes: its hip bracket, upper leg and shank (capsules of radius `link_r`
+    /// and `shank_r`) and its foot.
+    fn log_leg(
+        &self,
+        rec: &RecordingStream,
+        leg: usize,
+        link_r: f32,
+        shank_r: f32,
+    ) -> Result<(), BridgeError> {
+        let g = &self.geometry;
+        let s = g.side[leg];
+        // The hip bracket from the hip-roll axis out to the leg's plane: a capsule along z
+        // turned onto ±y.
+        rec.log_static(
+            format!("{}/bracket", joint_entity(leg, 0)),
+            &rerun::Capsules3D::from_lengths_and_radii([g.hip_offset as f32], [link_r])
+                .with_rotation_axis_angles([rerun::RotationAxisAngle::new(
+                    [1.0, 0.0, 0.0],
+                    rerun::Angle::from_degrees((-s * 90.0) as f32),
+                )])
+                .with_colors([rgb(LINK_RGB)])
+                .with_fill_mode(FillMode::Solid),
+        )
+        .map_err(rr)?;
+        // The upper leg and the shank hang along -z of their joints' frames.
+        for (joint, length, radius, colour) in [
+            (1, g.upper, link_r, LINK_RGB),
+            (2, g.lower, shank_r, SHANK_RGB),
+        ] {
+            rec.log_static(
+                format!("{}/link", joint_entity(leg, joint)),
+                &rerun::Capsules3D::from_lengths_and_radii([length as f32], [radius])
+                    .with_translations([[0.0, 0.0, -length as f32]])
+                    .with_colors([rgb(colour)])
+                    .with_fill_mode(FillMode::Solid),
+            )
+            .map_err(rr)?;
+        }
+        rec.log_static(
+            foot_entity(leg),
+            &rerun::Ellipsoids3D::from_centers_and_radii(
+                [[0.0, 0.0, -g.lower as f32]],
+                [g.foot_radius as f32],
+            )
+            .with_fill_mode(FillMode::Solid),
         )
         .map_err(rr)?;
         Ok(())
@@ -356,4 +334,49 @@ impl Scene {
         }
         Ok(())
     }
+}
+
+/// The rig's platform and a patch of ground under the robot.
+fn log_platform_and_ground(rec: &RecordingStream, robot: &RobotConfig) -> Result<(), BridgeError> {
+    let p = robot.rig.platform_height_m as f32;
+    rec.log_static(
+        "rig/platform",
+        &rerun::Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, p + 0.02]], [[0.15, 0.15, 0.02]])
+            .with_colors([rgb(PLATFORM_RGB)])
+            .with_fill_mode(FillMode::Solid),
+    )
+    .map_err(rr)?;
+    // A patch of floor about the robot's footprint: a larger one would only push the
+    // viewer's default camera away from the robot.
+    let r = &robot.robot;
+    let half = [
+        (r.body_length_m * 0.9) as f32,
+        (r.body_width_m * 0.9) as f32,
+        0.005,
+    ];
+    rec.log_static(
+        "ground",
+        &rerun::Boxes3D::from_centers_and_half_sizes([[0.0, 0.0, -0.005]], [half])
+            .with_colors([rgb(GROUND_RGB)])
+            .with_fill_mode(FillMode::Solid),
+    )
+    .map_err(rr)?;
+    Ok(())
+}
+
+/// The body's box.
+fn log_body(rec: &RecordingStream, robot: &RobotConfig) -> Result<(), BridgeError> {
+    let r = &robot.robot;
+    rec.log_static(
+        "robot/body/box",
+        &rerun::Boxes3D::from_half_sizes([[
+            (r.body_length_m / 2.0) as f32,
+            robot.geometry.hip_y_m as f32,
+            (r.body_thickness_m / 2.0) as f32,
+        ]])
+        .with_colors([rgb(BODY_RGB)])
+        .with_fill_mode(FillMode::Solid),
+    )
+    .map_err(rr)?;
+    Ok(())
 }

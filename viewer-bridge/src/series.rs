@@ -160,6 +160,13 @@ pub fn telemetry() -> Table<Telemetry> {
             ),
         ],
     };
+    telemetry_motion(&mut t);
+    telemetry_status(&mut t);
+    t
+}
+
+/// The telemetry's attitude, rope force and joint commands: what the robot does.
+fn telemetry_motion(t: &mut Table<Telemetry>) {
     t.group("telemetry/attitude", Rate::Series, None)
         .add("roll_rad", "roll_rad", |s| f64::from(s.roll_rad))
         .add("pitch_rad", "pitch_rad", |s| f64::from(s.pitch_rad))
@@ -185,6 +192,10 @@ pub fn telemetry() -> Table<Telemetry> {
             move |s| f64::from(s.joint_cmd_rad[j]),
         );
     }
+}
+
+/// The telemetry's loop health and controller state, at the status rate.
+fn telemetry_status(t: &mut Table<Telemetry>) {
     // Each entity costs its own time and row-id columns on every tick: what is read together
     // (the loop's health; what the controller is doing) shares one.
     t.group("telemetry/health", Rate::Status, None)
@@ -223,7 +234,6 @@ pub fn telemetry() -> Table<Telemetry> {
         })
         .add("stance_mask", "stance_mask", |s| f64::from(s.stance_mask))
         .add("stale", "stale", |s| f64::from(s.stale));
-    t
 }
 
 /// The ground-truth series: every sample on the `device_time` timeline only (the simulator's

@@ -117,12 +117,41 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
         ),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let (quiet, reference) = quiet_run(&exe, args, &dir)?;
+    let scratch = dir.join("stress-scratch");
+    let stressor = start_stressor(&stress_ng, args, &dir, &scratch)?;
+    let runs = loaded_runs(&exe, args, &dir, &reference)?;
+    drop(stressor);
 
+    let completed = runs.iter().filter(|r| r.complete).count();
+    let identical = runs.iter().filter(|r| r.identical_trials).count();
+    let kept = (args.keep || !temporary).then(|| dir.display().to_string());
+    println!(
+        "{}",
+        load_json(args, &quiet, &runs, (completed, identical), kept)
+    );
+    if temporary && !args.keep {
+        let _ = std::fs::remove_dir_all(&dir);
+    } else {
+        let _ = std::fs::remove_dir_all(&scratch);
+    }
+    if completed as u32 != args.runs || identical as u32 != args.runs {
+        bail!(
+            "slimdog bench load: {completed} of {} loaded runs completed, {identical} with the quiet run's trials",
+            args.runs
+        );
+    }
+    Ok(())
+}
+
+/// The quiet run into `dir`/quiet: its outcome and its trials.csv, the reference (an error
+/// when it did not complete).
+fn quiet_run(exe: &Path, args: &LoadArgs, dir: &Path) -> anyhow::Result<(RunOutcome, String)> {
     eprintln!(
         "slimdog bench load: the quiet run ({})",
         dir.join("quiet").display()
     );
-    let quiet = one_run(&exe, args, &dir.join("quiet"), None)?;
+    let quiet = one_run(exe, args, &dir.join("quiet"), None)?;
     if !quiet.complete {
         bail!(
             "slimdog bench load: the quiet run did not complete: {}",
@@ -130,13 +159,22 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
         );
     }
     let reference = std::fs::read_to_string(RunDir::new(dir.join("quiet")).trials())?;
+    Ok((quiet, reference))
+}
 
-    let scratch = dir.join("stress-scratch");
-    std::fs::create_dir_all(&scratch)?;
-    let mut cmd = Command::new(&stress_ng);
+/// Start stress-ng with `--stress`'s workers, its scratch files in `scratch`, its log in
+/// `dir`; ended when the returned guard is dropped.
+fn start_stressor(
+    stress_ng: &Path,
+    args: &LoadArgs,
+    dir: &Path,
+    scratch: &Path,
+) -> anyhow::Result<Stressor> {
+    std::fs::create_dir_all(scratch)?;
+    let mut cmd = Command::new(stress_ng);
     cmd.args(args.stress.split_whitespace())
         .arg("--temp-path")
-        .arg(&scratch)
+        .arg(scratch)
         .args(["--timeout", "0"])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
@@ -152,11 +190,21 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
         args.stress,
         stressor.0.id()
     );
+    Ok(stressor)
+}
 
+/// The `--runs` loaded runs into `dir`/loaded-<i>, each told as it ends and compared with
+/// the quiet run's trials `reference`.
+fn loaded_runs(
+    exe: &Path,
+    args: &LoadArgs,
+    dir: &Path,
+    reference: &str,
+) -> anyhow::Result<Vec<RunOutcome>> {
     let mut runs = Vec::new();
     for i in 0..args.runs {
         let out = dir.join(format!("loaded-{i}"));
-        let r = one_run(&exe, args, &out, Some(&reference))?;
+        let r = one_run(exe, args, &out, Some(reference))?;
         eprintln!(
             "slimdog bench load: run {}/{}: {} in {:.1} s, trials {}",
             i + 1,
@@ -171,13 +219,21 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
         );
         runs.push(r);
     }
-    drop(stressor);
+    Ok(runs)
+}
 
-    let completed = runs.iter().filter(|r| r.complete).count();
-    let identical = runs.iter().filter(|r| r.identical_trials).count();
+/// The benchmark's JSON object: the quiet run, the loaded `runs` and their (completed,
+/// identical) counts; `kept`: the runs' directory when it is kept.
+fn load_json(
+    args: &LoadArgs,
+    quiet: &RunOutcome,
+    runs: &[RunOutcome],
+    (completed, identical): (usize, usize),
+    kept: Option<String>,
+) -> serde_json::Value {
     let walls: Vec<f64> = runs.iter().map(|r| r.wall_s).collect();
     let loaded_median = crate::stats::median(&walls);
-    let out = serde_json::json!({
+    serde_json::json!({
         "bench": "load",
         "experiment": args.experiment,
         "run_args": args.run_args,
@@ -193,21 +249,8 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
             "max": runs.iter().map(|r| r.wall_s).fold(0.0, f64::max),
         },
         "slowdown_median": loaded_median / quiet.wall_s,
-        "dir": if args.keep || !temporary { Some(dir.display().to_string()) } else { None },
-    });
-    println!("{out}");
-    if temporary && !args.keep {
-        let _ = std::fs::remove_dir_all(&dir);
-    } else {
-        let _ = std::fs::remove_dir_all(&scratch);
-    }
-    if completed as u32 != args.runs || identical as u32 != args.runs {
-        bail!(
-            "slimdog bench load: {completed} of {} loaded runs completed, {identical} with the quiet run's trials",
-            args.runs
-        );
-    }
-    Ok(())
+        "dir": kept,
+    })
 }
 
 /// The path of program `name` on PATH.

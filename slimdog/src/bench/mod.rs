@@ -6,8 +6,8 @@
 mod load;
 
 use slimdog_rundir::RunDir;
-use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -45,21 +45,52 @@ pub fn run(which: &Which) -> anyhow::Result<()> {
     }
 }
 
+/// `slimdog bench jitter`: the chain for `seconds`, then one JSON object from the
+/// controller's report.
 fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::Result<()> {
     if !(seconds.is_finite() && seconds > 0.0) {
         bail!("slimdog bench jitter: --seconds {seconds} is not a positive time");
     }
     let dir = std::env::temp_dir().join(format!("slimdog-jitter-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let instance = format!("jitter-{}", std::process::id());
-    let link = RunDir::new(&dir).serial_link();
     let report = RunDir::new(&dir).controller_report();
+    let (mut sim, mut ctl) = start_chain(&dir, cpu, robot)?;
+    let start = Instant::now();
+    let early = wait_for(&mut ctl, Duration::from_secs_f64(seconds))?;
+    for child in [&mut ctl, &mut sim] {
+        terminate(child)?;
+    }
+    let r = match ControllerReport::load(&report) {
+        Ok(r) => r,
+        Err(e) => {
+            let log = std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
+            bail!(
+                "slimdog bench: rt-controller stopped ({}) without a readable report ({e}):\n{log}",
+                early.map_or("terminated".to_string(), |s| s.to_string())
+            );
+        }
+    };
+    println!("{}", jitter_json(&r, start, cpu, early.is_none()));
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
+/// Start the real-time simulator and the controller (standing, on `cpu` if given) in the
+/// scratch directory `dir`, their logs there; (simulator, controller).
+fn start_chain(
+    dir: &Path,
+    cpu: Option<usize>,
+    robot: Option<&PathBuf>,
+) -> anyhow::Result<(Child, Child)> {
+    let instance = format!("jitter-{}", std::process::id());
+    let link = RunDir::new(dir).serial_link();
+    let report = RunDir::new(dir).controller_report();
     let robot_args: Vec<String> = robot
         .map(|p| vec!["--robot".to_string(), p.display().to_string()])
         .unwrap_or_default();
     let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
     let bin = |name: &str| exe.with_file_name(name);
-    let mut sim = Command::new(bin("slimdog-sim"))
+    let sim = Command::new(bin("slimdog-sim"))
         .args(["--mode", "realtime", "--link-file"])
         .arg(&link)
         .args(&robot_args)
@@ -68,7 +99,7 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
         .spawn()
         .context("slimdog bench: cannot start slimdog-sim (build the workspace)")?;
     // The controller reads its trial timing from an experiment; it runs no trial here.
-    let experiment = RunDir::new(&dir).experiment();
+    let experiment = RunDir::new(dir).experiment();
     let text = slimdog_config::embedded_experiment_text("reducing-support").unwrap_or_default();
     std::fs::write(&experiment, text)?;
     let mut ctl_cmd = Command::new(bin("rt-controller"));
@@ -85,44 +116,50 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
     if let Some(cpu) = cpu {
         ctl_cmd.args(["--cpu", &cpu.to_string()]);
     }
-    let mut ctl = ctl_cmd
+    let ctl = ctl_cmd
         .spawn()
         .context("slimdog bench: cannot start rt-controller (build the workspace)")?;
+    Ok((sim, ctl))
+}
+
+/// Wait up to `limit` for the controller; its exit status if it stopped before.
+fn wait_for(ctl: &mut Child, limit: Duration) -> anyhow::Result<Option<ExitStatus>> {
     let start = Instant::now();
-    let limit = Duration::from_secs_f64(seconds);
-    let mut early = None;
     while start.elapsed() < limit {
         if let Some(status) = ctl.try_wait()? {
-            early = Some(status);
-            break;
+            return Ok(Some(status));
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    for child in [&mut ctl, &mut sim] {
-        // SAFETY: kill with a pid we spawned and a standard signal.
-        unsafe {
-            libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
-        }
-        let wait = Instant::now();
-        while child.try_wait()?.is_none() && wait.elapsed() < Duration::from_secs(5) {
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = child.kill();
-        let _ = child.wait();
+    Ok(None)
+}
+
+/// End a child: SIGTERM, up to 5 s to exit, then killed.
+fn terminate(child: &mut Child) -> anyhow::Result<()> {
+    // SAFETY: kill with a pid we spawned and a standard signal.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
     }
-    let r = match ControllerReport::load(&report) {
-        Ok(r) => r,
-        Err(e) => {
-            let log = std::fs::read_to_string(dir.join("controller.log")).unwrap_or_default();
-            bail!(
-                "slimdog bench: rt-controller stopped ({}) without a readable report ({e}):\n{log}",
-                early.map_or("terminated".to_string(), |s| s.to_string())
-            );
-        }
-    };
+    let wait = Instant::now();
+    while child.try_wait()?.is_none() && wait.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    Ok(())
+}
+
+/// The benchmark's JSON object from the controller's report `r` (`start`: when the timed run
+/// began; `completed`: the controller ran to the end).
+fn jitter_json(
+    r: &ControllerReport,
+    start: Instant,
+    cpu: Option<usize>,
+    completed: bool,
+) -> serde_json::Value {
     let pct =
         |p: [u32; 4]| serde_json::json!({"p50": p[0], "p99": p[1], "p99_9": p[2], "max": p[3]});
-    let out = serde_json::json!({
+    serde_json::json!({
         "bench": "jitter",
         "seconds": start.elapsed().as_secs_f64(),
         "ticks": r.ticks,
@@ -143,14 +180,11 @@ fn jitter(seconds: f64, cpu: Option<usize>, robot: Option<&PathBuf>) -> anyhow::
         "controller_cpu": cpu,
         // A safe stop (the simulated device's watchdog after a stall of more than 100 ms, a
         // silent link) ends the run early; the figures cover the time up to it.
-        "completed": early.is_none(),
+        "completed": completed,
         "stop": r.stop,
         "safe_stop_reason": r.safe_stop_reason,
         "safe_stop_cause": r.safe_stop_cause,
         "servos_disabled_by_a_safe_stop": r.safe_stops > 0,
         "bus": r.bus,
-    });
-    println!("{out}");
-    let _ = std::fs::remove_dir_all(&dir);
-    Ok(())
+    })
 }

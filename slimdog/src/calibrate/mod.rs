@@ -16,6 +16,7 @@
 //! written.
 
 mod link;
+mod procedure;
 mod write;
 
 use std::io::Write as _;
@@ -26,6 +27,7 @@ use slimdog_config::{GRAVITY_M_S2, Joint, RobotConfig, ServoCalibration};
 
 use crate::term::{RawTerminal, read_keys};
 use link::BenchLink;
+use procedure::procedure;
 
 /// What `slimdog calibrate` was asked.
 #[derive(Debug, Clone)]
@@ -340,169 +342,6 @@ pub fn calibrate(args: &CalibrateArgs) -> anyhow::Result<i32> {
         out.display()
     );
     Ok(0)
-}
-
-/// The asked steps, in order; the robot's numbers are updated as they are measured. Returns
-/// what was measured.
-fn procedure(
-    link: &mut BenchLink,
-    console: &mut Console,
-    robot: &mut RobotConfig,
-    steps: &[Step],
-) -> anyhow::Result<Vec<String>> {
-    let mut measured = Vec::new();
-    link.no_support()?;
-    // Every pulse starts at its servo's neutral: a servo is enabled where the file says its
-    // neutral is, and only then is it jogged.
-    for s in &robot.servos {
-        link.pulses_us[usize::from(s.channel)] = s.neutral_us.round() as u16;
-    }
-    console.confirm(
-        link,
-        "Take the robot off the rope and hold it level in the air with its legs hanging free (or set its body on a stand): every servo is limp.",
-    )?;
-    if steps.contains(&Step::Servos) {
-        let b = &robot.bench;
-        let steps_us = (b.jog_step_us, b.jog_coarse_us);
-        let range = (
-            robot.servo_model.pulse_min_us,
-            robot.servo_model.pulse_max_us,
-        );
-        console.say(&format!(
-            "SERVOS, one at a time. Keys: a / d jog {} us down / up, A / D {} us; Enter records; s skips the servo (keeps its numbers); q quits.",
-            steps_us.0, steps_us.1
-        ));
-        let total = robot.servos.len();
-        for i in 0..total {
-            let old = robot.servos[i].clone();
-            let name = format!("{:?}.{}", old.leg, old.joint.name());
-            let (sense, neutral) = joint_words(&old);
-            let channel = usize::from(old.channel);
-            loop {
-                console.say(&format!(
-                    "[{}/{total}] {name} (channel {channel}): {sense}. Only this servo is powered now.",
-                    i + 1
-                ));
-                link.pulses_us[channel] = old.neutral_us.round() as u16;
-                link.enable(1 << channel)?;
-                console.say(&format!("  NEUTRAL {name}: jog it to {neutral}; Enter."));
-                if let Answer::Skip = console.jog(link, channel, steps_us, range)? {
-                    console.say(&format!("  {name}: skipped, kept as it was"));
-                    break;
-                }
-                let neutral_us = f64::from(link.pulses_us[channel]);
-                console.say(&format!(
-                    "  LOW END {name}: jog it to the lowest angle the joint may reach (the file had {:.3} rad); Enter.",
-                    old.min_rad
-                ));
-                if let Answer::Skip = console.jog(link, channel, steps_us, range)? {
-                    break;
-                }
-                let low_us = f64::from(link.pulses_us[channel]);
-                console.say(&format!(
-                    "  HIGH END {name}: jog it to the highest angle the joint may reach (the file had {:.3} rad); Enter.",
-                    old.max_rad
-                ));
-                if let Answer::Skip = console.jog(link, channel, steps_us, range)? {
-                    break;
-                }
-                let high_us = f64::from(link.pulses_us[channel]);
-                // Back to the neutral before the power goes off.
-                link.pulses_us[channel] = neutral_us.round() as u16;
-                link.idle(0.5)?;
-                link.enable(0)?;
-                match servo_from(
-                    &old,
-                    Jogged {
-                        neutral_us,
-                        low_us,
-                        high_us,
-                    },
-                ) {
-                    Ok(new) => {
-                        console.say(&format!(
-                            "  {name}: neutral {:.0} us (was {:.0}), direction {:+} (was {:+}), limits {:.3} .. {:.3} rad (were {:.3} .. {:.3})",
-                            new.neutral_us,
-                            old.neutral_us,
-                            new.direction,
-                            old.direction,
-                            new.min_rad,
-                            new.max_rad,
-                            old.min_rad,
-                            old.max_rad
-                        ));
-                        // Every other pulse is computed from the table: keep this one at its
-                        // neutral.
-                        robot.servos[i] = new;
-                        measured.push(format!("servo {name}"));
-                        break;
-                    }
-                    Err(e) => console.say(&format!("  {name}: {e}; again.")),
-                }
-            }
-            link.enable(0)?;
-        }
-    }
-    if steps.contains(&Step::Gauge) {
-        let b = robot.bench.clone();
-        console.confirm(
-            link,
-            "GAUGE TARE: nothing on the gauge's hook (the robot off the rope, no mass).",
-        )?;
-        link.idle(b.settle_s)?;
-        let tare = link.average(b.average_s)?;
-        console.say(&format!(
-            "  tare: {:.0} counts (sd {:.0}, {} samples)",
-            tare.gauge_counts, tare.gauge_sd_counts, tare.gauge_samples
-        ));
-        let mass = console.number(
-            link,
-            "GAUGE SCALE: hang a known mass on the gauge's hook, and type its mass in kg",
-            b.test_mass_kg,
-        )?;
-        link.idle(b.settle_s)?;
-        let loaded = link.average(b.average_s)?;
-        let fit = gauge_from(
-            tare.gauge_counts,
-            loaded.gauge_counts,
-            mass,
-            robot.gauge.noise_counts,
-        )
-        .map_err(|e| anyhow::anyhow!("slimdog calibrate: gauge: {e}"))?;
-        console.say(&format!(
-            "  scale: {:.0} counts with {mass} kg: {:.1} counts/N (was {:.1}), tare {:.0} counts (was {:.0})",
-            loaded.gauge_counts,
-            fit.counts_per_newton,
-            robot.gauge.counts_per_newton,
-            fit.offset_counts,
-            robot.gauge.offset_counts
-        ));
-        robot.gauge.offset_counts = fit.offset_counts;
-        robot.gauge.counts_per_newton = fit.counts_per_newton;
-        measured.push("gauge.offset_counts".to_string());
-        measured.push(format!("gauge.counts_per_newton ({mass} kg)"));
-        console.confirm(link, "Take the mass off the hook.")?;
-    }
-    if steps.contains(&Step::Imu) {
-        let b = robot.bench.clone();
-        console.confirm(
-            link,
-            "IMU: hold the robot still with its body level (or leave it on its stand).",
-        )?;
-        link.idle(b.settle_s)?;
-        let m = link.average(b.average_s)?;
-        let (gyro, level) =
-            imu_from(robot, &m).map_err(|e| anyhow::anyhow!("slimdog calibrate: IMU: {e}"))?;
-        console.say(&format!(
-            "  gyro at rest [{:.4}, {:.4}, {:.4}] rad/s, level roll {:.4} rad, pitch {:.4} rad ({} samples)",
-            gyro[0], gyro[1], gyro[2], level[0], level[1], m.imu_samples
-        ));
-        robot.imu.gyro_offset_rad_s = gyro;
-        robot.imu.level_rad = level;
-        measured.push("imu.gyro_offset_rad_s".to_string());
-        measured.push("imu.level_rad".to_string());
-    }
-    Ok(measured)
 }
 
 #[cfg(test)]
