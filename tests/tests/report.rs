@@ -78,11 +78,11 @@ fn write_replay(dir: &Path, x: [f64; 5], seed: u64, fitness: f64, delta_mm: f64,
     });
     let record = json!({"trial": 0, "kind": "replay", "x": x, "support_m": 0.325,
                         "y": fitness, "figures": figures});
-    std::fs::write(
-        dir.join("journal.jsonl"),
-        format!("{{\"header\": \"fixture\"}}\n{record}\n"),
-    )
-    .unwrap();
+    // The journal's header as the optimizer writes it (the report reads the journal through
+    // slimdog-rundir's journal reader, which refuses a line that is not one).
+    let header = json!({"journal": "slimdog-optimizer", "version": 2, "experiment": "replay",
+                        "run_id": "fixture", "seed": seed, "trials": 1});
+    std::fs::write(dir.join("journal.jsonl"), format!("{header}\n{record}\n")).unwrap();
     let run = json!({
         "experiment": dir.join("experiment.toml"), "robot": null, "out": dir, "seed": seed,
         "trials": null, "trot_seconds": SECONDS, "no_viewer": true, "mode": "lockstep",
