@@ -292,6 +292,8 @@ impl MockLink {
         self.pending.push_back((at, buf, n));
     }
 
+    /// The scripted device's answer to `frame`: one `match` over the frame types, each arm the
+    /// reply a test scripted (kept whole so a test's device reads in one place).
     fn answer(&mut self, frame: Frame) {
         let now = self.clock.now_us() + self.reply_latency_us;
         match frame {

@@ -320,7 +320,7 @@ impl<C, D, B> std::fmt::Debug for Runtime<C, D, B> {
 
 impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// A runtime for `robot`; refuses a baud rate whose frames take more than
-    /// `controller.link_share` of the period.
+    /// `controller.link_share` of the period. (Long: one struct literal, a line a field.)
     pub fn new(
         robot: &RobotConfig,
         cfg: RuntimeConfig,
