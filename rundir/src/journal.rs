@@ -275,13 +275,13 @@ impl Journal {
                 },
             ));
         }
-        let parsed = parse(path, &text)?;
-        check_run(path, &parsed.header, header, also_ids)?;
+        let parsed = parse(path, &text, |found| {
+            check_run(path, found, header, also_ids)
+        })?;
         let Parsed {
             records,
             good_end,
             dropped,
-            ..
         } = parsed;
         if dropped.is_some() {
             journal.file.set_len(good_end as u64).map_err(io)?;
@@ -327,7 +327,6 @@ impl Journal {
 
 /// What a journal's text holds.
 struct Parsed {
-    header: Header,
     records: Vec<TrialRecord>,
     /// Where the last good line ends (the file is cut there when a torn line is dropped).
     good_end: usize,
@@ -335,9 +334,14 @@ struct Parsed {
     dropped: Option<String>,
 }
 
-/// Parse a journal's text (not empty): its header (of a version this build reads) and its
-/// records; a torn last line is dropped, any other bad line refused naming it.
-fn parse(path: &Path, text: &str) -> Result<Parsed, JournalError> {
+/// Parse a journal's text (not empty): its header (of a version this build reads, then given
+/// to `check`, before any record is read) and its records; a torn last line is dropped, any
+/// other bad line refused naming it.
+fn parse(
+    path: &Path,
+    text: &str,
+    check: impl FnOnce(&Header) -> Result<(), JournalError>,
+) -> Result<Parsed, JournalError> {
     // Lines with their end offsets; the last one may lack its newline (torn).
     let mut lines: Vec<(&str, usize, bool)> = Vec::new();
     let mut start = 0;
@@ -372,6 +376,7 @@ fn parse(path: &Path, text: &str) -> Result<Parsed, JournalError> {
             supported: JOURNAL_VERSION,
         });
     }
+    check(&found)?;
     let mut records = Vec::new();
     let mut good_end = lines[0].1;
     let mut dropped = None;
@@ -390,7 +395,6 @@ fn parse(path: &Path, text: &str) -> Result<Parsed, JournalError> {
         }
     }
     Ok(Parsed {
-        header: found,
         records,
         good_end,
         dropped,
@@ -439,7 +443,7 @@ pub fn read(path: &Path) -> Result<Vec<TrialRecord>, JournalError> {
         // Nothing yet, or a header being written.
         return Ok(Vec::new());
     }
-    Ok(parse(path, &text)?.records)
+    Ok(parse(path, &text, |_| Ok(()))?.records)
 }
 
 /// fsync the directory holding `path` (so a created or renamed entry survives a power cut).
@@ -561,5 +565,22 @@ mod tests {
         .unwrap();
         let err = Journal::open(&path, &header("a")).unwrap_err();
         assert!(err.to_string().contains("line 3 is damaged"), "{err}");
+    }
+
+    #[test]
+    fn a_reader_gets_the_records_leaves_out_a_torn_line_and_refuses_a_damaged_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal.jsonl");
+        assert_eq!(read(&path).unwrap(), Vec::new());
+        let line = |r: &TrialRecord| serde_json::to_string(r).unwrap();
+        let head = serde_json::to_string(&header("a")).unwrap();
+        std::fs::write(&path, format!("{head}\n")).unwrap();
+        assert_eq!(read(&path).unwrap(), Vec::new());
+        let whole = format!("{head}\n{}\n{}\n", line(&record(0)), line(&record(1)));
+        std::fs::write(&path, format!("{whole}{{\"trial\": 2, \"ki")).unwrap();
+        assert_eq!(read(&path).unwrap(), vec![record(0), record(1)]);
+        std::fs::write(&path, format!("{head}\nnot json\n{}\n", line(&record(1)))).unwrap();
+        let e = read(&path).unwrap_err();
+        assert!(e.to_string().contains("line 2 is damaged"), "{e}");
     }
 }
