@@ -12,6 +12,8 @@
 //! The default files are embedded in the binary too, so the programs run from any directory.
 
 mod bench;
+#[cfg(feature = "cli")]
+pub mod cli;
 mod error;
 mod experiment;
 mod falls;

@@ -12,7 +12,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
-use slimdog_config::{Acquisition, ExperimentConfig, OutputWarping, RobotConfig};
+use slimdog_config::{Acquisition, ExperimentConfig, OutputWarping};
 use slimdog_optimizer::bench::{RunResult, SUITE, Setting, bo_run, quantile, random_run};
 use slimdog_optimizer::daemon::{Fixed, Outcome, RunSpec, run, run_gated};
 
@@ -31,9 +31,8 @@ struct Cli {
     /// The run directory (journal.jsonl, best.toml). Reusing one resumes it.
     #[arg(long)]
     run_dir: Option<PathBuf>,
-    /// The robot description (default: the shipped config/slimdog.toml).
-    #[arg(long)]
-    robot: Option<PathBuf>,
+    #[command(flatten)]
+    robot: slimdog_config::cli::RobotArg,
     /// Override the experiment's seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -133,14 +132,14 @@ fn daemon(cli: Cli) -> anyhow::Result<()> {
             "optimizer: the daemon needs --experiment, --instance and --run-dir (or use `optimizer ask-tell`)"
         );
     };
-    let robot = RobotConfig::load_or_default(cli.robot.as_deref()).unwrap_or_else(|e| refuse(&e));
+    let robot = cli.robot.load().unwrap_or_else(|e| refuse(&e));
     let mut experiment = ExperimentConfig::load(&exp, &robot).unwrap_or_else(|e| refuse(&e));
     if let Some(seed) = cli.seed {
         experiment.seed = seed;
     }
     let experiment_text = std::fs::read_to_string(&exp)
         .with_context(|| format!("optimizer: reading {}", exp.display()))?;
-    let robot_text = match &cli.robot {
+    let robot_text = match cli.robot.path() {
         Some(p) => std::fs::read_to_string(p)
             .with_context(|| format!("optimizer: reading {}", p.display()))?,
         None => slimdog_config::DEFAULT_ROBOT_TOML.to_string(),

@@ -32,9 +32,8 @@ use slimdog_protocol::shm::TrialEnd;
 #[derive(Debug, Parser)]
 #[command(version, about)]
 struct Cli {
-    /// The robot description (default: the shipped config/slimdog.toml).
-    #[arg(long)]
-    robot: Option<PathBuf>,
+    #[command(flatten)]
+    robot: slimdog_config::cli::RobotArg,
     /// The experiment (for the parameter bounds plans must keep).
     #[arg(long)]
     experiment: PathBuf,
@@ -104,7 +103,7 @@ fn main() {
 /// shutdown report; the run's error, if any, after the report.
 fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
+    let robot = cli.robot.load()?;
     let experiment = ExperimentConfig::load(&cli.experiment, &robot)?;
     let (port, peer_pid) = serial_port(&cli, &robot)?;
     // The bus's worker thread first: it keeps the normal scheduling policy (threads started
@@ -232,9 +231,9 @@ fn runtime_config(
     // What to run when the device's firmware was built for other robot numbers: the
     // simulator's port (its link file) runs an emulated firmware ELF, a robot's is flashed.
     cfg.firmware = if cli.link_file.is_some() {
-        cfg.firmware.emulated(cli.robot.as_deref())
+        cfg.firmware.emulated(cli.robot.path())
     } else {
-        cfg.firmware.board(port, cli.robot.as_deref())
+        cfg.firmware.board(port, cli.robot.path())
     };
     if let Some(ms) = cfg.adapter_latency_timer_ms {
         let fix = latency_timer_fix(port);

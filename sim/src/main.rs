@@ -21,9 +21,8 @@ use slimdog_sim::link::{ServeOptions, serve};
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
-    /// The robot description (default: the shipped config/slimdog.toml).
-    #[arg(long, global = true)]
-    robot: Option<PathBuf>,
+    #[command(flatten)]
+    robot: slimdog_config::cli::RobotArg,
     /// Seed of the sensor noise.
     #[arg(long, default_value_t = 1, global = true)]
     seed: u64,
@@ -122,7 +121,7 @@ fn serve_firmware(
 fn main() -> anyhow::Result<()> {
     slimdog_config::logging::init();
     let cli = Cli::parse();
-    let robot = RobotConfig::load_or_default(cli.robot.as_deref())?;
+    let robot = cli.robot.load()?;
     match cli.command {
         Some(Command::Selftest { json, rig }) => {
             let robot = match rig {
