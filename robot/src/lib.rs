@@ -54,9 +54,22 @@ pub fn side_of(leg: Leg) -> f64 {
     }
 }
 
-/// Index of `leg`/`joint` in the 12-joint arrays.
+/// Index of `leg`/`joint` in the 12-joint arrays ([`joint_at`] of their indices).
 pub fn joint_index(leg: Leg, joint: Joint) -> usize {
-    3 * leg.index() + joint.index()
+    joint_at(leg.index(), joint.index())
+}
+
+/// Index in the 12-joint arrays of joint `joint` (0 hip roll, 1 hip pitch, 2 knee, as
+/// [`Joint::index`]) of leg `leg` (0 FL, 1 FR, 2 RL, 3 RR, as [`Leg::index`]): `3 * leg + joint`.
+/// The one place that states the layout; [`joint_index`] is its typed form.
+pub const fn joint_at(leg: usize, joint: usize) -> usize {
+    3 * leg + joint
+}
+
+/// The indices in the 12-joint arrays of leg `leg`'s three joints (hip roll, hip pitch, knee):
+/// `joint_at(leg, 0)..joint_at(leg + 1, 0)`, for slicing one leg out of a 12-joint array.
+pub const fn leg_joints(leg: usize) -> std::ops::Range<usize> {
+    joint_at(leg, 0)..joint_at(leg + 1, 0)
 }
 
 impl Geometry {
@@ -208,7 +221,7 @@ impl Geometry {
         let mut q = [0.0; SERVO_COUNT];
         for leg in 0..4 {
             let sol = self.inverse(leg, self.standing_foot(leg, stance_height));
-            q[3 * leg..3 * leg + 3].copy_from_slice(&sol.angles);
+            q[leg_joints(leg)].copy_from_slice(&sol.angles);
         }
         q
     }
@@ -417,7 +430,7 @@ mod tests {
         let geo = Geometry::new(&r);
         let q = geo.standing_pose(r.controller.stance_height_m);
         for leg in 0..4 {
-            let angles = [q[3 * leg], q[3 * leg + 1], q[3 * leg + 2]];
+            let angles: LegAngles = std::array::from_fn(|k| q[joint_at(leg, k)]);
             let foot = geo.foot_position(leg, angles);
             assert!((foot[2] + r.controller.stance_height_m - geo.foot_radius).abs() < 1e-9);
             assert!(angles[0].abs() < 1e-9, "no roll standing");

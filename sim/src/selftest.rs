@@ -4,12 +4,12 @@
 use std::time::Instant;
 
 use serde::Serialize;
-use slimdog_config::{ExperimentConfig, RobotConfig, SERVO_COUNT};
+use slimdog_config::{ExperimentConfig, Joint, RobotConfig, SERVO_COUNT};
 use slimdog_protocol::wire::{
     Command, Decoder, EnableServos, Frame, Hello, MAX_WIRE_LEN, NO_SUPPORT_MM, PROTOCOL_VERSION,
     SetSupport, encode,
 };
-use slimdog_robot::{Geometry, ServoMap};
+use slimdog_robot::{Geometry, ServoMap, joint_at};
 
 use crate::device::{Clocking, Device, DeviceError};
 use crate::model::World;
@@ -564,8 +564,8 @@ pub fn scripted_trot_pose(
     let wave = (t_s * std::f64::consts::TAU * 2.0).sin();
     for (leg, sign) in [(0usize, 1.0), (3, 1.0), (1, -1.0), (2, -1.0)] {
         let lift = (wave * sign).max(0.0) * lift_rad;
-        q[3 * leg + 1] -= lift;
-        q[3 * leg + 2] += 2.0 * lift;
+        q[joint_at(leg, Joint::HipPitch.index())] -= lift;
+        q[joint_at(leg, Joint::Knee.index())] += 2.0 * lift;
     }
     q
 }

@@ -2,6 +2,7 @@
 
 mod bench;
 mod calibrate;
+mod child;
 mod commands;
 mod drive;
 mod fall_detection;

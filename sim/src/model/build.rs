@@ -6,7 +6,7 @@
 
 use rapier3d::prelude::*;
 use slimdog_config::{RobotConfig, SERVO_COUNT};
-use slimdog_robot::{Geometry, LegAngles, ServoMap};
+use slimdog_robot::{Geometry, LegAngles, ServoMap, joint_at, leg_joints};
 
 use super::support::{Obstacle, Rope, rig_lines};
 use super::{JOINT_AXES, LegParts, ServoState, World, servo, v3, vec};
@@ -176,7 +176,7 @@ impl LegLayout {
     ) -> Self {
         let g = &robot.geometry;
         let s = geometry.side[leg];
-        let q: LegAngles = [q0[3 * leg], q0[3 * leg + 1], q0[3 * leg + 2]];
+        let q: LegAngles = std::array::from_fn(|k| q0[joint_at(leg, k)]);
         let rots = link_rotations(q);
         let points = geometry.leg_points(leg, q);
         let hip = geometry.hip[leg];
@@ -301,7 +301,7 @@ fn join_leg(
     ];
     let mut first = None;
     for (k, (parent, child, anchor)) in anchors.into_iter().enumerate() {
-        let cal = &servo_map.joints[3 * leg + k];
+        let cal = &servo_map.joints[joint_at(leg, k)];
         let joint = RevoluteJointBuilder::new(JOINT_AXES[k])
             .local_anchor1(anchor)
             .local_anchor2(Vector::ZERO)
@@ -340,7 +340,7 @@ fn pose_multibody(
     disp[2] = base[2] as f32;
     for (leg, parts) in legs.iter().enumerate() {
         for k in 0..3 {
-            let j = 3 * leg + k;
+            let j = joint_at(leg, k);
             let link = mb
                 .links()
                 .find(|l| l.rigid_body_handle() == parts.links[k])
@@ -452,7 +452,9 @@ impl World {
         let line_count = lines.len();
         let mut all_bodies = [body; 1 + SERVO_COUNT];
         for (leg, leg_parts) in parts.legs.iter().enumerate() {
-            all_bodies[1 + 3 * leg..4 + 3 * leg].copy_from_slice(&leg_parts.links);
+            // The trunk at 0, then each leg's links at its joints' indices plus one.
+            let links = leg_joints(leg);
+            all_bodies[1 + links.start..1 + links.end].copy_from_slice(&leg_parts.links);
         }
 
         let model = &robot.servo_model;

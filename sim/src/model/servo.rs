@@ -4,7 +4,7 @@
 
 use rapier3d::prelude::*;
 use slimdog_config::{RobotConfig, SERVO_COUNT};
-use slimdog_robot::ServoMap;
+use slimdog_robot::{ServoMap, joint_at};
 
 use super::{JOINT_AXES, World};
 
@@ -85,8 +85,8 @@ impl World {
                 };
                 let axis_world = *parent.rotation() * JOINT_AXES[k];
                 let rate = (child.angvel() - parent.angvel()).dot(axis_world);
-                angles[3 * leg + k] = wrapped;
-                rates[3 * leg + k] = f64::from(rate);
+                angles[joint_at(leg, k)] = wrapped;
+                rates[joint_at(leg, k)] = f64::from(rate);
             }
         }
         (angles, rates)
@@ -105,7 +105,7 @@ impl World {
         for (leg, parts) in self.legs.iter().enumerate() {
             let chain = [self.body, parts.links[0], parts.links[1], parts.links[2]];
             for k in 0..3 {
-                let j = 3 * leg + k;
+                let j = joint_at(leg, k);
                 let Some(target) = self.servos[j].target_rad else {
                     continue;
                 };

@@ -11,9 +11,9 @@
 //!   there an inverted equilibrium on the rope?
 
 use serde::Serialize;
-use slimdog_config::RobotConfig;
+use slimdog_config::{Joint, RobotConfig};
 use slimdog_protocol::wire::Frame;
-use slimdog_robot::{Geometry, ServoMap};
+use slimdog_robot::{Geometry, ServoMap, joint_at};
 
 use super::{Driver, Heights};
 use crate::device::DeviceError;
@@ -124,7 +124,7 @@ pub fn run_script(
             // The front knees (FL, FR) to the stop on the side they bend standing.
             let mut q = stand_q;
             for leg in [0usize, 1] {
-                let j = 3 * leg + 2;
+                let j = joint_at(leg, Joint::Knee.index());
                 let cal = &map.joints[j];
                 q[j] = if stand_q[j] >= 0.0 {
                     cal.max_rad

@@ -12,6 +12,8 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 
+use crate::child::ChildCommand;
+
 /// What `bench load` is asked.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LoadArgs {
@@ -68,22 +70,21 @@ impl Drop for Stressor {
     }
 }
 
-fn one_run(
-    exe: &Path,
-    args: &LoadArgs,
-    out: &Path,
-    quiet: Option<&str>,
-) -> anyhow::Result<RunOutcome> {
+fn one_run(args: &LoadArgs, out: &Path, quiet: Option<&str>) -> anyhow::Result<RunOutcome> {
+    // `slimdog run` now dies with `slimdog bench load` (it was left running when it was killed).
+    let child = ChildCommand::slimdog()?
+        .stdout_to(&out.with_extension("out"))?
+        .stderr_to(&out.with_extension("log"))?
+        .dies_with_parent();
     let start = Instant::now();
-    let status = Command::new(exe)
+    let status = child
+        .command()
         .arg("run")
         .arg(&args.experiment)
         .args(&args.run_args)
         .arg("--out")
         .arg(out)
         .stdin(Stdio::null())
-        .stdout(std::fs::File::create(out.with_extension("out"))?)
-        .stderr(std::fs::File::create(out.with_extension("log"))?)
         .status()
         .context("slimdog bench load: cannot start slimdog run")?;
     let wall_s = start.elapsed().as_secs_f64();
@@ -108,7 +109,6 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
     let stress_ng = which("stress-ng").context(
         "slimdog bench load: stress-ng is not installed (Debian: apt-get install stress-ng)",
     )?;
-    let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
     let (dir, temporary) = match &args.out {
         Some(d) => (d.clone(), false),
         None => (
@@ -117,10 +117,10 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
         ),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let (quiet, reference) = quiet_run(&exe, args, &dir)?;
+    let (quiet, reference) = quiet_run(args, &dir)?;
     let scratch = dir.join("stress-scratch");
     let stressor = start_stressor(&stress_ng, args, &dir, &scratch)?;
-    let runs = loaded_runs(&exe, args, &dir, &reference)?;
+    let runs = loaded_runs(args, &dir, &reference)?;
     drop(stressor);
 
     let completed = runs.iter().filter(|r| r.complete).count();
@@ -146,12 +146,12 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
 
 /// The quiet run into `dir`/quiet: its outcome and its trials.csv, the reference (an error
 /// when it did not complete).
-fn quiet_run(exe: &Path, args: &LoadArgs, dir: &Path) -> anyhow::Result<(RunOutcome, String)> {
+fn quiet_run(args: &LoadArgs, dir: &Path) -> anyhow::Result<(RunOutcome, String)> {
     eprintln!(
         "slimdog bench load: the quiet run ({})",
         dir.join("quiet").display()
     );
-    let quiet = one_run(exe, args, &dir.join("quiet"), None)?;
+    let quiet = one_run(args, &dir.join("quiet"), None)?;
     if !quiet.complete {
         bail!(
             "slimdog bench load: the quiet run did not complete: {}",
@@ -195,16 +195,11 @@ fn start_stressor(
 
 /// The `--runs` loaded runs into `dir`/loaded-<i>, each told as it ends and compared with
 /// the quiet run's trials `reference`.
-fn loaded_runs(
-    exe: &Path,
-    args: &LoadArgs,
-    dir: &Path,
-    reference: &str,
-) -> anyhow::Result<Vec<RunOutcome>> {
+fn loaded_runs(args: &LoadArgs, dir: &Path, reference: &str) -> anyhow::Result<Vec<RunOutcome>> {
     let mut runs = Vec::new();
     for i in 0..args.runs {
         let out = dir.join(format!("loaded-{i}"));
-        let r = one_run(exe, args, &out, Some(reference))?;
+        let r = one_run(args, &out, Some(reference))?;
         eprintln!(
             "slimdog bench load: run {}/{}: {} in {:.1} s, trials {}",
             i + 1,

@@ -7,11 +7,13 @@ mod load;
 
 use slimdog_rundir::RunDir;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use slimdog_rundir::controller_report::ControllerReport;
+
+use crate::child::ChildCommand;
 
 /// Benchmarks.
 #[derive(Debug, clap::Subcommand)]
@@ -88,21 +90,25 @@ fn start_chain(
     let robot_args: Vec<String> = robot
         .map(|p| vec!["--robot".to_string(), p.display().to_string()])
         .unwrap_or_default();
-    let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
-    let bin = |name: &str| exe.with_file_name(name);
-    let sim = Command::new(bin("slimdog-sim"))
+    // Both children now die with `slimdog bench` (they were left running when it was killed).
+    let sim = ChildCommand::of("slimdog-sim")?
+        .stderr_to(&dir.join("sim.log"))?
+        .dies_with_parent()
+        .command()
         .args(["--mode", "realtime", "--link-file"])
         .arg(&link)
         .args(&robot_args)
         .stdout(Stdio::null())
-        .stderr(std::fs::File::create(dir.join("sim.log"))?)
         .spawn()
         .context("slimdog bench: cannot start slimdog-sim (build the workspace)")?;
     // The controller reads its trial timing from an experiment; it runs no trial here.
     let experiment = RunDir::new(dir).experiment();
     let text = slimdog_config::embedded_experiment_text("reducing-support").unwrap_or_default();
     std::fs::write(&experiment, text)?;
-    let mut ctl_cmd = Command::new(bin("rt-controller"));
+    let mut ctl_cmd = ChildCommand::of("rt-controller")?
+        .stderr_to(&dir.join("controller.log"))?
+        .dies_with_parent()
+        .command();
     ctl_cmd
         .arg("--experiment")
         .arg(&experiment)
@@ -111,8 +117,7 @@ fn start_chain(
         .arg("--report")
         .arg(&report)
         .args(&robot_args)
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(dir.join("controller.log"))?);
+        .stdout(Stdio::null());
     if let Some(cpu) = cpu {
         ctl_cmd.args(["--cpu", &cpu.to_string()]);
     }

@@ -10,6 +10,7 @@ use slimdog_rundir::truth::read_truth_csv;
 use slimdog_rundir::{BestFile, Merit, RunDir};
 
 use super::Replay;
+use crate::child::ChildCommand;
 use crate::run::{FixedRun, Mode, RunArgs, read_journal};
 use crate::stats;
 
@@ -256,8 +257,8 @@ pub(super) fn ensure_replay(
         which.to_uppercase(),
         dir.display()
     );
-    let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
-    let mut cmd = std::process::Command::new(exe);
+    // The replay (and its simulator and controller) stops when the report is stopped.
+    let mut cmd = ChildCommand::slimdog()?.dies_with_parent().command();
     cmd.arg("replay")
         .arg(RunDir::new(dir).best())
         .args(["--params", which, "--no-viewer", "--seconds"])
@@ -270,8 +271,6 @@ pub(super) fn ensure_replay(
         // The robot the run was made with.
         cmd.arg("--robot").arg(robot);
     }
-    // The replay (and its simulator and controller) stops when the report is stopped.
-    crate::run::die_with_parent(&mut cmd);
     let status = cmd
         .status()
         .context("slimdog report: cannot start slimdog replay")?;

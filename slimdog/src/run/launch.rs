@@ -1,10 +1,9 @@
 //! Starting the child processes of a run: the simulator, the viewer bridge, the optimizer and
-//! the controller ([`Proc`], [`spawn`], [`die_with_parent`]; also used by `drive`, `report` and
-//! `sweep`), each with the arguments of its invocation.
+//! the controller ([`Proc`], [`spawn`]; also used by `drive` and `sweep`), each with the
+//! arguments of its invocation, their command lines built by [`crate::child::ChildCommand`].
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::sync::mpsc::Sender;
 use std::time::{Duration, Instant};
 
@@ -14,6 +13,7 @@ use slimdog_rundir::run_args::SimLink;
 
 use super::Invocation;
 use super::operator::{Prompt, forward_optimizer_output};
+use crate::child::ChildCommand;
 
 /// The simulator's arguments for its link.
 fn sim_link_args(link: &SimLink) -> Vec<String> {
@@ -73,22 +73,6 @@ impl Drop for Proc {
     }
 }
 
-pub(crate) fn sibling(name: &str) -> anyhow::Result<PathBuf> {
-    let exe = std::env::current_exe().context("slimdog: cannot find its own executable")?;
-    let dir = exe
-        .parent()
-        .context("slimdog: its executable has no directory")?;
-    let path = dir.join(name);
-    if !path.exists() {
-        bail!(
-            "slimdog: {} is not built beside {} (build the workspace: cargo build --release)",
-            name,
-            exe.display()
-        );
-    }
-    Ok(path)
-}
-
 /// Which CPU a child runs on with `--pin`: the simulator and the controller, which take turns
 /// in lockstep, share CPU 0; the optimizer and the bridge get CPU 1.
 fn pinned_cpu(name: &str) -> usize {
@@ -110,56 +94,22 @@ pub(crate) fn spawn(
     pin: bool,
 ) -> anyhow::Result<Proc> {
     let log = logs.join(format!("{name}.log"));
-    let err = File::create(&log).with_context(|| format!("creating {}", log.display()))?;
-    let mut cmd = Command::new(sibling(binary)?);
-    cmd.args(args).stderr(err);
-    let cpu = pin.then(|| pinned_cpu(name));
-    // SAFETY: getpid before the fork; between fork and exec the closure only makes
-    // async-signal-safe system calls (prctl, signal, setpgid, getppid, sched_setaffinity) with data on its own
-    // stack.
-    let parent = unsafe { libc::getpid() };
-    unsafe {
-        std::os::unix::process::CommandExt::pre_exec(&mut cmd, move || {
-            if libc::prctl(
-                libc::PR_SET_PDEATHSIG,
-                libc::SIGTERM as libc::c_ulong,
-                0,
-                0,
-                0,
-            ) != 0
-            {
-                return Err(std::io::Error::last_os_error());
-            }
-            // A closed terminal's SIGHUP reaches the whole process group: the children ignore it
-            // (an ignored signal stays ignored across exec) and `slimdog`, which takes it as a
-            // stop, stops them in order.
-            libc::signal(libc::SIGHUP, libc::SIG_IGN);
-            // Ctrl-C at the terminal goes to its foreground process group: the children are
-            // in a group of their own, so that only `slimdog` gets it and stops them in order
-            // (the controller's ramp to standing before the simulator goes).
-            if libc::setpgid(0, 0) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            // The parent died before the prctl: do not start an orphan.
-            if libc::getppid() != parent {
-                // (No allocation after the fork: a plain errno.)
-                return Err(std::io::Error::from_raw_os_error(libc::ESRCH));
-            }
-            if let Some(cpu) = cpu {
-                let mut set: libc::cpu_set_t = std::mem::zeroed();
-                libc::CPU_SET(cpu, &mut set);
-                if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-            }
-            Ok(())
-        });
+    // Its own process group (Ctrl-C reaches only `slimdog`, which stops the children in
+    // order), SIGHUP ignored, no orphan started: see `ChildCommand`.
+    let mut child = ChildCommand::of(binary)?
+        .stderr_to(&log)?
+        .dies_with_parent()
+        .own_group()
+        .pin(pin.then(|| pinned_cpu(name)));
+    if !piped {
+        child = child.stdout_to(&logs.join(format!("{name}.out")))?;
     }
+    let mut cmd = child.command();
+    cmd.args(args);
     if piped {
         cmd.stdin(Stdio::piped()).stdout(Stdio::piped());
     } else {
-        let out = File::create(logs.join(format!("{name}.out")))?;
-        cmd.stdin(Stdio::null()).stdout(out);
+        cmd.stdin(Stdio::null());
     }
     let child = cmd
         .spawn()
@@ -170,29 +120,6 @@ pub(crate) fn spawn(
         format!("{}\n", child.id()),
     );
     Ok(Proc { name, child, log })
-}
-
-/// Have `cmd`'s process get SIGTERM when this process dies, however it dies
-/// (`PR_SET_PDEATHSIG`), and ignore a closed terminal's SIGHUP (this process stops it).
-pub(crate) fn die_with_parent(cmd: &mut Command) {
-    // SAFETY: between fork and exec the closure only makes async-signal-safe system calls
-    // (prctl, signal) with no allocation.
-    unsafe {
-        std::os::unix::process::CommandExt::pre_exec(cmd, || {
-            libc::signal(libc::SIGHUP, libc::SIG_IGN);
-            if libc::prctl(
-                libc::PR_SET_PDEATHSIG,
-                libc::SIGTERM as libc::c_ulong,
-                0,
-                0,
-                0,
-            ) != 0
-            {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
 }
 
 /// Where the controller finds the robot.

@@ -24,7 +24,7 @@ use slimdog_config::{ExperimentConfig, RobotConfig};
 use slimdog_rundir::summary::Summary;
 use slimdog_rundir::{RunDir, TrialRecord};
 
-pub(crate) use launch::{Proc, RobotLink, controller_args, die_with_parent, sim_base_args, spawn};
+pub(crate) use launch::{Proc, RobotLink, controller_args, sim_base_args, spawn};
 pub(crate) use signal::{install_signal_handlers, stop_requested};
 pub use slimdog_rundir::run_args::{FixedRun, Mode, RunArgs, SimLink};
 
