@@ -1,10 +1,14 @@
 //! The 200 Hz controller: a fixed-rate loop on the PC that closes the loop through the serial
-//! port. The control law ([`law`]) and the estimator ([`estimator`]) are plain structs with pure
-//! steps, and so are the [`sensors`] checks; the [`runtime`] owns the [`clock`], the [`device`] and the loop; [`ipc`] connects it
-//! to the other processes over iceoryx2 from a worker thread; [`rt`] sets up real-time scheduling.
+//! port. Every decision of the loop is the [`controller`]'s, a plain struct with no clock, port
+//! or bus, built of pure parts: the control law ([`law`]), the estimator ([`estimator`]), the
+//! [`sensors`] checks, the [`falls`] and [`stalls`] watches, the [`episode`] meters. The
+//! [`runtime`] owns the [`clock`], the [`device`], the bus and the loop, and carries out what
+//! the controller answers; [`ipc`] connects it to the other processes over iceoryx2 from a
+//! worker thread; [`rt`] sets up real-time scheduling.
 //! The feature `mock` adds `mock`: a scripted clock, device and bus for timing and fault tests.
 
 pub mod clock;
+pub mod controller;
 pub mod device;
 pub mod episode;
 pub mod estimator;

@@ -1,13 +1,16 @@
-//! What the runtime takes from the robot description and the experiment ([`RuntimeConfig`]),
-//! converted once into the units the loop counts in (µs, ticks).
+//! What the loop (the controller and its runtime) takes from the robot description and the
+//! experiment ([`RuntimeConfig`]), converted once into the units the loop counts in (µs,
+//! ticks), and what the device's firmware must have been built for ([`FirmwareCheck`]).
 
+use std::path::Path;
 use std::time::Duration;
 
 use slimdog_config::{
     ExperimentConfig, FallPolicy, ParameterBounds, RobotConfig, StandingRopeLoad,
 };
 
-use super::FirmwareCheck;
+use slimdog_protocol::identity::FirmwareNumbers;
+
 use crate::clock::Micros;
 use crate::law::SoftStart;
 use crate::sensors::SensorLimits;
@@ -127,5 +130,63 @@ impl RuntimeConfig {
             fall_policy: robot.falls.policy,
             answer_lag: 0,
         }
+    }
+}
+
+/// What the device's firmware must have been built for, and what to do when it was not.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FirmwareCheck {
+    /// This robot description's numbers: the firmware's fingerprint must be theirs.
+    pub numbers: FirmwareNumbers,
+    /// The robot description, as a refusal names it.
+    pub robot: String,
+    /// What gives the device a firmware of this controller for this robot description (the
+    /// command to run).
+    pub fix: String,
+}
+
+impl FirmwareCheck {
+    /// For `robot`, on a board whose port and file are not known yet ([`FirmwareCheck::board`]
+    /// and [`FirmwareCheck::emulated`] name them).
+    pub fn new(robot: &RobotConfig) -> Self {
+        Self {
+            numbers: robot.firmware_numbers(),
+            robot: "the robot description".to_string(),
+            fix: "build and flash the firmware for the robot description: `slimdog firmware flash --port PORT --robot FILE`"
+                .to_string(),
+        }
+    }
+
+    /// The robot description read from `file` (`None`: the shipped one), named in a refusal.
+    fn robot_name(file: Option<&Path>) -> String {
+        file.map_or_else(
+            || "the shipped config/slimdog.toml".to_string(),
+            |f| f.display().to_string(),
+        )
+    }
+
+    /// A board on `port`, the robot description read from `file` (`None`: the shipped one):
+    /// the fix builds and flashes its firmware.
+    pub fn board(mut self, port: &str, file: Option<&Path>) -> Self {
+        let arg = file.map_or(String::new(), |f| format!(" --robot {}", f.display()));
+        self.robot = Self::robot_name(file);
+        self.fix = format!(
+            "build and flash the firmware for {}: `slimdog firmware flash --port {port}{arg}`",
+            self.robot
+        );
+        self
+    }
+
+    /// The simulator's port: its device is the Rust model (always built for the robot
+    /// description it runs) or an emulated firmware (`slimdog-sim --firmware ELF`), which the
+    /// fix builds for the robot description.
+    pub fn emulated(mut self, file: Option<&Path>) -> Self {
+        let arg = file.map_or(String::new(), |f| format!(" --robot {}", f.display()));
+        self.robot = Self::robot_name(file);
+        self.fix = format!(
+            "build the simulator's firmware (slimdog-sim --firmware ELF) for {}: `slimdog firmware build{arg}`, and give slimdog-sim that ELF",
+            self.robot
+        );
+        self
     }
 }

@@ -6,21 +6,18 @@
 
 use slimdog_config::FallPolicy;
 use slimdog_protocol::shm::TrialPhase;
-use slimdog_protocol::wire::{EnableServos, Frame};
 
-use super::{Arming, Bus, Event, Runtime, RuntimeError};
-use crate::clock::Clock;
-use crate::device::Device;
+use super::{Arming, Controller, Event, Request};
 use crate::falls::{Fall, FallInputs};
 
-impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
+impl Controller {
     /// This tick's readings to the fall watch, during the trot; a fall acted on.
-    pub(super) fn watch_falls(&mut self) -> Result<(), RuntimeError> {
+    pub(super) fn watch_falls(&mut self) {
         let Some(t) = &self.trial else {
-            return Ok(());
+            return;
         };
         if t.phase() != TrialPhase::Trot || t.fall_told {
-            return Ok(());
+            return;
         }
         let k = t.ticks - t.settle_ticks;
         let period_s = self.cfg.period_us as f64 / 1e6;
@@ -31,12 +28,12 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             corrections_saturated: self.law_saturated,
         };
         let Some(fall) = self.falls.update(trot_s, &inputs) else {
-            return Ok(());
+            return;
         };
         let remaining_s = t.trot_ticks.saturating_sub(k + 1) as f64 * period_s;
         let trial = t.plan.trial;
         let acted = self.cfg.fall_policy == FallPolicy::FallenCarriesNothing;
-        self.bus.event(Event::Fell {
+        self.out.event(Event::Fell {
             trial,
             end: fall.end(),
             trot_s,
@@ -47,7 +44,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             t.fall_told = true;
         }
         if !acted {
-            return Ok(());
+            return;
         }
         let samples = (remaining_s / self.cfg.gauge_period_s).round() as u32;
         self.meter.fill_fallen(samples);
@@ -58,13 +55,9 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         if fall == Fall::Inverted {
             // Upside down, a powered leg only fights the rope and the floor: limp, until the
             // next plan re-arms it from the rest pose.
-            let seq = self.next_seq();
-            self.device
-                .send(&Frame::EnableServos(EnableServos::none(seq)))?;
-            self.servos_expected = false;
+            self.out.send(Request::Disable);
             self.enabled_mask = 0;
             self.arming = Arming::Limp;
         }
-        Ok(())
     }
 }

@@ -1,7 +1,10 @@
-//! The run's counts and timing histograms ([`RunStats`]), kept by the runtime and written into
-//! the controller's report when it stops.
+//! The run's counts and timing histograms ([`RunStats`]), kept by the controller (the runtime
+//! adds its link's: round trips, the device's errors, its pacing's overruns, the probe) and
+//! written into the controller's report when it stops; and what the device said of itself at
+//! the hello ([`DeviceIdentity`]).
 
-use super::DeviceIdentity;
+use slimdog_protocol::identity::{ResetCause, RobotFingerprint};
+
 use crate::episode::LatencyHistogram;
 
 /// Counts and timing over the whole run.
@@ -53,4 +56,15 @@ pub struct RunStats {
     pub probe: LatencyHistogram,
     /// What the device said of itself at the hello.
     pub device: Option<DeviceIdentity>,
+}
+
+/// What the device said of itself at the hello.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DeviceIdentity {
+    /// Its firmware version.
+    pub firmware_version: u16,
+    /// Why it last reset.
+    pub reset_cause: ResetCause,
+    /// The robot numbers its firmware was built with.
+    pub robot_fingerprint: RobotFingerprint,
 }

@@ -1,11 +1,10 @@
 //! Plans in, summaries out: a trial's phases (settle, trot, rest), its checks, its summary.
 
 use slimdog_protocol::shm::{EpisodeSummary, PlanKind, TrialEnd, TrialPhase, TrialPlan};
-use slimdog_protocol::wire::{Frame, NO_SUPPORT_MM, SetSupport};
+use slimdog_protocol::wire::NO_SUPPORT_MM;
 
-use super::{Bus, Event, PlanRefusal, Runtime, RuntimeError, Stop};
-use crate::clock::{Clock, Micros};
-use crate::device::Device;
+use super::{Controller, Event, Output, PlanRefusal, Request, StopOrder};
+use crate::clock::Micros;
 use crate::episode::Percentiles;
 use crate::law::Params;
 
@@ -47,46 +46,39 @@ impl Trial {
     }
 }
 
-impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
+impl Controller {
     /// A plan has arrived: `Done` ends the run (ramp, hold, servos off), a refused plan too
-    /// (with its reason), a repeated one is answered with its summary, any other starts a trial.
-    pub(super) fn take_plan(&mut self, plan: TrialPlan) -> Result<Option<Stop>, RuntimeError> {
-        // Limp (the soft start): a plan that moves the robot first stands it up.
+    /// (with its reason), a repeated one is answered with its summary, any other starts a trial
+    /// (limp, a plan that moves the robot first stands it up: the soft start).
+    pub fn take_plan(&mut self, plan: TrialPlan) -> Option<StopOrder> {
         let checked = self.check_plan(&plan);
-        if matches!(checked, Ok(Some(k)) if k != PlanKind::Done) && self.arm_for(plan)? {
-            return Ok(None);
+        if matches!(checked, Ok(Some(k)) if k != PlanKind::Done) && self.arm_for(plan) {
+            return None;
         }
         match checked {
-            Ok(Some(PlanKind::Done)) => {
-                self.stand_then_disable()?;
-                Ok(Some(Stop::Done))
-            }
+            Ok(Some(PlanKind::Done)) => Some(StopOrder::Done),
             // Nothing runs: already standing.
-            Ok(Some(PlanKind::Stand)) => Ok(None),
+            Ok(Some(PlanKind::Stand)) => None,
             Ok(Some(_)) => {
                 self.start_trial(plan);
-                Ok(None)
+                None
             }
-            Ok(None) => Ok(None),
-            Err(why) => {
-                self.stats.rejected_plans += 1;
-                self.bus.event(Event::PlanRefused {
-                    trial: plan.trial,
-                    why,
-                });
-                self.stand_then_disable()?;
-                Err(RuntimeError::PlanRefused {
-                    trial: plan.trial,
-                    why,
-                })
-            }
+            Ok(None) => None,
+            Err(why) => Some(self.refuse(plan.trial, why)),
         }
+    }
+
+    /// A refused plan: counted and told; the stop that follows.
+    fn refuse(&mut self, trial: u32, why: PlanRefusal) -> StopOrder {
+        self.stats.rejected_plans += 1;
+        self.out.event(Event::PlanRefused { trial, why });
+        StopOrder::Refused { trial, why }
     }
 
     /// A plan that came during a trial: the operator's change to the running drive trial (new
     /// parameters in place, or a stand) is applied now. Whether it was (else it waits for the
     /// trial's end). A change outside the bounds is refused like any plan.
-    pub(super) fn live_change(&mut self, plan: TrialPlan) -> Result<bool, RuntimeError> {
+    pub(super) fn live_change(&mut self, plan: TrialPlan) -> Result<bool, StopOrder> {
         let Some(t) = &self.trial else {
             return Ok(false);
         };
@@ -98,22 +90,13 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             }
             Some(PlanKind::Drive) if driving && plan.trial == t.plan.trial => {
                 if let Err(why) = self.check_plan(&plan) {
-                    self.stats.rejected_plans += 1;
-                    self.bus.event(Event::PlanRefused {
-                        trial: plan.trial,
-                        why,
-                    });
-                    self.stand_then_disable()?;
-                    return Err(RuntimeError::PlanRefused {
-                        trial: plan.trial,
-                        why,
-                    });
+                    return Err(self.refuse(plan.trial, why));
                 }
                 if let Some(t) = &mut self.trial {
                     t.params = Params::from_plan(&plan.params);
                     t.plan.params = plan.params;
                 }
-                self.bus.event(Event::ParamsChanged {
+                self.out.event(Event::ParamsChanged {
                     trial: plan.trial,
                     params: plan.params,
                 });
@@ -138,8 +121,8 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             // Already run: the optimizer lost the answer (it restarted). Answer again, do not
             // run the trial twice.
             self.stats.repeated_summaries += 1;
-            self.bus.publish_summary(&last);
-            self.bus.event(Event::SummaryRepeated { trial: plan.trial });
+            self.out.push(Output::Summary(last));
+            self.out.event(Event::SummaryRepeated { trial: plan.trial });
             return Ok(None);
         }
         if !self.cfg.bounds.contains(&plan.params) {
@@ -171,16 +154,10 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         } else {
             NO_SUPPORT_MM
         };
-        let seq = self.next_seq();
-        self.support_seq = seq;
-        self.support_ack = None;
-        if self
-            .device
-            .send(&Frame::SetSupport(SetSupport { seq, height_mm }))
-            .is_err()
-        {
-            self.bus.event(Event::SupportNotSent { trial: plan.trial });
-        }
+        self.out.send(Request::Support {
+            trial: plan.trial,
+            height_mm,
+        });
         self.meter.reset();
         self.proxy.reset();
         let standing_load_n = if plan.has_support == 1 {
@@ -215,14 +192,14 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             fall_trot_s: None,
             fall_told: false,
         });
-        self.bus.event(Event::TrialStarted {
+        self.out.event(Event::TrialStarted {
             trial: plan.trial,
             params: plan.params,
             support_m: (plan.has_support == 1).then_some(plan.support_height_m),
         });
     }
 
-    /// End the trial: its summary (scored when it ran its time or the robot fell).
+    /// End the trial (if one runs): its summary (scored when it ran its time or the robot fell).
     pub(super) fn finish_trial(&mut self, end: TrialEnd) {
         let Some(t) = self.trial.take() else { return };
         self.sensors.stop();
@@ -258,14 +235,14 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             proxy_wear: self.proxy.result(),
             fall_trot_s: t.fall_trot_s.unwrap_or(-1.0),
         };
-        self.bus.publish_summary(&summary);
+        self.out.push(Output::Summary(summary));
         if completed {
             self.stats.trials += 1;
             self.last_summary = Some(summary);
         } else {
             self.stats.cut_trials += 1;
         }
-        self.bus.event(Event::TrialEnded {
+        self.out.event(Event::TrialEnded {
             trial: t.plan.trial,
             end,
             fitness_pct: f.fitness_pct,

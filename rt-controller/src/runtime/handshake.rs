@@ -84,7 +84,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 protocol_version: PROTOCOL_VERSION,
             }),
             "hello",
-            self.cfg.hello_wait,
+            self.cfg().hello_wait,
         )
     }
 
@@ -93,7 +93,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// p99 exceeds `probe_max_share` of the period, or when fewer than half are answered,
     /// naming the likely cause.
     fn probe(&mut self) -> Result<(), RuntimeError> {
-        let n = self.cfg.probe_round_trips;
+        let n = self.cfg().probe_round_trips;
         if n == 0 {
             return Ok(());
         }
@@ -107,31 +107,31 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             }
         }
         let p99 = hist.percentiles()[1];
-        let limit = ((self.cfg.probe_max_share + f64::from(self.cfg.answer_lag))
-            * self.cfg.period_us as f64)
+        let limit = ((self.cfg().probe_max_share + f64::from(self.cfg().answer_lag))
+            * self.cfg().period_us as f64)
             .round() as u64;
-        self.stats.probe = hist;
+        self.ctl.stats_mut().probe = hist;
         // A lost ping or two is a lossy link the decoder copes with; most of them lost is not.
         if answered * 2 < n || u64::from(p99) > limit {
-            let hint = match self.cfg.adapter_latency_timer_ms {
+            let hint = match self.cfg().adapter_latency_timer_ms {
                 Some(ms) if ms > 1 => format!(
                     "The USB adapter's latency timer is {ms} ms: set it to 1 ms with `{}`.",
-                    self.cfg
+                    self.cfg()
                         .port_fix
                         .clone()
                         .unwrap_or_else(|| latency_timer_fix("/dev/ttyUSB0"))
                 ),
                 _ if answered * 2 < n => format!(
                     "Only {answered} of {n} pings were answered within {} ms: a lossy link or a busy device.",
-                    self.cfg.hello_wait.as_millis()
+                    self.cfg().hello_wait.as_millis()
                 ),
-                _ if self.cfg.answer_lag == 0 => "Likely a USB adapter's latency timer (FTDI: 16 ms by default; docs/PROTOCOL.md), a Mega's own USB port run without serial.transport = \"mega-usb\" (its ATmega16U2 flushes about every 4 ms: that transport takes answers a period late), or a loaded PC.".to_string(),
+                _ if self.cfg().answer_lag == 0 => "Likely a USB adapter's latency timer (FTDI: 16 ms by default; docs/PROTOCOL.md), a Mega's own USB port run without serial.transport = \"mega-usb\" (its ATmega16U2 flushes about every 4 ms: that transport takes answers a period late), or a loaded PC.".to_string(),
                 _ => "Even a period late the answers do not come: a loaded PC, or a USB link slower than the Mega's own.".to_string(),
             };
             return Err(RuntimeError::SlowRoundTrip {
                 p99_us: p99,
                 limit_us: limit,
-                period_us: self.cfg.period_us,
+                period_us: self.cfg().period_us,
                 count: answered,
                 hint,
             });
@@ -143,7 +143,7 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// only), servos enabled.
     pub fn start(&mut self) -> Result<(), RuntimeError> {
         let mut hello = None;
-        let tries = self.cfg.hello_tries;
+        let tries = self.cfg().hello_tries;
         for _ in 0..tries {
             match self.hello() {
                 Ok(Frame::HelloAck(a)) => {
@@ -163,24 +163,25 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             return Err(RuntimeError::Version {
                 device: hello.protocol_version,
                 host: PROTOCOL_VERSION,
-                fix: self.cfg.firmware.fix.clone(),
+                fix: self.cfg().firmware.fix.clone(),
             });
         }
         self.check_identity(&hello)?;
         if self.pacing == super::Pacing::Realtime {
             self.probe()?;
         }
-        self.arm_at_start()?;
+        self.ctl.arm_at_start();
+        self.flush()?;
         let now = self.clock.now_us();
-        let p = self.cfg.period_us;
+        let p = self.cfg().period_us;
         self.next_deadline = now.div_ceil(p) * p;
         self.last_answer_us = now;
-        self.stalls.start(now);
+        self.ctl.started(now);
         self.bus.event(Event::Started {
             firmware_version: hello.firmware_version,
             servo_count: hello.servo_count,
             reset_cause: hello.reset_cause,
-            probe_round_trip_us: self.stats.probe.percentiles(),
+            probe_round_trip_us: self.ctl.stats().probe.percentiles(),
         });
         Ok(())
     }

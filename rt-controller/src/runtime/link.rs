@@ -6,14 +6,15 @@
 use std::time::Duration;
 
 use slimdog_config::SERVO_COUNT;
-use slimdog_protocol::shm::{TrialEnd, TrialPhase};
+use slimdog_protocol::shm::TrialEnd;
 use slimdog_protocol::wire::{
-    Command, Frame, FrameType, SENSOR_FLAG_GAUGE_NEW, SENSOR_FLAG_IMU_NEW,
-    SENSOR_FLAG_PULSE_CLAMPED, SENSOR_FLAG_SERVOS_ENABLED, SENSOR_FLAG_WATCHDOG, Sensor,
+    Command, Frame, FrameType, SENSOR_FLAG_PULSE_CLAMPED, SENSOR_FLAG_SERVOS_ENABLED,
+    SENSOR_FLAG_WATCHDOG, Sensor,
 };
 
-use super::{Bus, Event, Fault, Runtime};
+use super::{Bus, Event, Runtime};
 use crate::clock::{Clock, Micros};
+use crate::controller::DeviceFault as Fault;
 use crate::device::{Device, LinkError, Peer};
 
 /// How a lockstep wait for an answer ended.
@@ -164,14 +165,14 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 Peer::Unknown => return Ok(Awaited::Silent),
                 Peer::Gone { pid } => return Ok(Awaited::PeerGone { pid }),
                 Peer::Alive { pid, state } => {
-                    if waited >= self.cfg.lockstep_patience_us {
+                    if waited >= self.cfg().lockstep_patience_us {
                         return Ok(Awaited::Unanswered {
                             pid,
                             waited_s: waited as f64 / 1e6,
                         });
                     }
                     self.bus.event(Event::AwaitingPeer {
-                        tick: self.tick,
+                        tick: self.ctl.tick(),
                         pid,
                         state,
                         waited_ms: waited / 1000,
@@ -199,15 +200,18 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             return;
         }
         let arrival = self.clock.stopwatch_us();
-        self.stats.dropped_frames += batch.dropped;
+        self.ctl.stats_mut().dropped_frames += batch.dropped;
         for frame in batch.frames.iter().take(batch.len).flatten() {
             match *frame {
                 Frame::Sensor(s) => self.on_answer(&s, arrival),
                 Frame::Ack(a) if a.of_type == FrameType::SetSupport as u8 => {
                     self.support_ack = Some((a.seq, a.status));
                 }
-                Frame::Ack(a) if a.of_type == FrameType::EnableServos as u8 => {
-                    self.enable_acked = Some(a.seq);
+                Frame::Ack(a)
+                    if a.of_type == FrameType::EnableServos as u8
+                        && self.enable_sent == Some(a.seq) =>
+                {
+                    self.ctl.enable_acknowledged();
                 }
                 _ => {}
             }
@@ -220,19 +224,18 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.last_answer_us = now;
         if let Some(sent) = self.sent.take(s.seq) {
             let rtt = arrival_us.saturating_sub(sent);
-            self.stats.round_trip.record(rtt);
+            self.ctl.stats_mut().round_trip.record(rtt);
             self.last_round_trip_us = rtt;
         }
         // Fresh: the answer to the last command, or, on a transport whose answers come a
         // period late by design (a Mega's own USB, `answer_lag`), to the one before it.
         if s.seq == self.last_command_seq
-            || (self.cfg.answer_lag > 0 && self.sent_command && s.seq == self.prev_command_seq)
+            || (self.cfg().answer_lag > 0 && self.sent_command && s.seq == self.prev_command_seq)
         {
             self.fresh = true;
         } else {
             // The answer to an older command: its tick is past.
-            self.stats.late_answers += 1;
-            self.stalls.answer_was_late();
+            self.ctl.answer_was_late();
         }
         let prev_t = self.device_time_us;
         let had = self.last_sensor.is_some();
@@ -241,9 +244,11 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         let dt_s = if had && t > prev_t {
             (t - prev_t) as f64 / 1e6
         } else {
-            self.cfg.period_us as f64 / 1e6
+            self.cfg().period_us as f64 / 1e6
         };
-        self.on_sensor(s, dt_s);
+        self.clock.observe_device_time_us(t);
+        self.ctl.on_sensor(s, t, dt_s);
+        self.last_sensor = Some(*s);
     }
 
     fn check_health(&mut self, s: &Sensor, now: Micros) {
@@ -280,63 +285,23 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             && s.rx_errors != last.rx_errors
         {
             let new = s.rx_errors.wrapping_sub(last.rx_errors);
-            self.stats.device_rx_errors += u64::from(new);
+            self.ctl.stats_mut().device_rx_errors += u64::from(new);
             self.bus.event(Event::DeviceRxErrors {
                 count: s.rx_errors,
                 new,
             });
         }
         if s.flags & SENSOR_FLAG_PULSE_CLAMPED != 0 {
-            self.stats.device_clamps += 1;
+            self.ctl.stats_mut().device_clamps += 1;
             if !self.clamped_run {
-                self.bus.event(Event::PulseClamped { tick: self.tick });
+                self.bus.event(Event::PulseClamped {
+                    tick: self.ctl.tick(),
+                });
             }
             self.clamped_run = true;
         } else {
             self.clamped_run = false;
         }
         self.device_time_us = t;
-    }
-
-    /// The estimate and the gauge from one sensor frame (any frame, late ones included).
-    fn on_sensor(&mut self, s: &Sensor, dt_s: f64) {
-        self.clock.observe_device_time_us(self.device_time_us);
-        if s.flags & SENSOR_FLAG_IMU_NEW != 0 {
-            let (sample, saturated) = self.imu_scale.convert(s.accel_raw, s.gyro_raw);
-            if self.trial.is_some() {
-                self.proxy.add_imu(sample.accel_m_s2, saturated);
-            }
-            if !self
-                .estimator
-                .update(&sample, saturated, dt_s.min(self.cfg.max_filter_dt_s))
-            {
-                self.stats.rejected_samples += 1;
-            }
-        }
-        let force = (f64::from(s.gauge_raw) - self.cfg.gauge_offset_counts)
-            / self.cfg.gauge_counts_per_newton;
-        if let Some(trial) = &self.trial
-            && self.sensor_fault.is_none()
-        {
-            self.sensor_fault = self.sensors.on_frame(
-                self.device_time_us,
-                trial.phase(),
-                s.flags,
-                s.gauge_raw,
-                force,
-            );
-        }
-        if s.flags & SENSOR_FLAG_GAUGE_NEW != 0 {
-            self.gauge_force_n = force;
-            if self.trial.is_some() {
-                self.proxy.add_gauge(force);
-            }
-            if let Some(trial) = &self.trial
-                && trial.phase() == TrialPhase::Trot
-            {
-                self.meter.add(force);
-            }
-        }
-        self.last_sensor = Some(*s);
     }
 }

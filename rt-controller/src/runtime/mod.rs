@@ -1,7 +1,9 @@
-//! The runtime: it owns the clock, the device and the loop. Each tick it takes the newest sensor
-//! frame, estimates the attitude, runs the trial's phase (stand, trot with the stance law, rest),
-//! maps the joint angles to pulses and sends the command; it measures lateness, compute time and
-//! the serial round trip, hands telemetry to its [`Bus`], and keeps to absolute deadlines (an
+//! The runtime: it owns the clock, the device, the bus and the loop. Each tick it waits for its
+//! deadline and the answer, hands the newest sensor frames and the tick's facts to the
+//! [`Controller`] (which estimates the attitude, runs the trial's phase — stand, trot with the
+//! stance law, rest — and maps the joint angles to pulses), sends the command it answers with;
+//! it measures lateness, compute time and the serial round trip, hands telemetry to its
+//! [`Bus`], and keeps to absolute deadlines (an
 //! overrun skips to the next deadline on the grid that leaves room for the answer, and is
 //! counted, never a burst of catch-up ticks).
 //!
@@ -25,48 +27,42 @@
 //! simulator): gone is a failed link at once; alive is waited for, warning at each timeout, up to
 //! the configured patience; unknown (no pid) is link loss after the timeout.
 //!
+//! Every decision — trial phases, the soft start, holds and their attribution, falls, the
+//! sensor and device-fault reactions, the stop ramp — is the [`Controller`]'s (a plain struct,
+//! tested without a clock or a port); the runtime hands it what it read and carries out what
+//! it answers, in order (`outputs`).
+//!
 //! The parts: [`handshake`](self) (hello, probe, enabling), `link` (frames in, round trips,
-//! device health), `trial` (plans and summaries), `stop` (holds and stops), `telemetry`.
+//! device health), `outputs` (the controller's requests sent, its summaries and events
+//! published), `stop` (the stops paced and made), `telemetry`.
 
-mod arming;
-mod config;
-mod events;
-mod fall;
 mod handshake;
 mod identity;
 mod link;
-mod stats;
+mod outputs;
 mod stop;
 mod telemetry;
 mod tick;
-mod trial;
 
 use std::time::Duration;
 
-pub use arming::Arming;
-pub use config::RuntimeConfig;
-pub use events::{Event, PlanRefusal};
+pub use crate::controller::{
+    Arming, DeviceIdentity, Event, FirmwareCheck, PlanRefusal, RunStats, RuntimeConfig,
+};
 pub use handshake::{latency_timer_fix, latency_timer_ms};
-pub use identity::{DeviceIdentity, FirmwareCheck};
-pub use stats::RunStats;
 
 use slimdog_config::RobotConfig;
 use slimdog_protocol::LinkBudget;
-use slimdog_protocol::shm::{ControlState, EpisodeSummary, Telemetry, TrialEnd, TrialPlan};
+use slimdog_protocol::shm::{EpisodeSummary, StallCause, Telemetry, TrialEnd, TrialPlan};
 use slimdog_protocol::wire::Sensor;
-use slimdog_robot::{ServoMap, ServoMapError};
+use slimdog_robot::ServoMapError;
 
 use crate::clock::{Clock, DeviceTimeUnwrapper, Micros};
+use crate::controller::{Controller, DeviceFault};
 use crate::device::{Device, LinkError};
-use crate::episode::{FitnessMeter, LatencyHistogram, ProxyMeter};
-use crate::estimator::{Estimator, ImuScale};
-use crate::falls::FallWatch;
-use crate::law::{RateLimiter, TrotLaw};
-use crate::sensors::{SensorFault, SensorWatch};
-use crate::stalls::{StallLimits, Stalls};
+use crate::estimator::Estimator;
 
 use link::SendLog;
-use trial::Trial;
 
 /// Where plans come from and telemetry, summaries and events go. In the product a bounded,
 /// lock-free queue to a worker thread that owns the iceoryx2 ports and the logging
@@ -221,30 +217,14 @@ pub enum Stop {
     TickLimit,
 }
 
-/// Ticks after a long wake-up within which the device's watchdog going off is put down to it
-/// (the watchdog's flag comes in the answer to the first command after the stall).
-const LONG_WAKE_TICKS: u64 = 10;
-
-/// A device fault seen in a sensor frame, acted on at the next tick.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Fault {
-    cause: TrialEnd,
-    what: &'static str,
-}
-
 /// The control loop.
 pub struct Runtime<C, D, B> {
     clock: C,
     device: D,
     bus: B,
     pacing: Pacing,
-    cfg: RuntimeConfig,
-    law: TrotLaw,
-    estimator: Estimator,
-    imu_scale: ImuScale,
-    limiter: RateLimiter,
-    servo_map: ServoMap,
-    max_speed_rad_s: f64,
+    /// Every decision of the loop.
+    ctl: Controller,
     seq: u16,
     last_command_seq: u16,
     /// The command sent before the last one (a late-by-design transport's fresh answer).
@@ -265,54 +245,18 @@ pub struct Runtime<C, D, B> {
     last_round_trip_us: Micros,
     servos_expected: bool,
     clamped_run: bool,
-    fault: Option<Fault>,
-    /// The sensor checks of the running trial.
-    sensors: SensorWatch,
-    /// A sensor failure seen in a frame, acted on at the next tick.
-    sensor_fault: Option<SensorFault>,
-    /// The fall watch of the running trot.
-    falls: FallWatch,
-    /// Whether the law's stance corrections were at their bound this tick.
-    law_saturated: bool,
-    /// The last tick that woke at least half the watchdog time late, and how late, µs.
-    long_wake: Option<(u64, Micros)>,
-    /// Where the servos are (the soft start).
-    arming: Arming,
-    /// The plan that woke the servos, run once the robot stands.
-    armed_plan: Option<TrialPlan>,
-    /// The servos the soft start has enabled so far (bit i: channel i).
-    enabled_mask: u16,
-    /// The next leg's enabling, sent after this tick's command.
-    pending_enable: Option<u16>,
-    /// The sequence number of the last enabling sent without waiting, and of the last
-    /// enabling the device acknowledged.
+    /// A device fault seen in a sensor frame, handed to the next tick.
+    fault: Option<DeviceFault>,
+    /// The sequence number of the soft start's last enabling sent without waiting.
     enable_sent: Option<u16>,
-    enable_acked: Option<u16>,
-    tick: u64,
     next_deadline: Micros,
-    /// The stall watch (holds and their causes).
-    stalls: Stalls,
-    stopping: bool,
-    gauge_force_n: f64,
-    trial: Option<Trial>,
-    pending_plan: Option<TrialPlan>,
-    meter: FitnessMeter,
-    /// The wear the sensors show over the trial.
-    proxy: ProxyMeter,
-    trial_lateness: LatencyHistogram,
-    trial_compute: LatencyHistogram,
     last_compute_us: Micros,
-    stats: RunStats,
-    safe_stop_reason: Option<String>,
-    /// The summary of the last completed trial, sent again if its plan comes again (an
-    /// optimizer restarted after a crash re-plans the trial whose summary it never received).
-    last_summary: Option<EpisodeSummary>,
 }
 
 impl<C, D, B> std::fmt::Debug for Runtime<C, D, B> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Runtime")
-            .field("tick", &self.tick)
+            .field("tick", &self.ctl.tick())
             .field("pacing", &self.pacing)
             .finish_non_exhaustive()
     }
@@ -320,7 +264,7 @@ impl<C, D, B> std::fmt::Debug for Runtime<C, D, B> {
 
 impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
     /// A runtime for `robot`; refuses a baud rate whose frames take more than
-    /// `controller.link_share` of the period. (Long: one struct literal, a line a field.)
+    /// `controller.link_share` of the period.
     pub fn new(
         robot: &RobotConfig,
         cfg: RuntimeConfig,
@@ -329,7 +273,6 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         bus: B,
         pacing: Pacing,
     ) -> Result<Self, RuntimeError> {
-        let sensor_limits = cfg.sensor_limits;
         let budget = LinkBudget::new(robot.serial.baud, robot.controller.rate_hz);
         if !budget.fits(cfg.link_share) {
             return Err(RuntimeError::LinkTooSlow {
@@ -337,34 +280,13 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
                 share: cfg.link_share,
             });
         }
-        let law = TrotLaw::new(robot);
-        let stalls = Stalls::new(StallLimits {
-            period_us: cfg.period_us,
-            stale_limit: cfg.stale_limit,
-            resume_after_fresh: cfg.resume_after_fresh,
-        });
-        let standing = law.standing();
-        let period_s = cfg.period_us as f64 / 1e6;
+        let ctl = Controller::new(robot, cfg, pacing == Pacing::Realtime)?;
         Ok(Self {
             clock,
             device,
             bus,
             pacing,
-            meter: FitnessMeter::new(cfg.weight_n, cfg.gauge_floor_n),
-            proxy: ProxyMeter::new(
-                slimdog_config::GRAVITY_M_S2,
-                cfg.gauge_capacity_n,
-                cfg.gauge_period_s,
-                cfg.fall_up_z,
-                cfg.fall_recovery_s,
-            ),
-            cfg,
-            law,
-            estimator: Estimator::for_robot(robot),
-            imu_scale: ImuScale::new(&robot.imu),
-            limiter: RateLimiter::new(standing, robot.controller.max_joint_speed_rad_s, period_s),
-            servo_map: ServoMap::new(robot)?,
-            max_speed_rad_s: robot.controller.max_joint_speed_rad_s,
+            ctl,
             seq: 0,
             last_command_seq: 0,
             prev_command_seq: 0,
@@ -382,36 +304,20 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
             servos_expected: false,
             clamped_run: false,
             fault: None,
-            sensors: SensorWatch::new(sensor_limits),
-            sensor_fault: None,
-            falls: FallWatch::new(robot),
-            law_saturated: false,
-            long_wake: None,
-            arming: Arming::Limp,
-            armed_plan: None,
-            enabled_mask: 0,
-            pending_enable: None,
             enable_sent: None,
-            enable_acked: None,
-            tick: 0,
             next_deadline: 0,
-            stalls,
-            stopping: false,
-            gauge_force_n: 0.0,
-            trial: None,
-            pending_plan: None,
-            trial_lateness: LatencyHistogram::new(),
-            trial_compute: LatencyHistogram::new(),
             last_compute_us: 0,
-            stats: RunStats::default(),
-            safe_stop_reason: None,
-            last_summary: None,
         })
+    }
+
+    /// The loop's configuration.
+    fn cfg(&self) -> &RuntimeConfig {
+        self.ctl.config()
     }
 
     /// The run's counts and histograms.
     pub fn stats(&self) -> &RunStats {
-        &self.stats
+        self.ctl.stats()
     }
 
     /// The device.
@@ -421,7 +327,12 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
 
     /// The attitude filter.
     pub fn estimator(&self) -> &Estimator {
-        &self.estimator
+        self.ctl.estimator()
+    }
+
+    /// The controller.
+    pub fn controller(&self) -> &Controller {
+        &self.ctl
     }
 
     /// The device, to script it (tests).
@@ -451,12 +362,22 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
 
     /// Whether the loop is holding (gait frozen after stale answers).
     pub fn holding(&self) -> bool {
-        self.stalls.holding()
+        self.ctl.holding()
+    }
+
+    /// The cause of the current hold, if holding.
+    pub fn hold_cause(&self) -> Option<StallCause> {
+        self.ctl.hold_cause()
+    }
+
+    /// Where the servos are.
+    pub fn arming(&self) -> Arming {
+        self.ctl.arming()
     }
 
     /// The last safe stop's reason, if any.
     pub fn safe_stop_reason(&self) -> Option<&str> {
-        self.safe_stop_reason.as_deref()
+        self.ctl.safe_stop_reason()
     }
 
     fn next_seq(&mut self) -> u16 {
@@ -464,26 +385,15 @@ impl<C: Clock, D: Device, B: Bus> Runtime<C, D, B> {
         self.seq
     }
 
-    fn control_state(&self) -> ControlState {
-        if self.stopping {
-            ControlState::Stopping
-        } else if self.stalls.holding() {
-            ControlState::Holding
-        } else {
-            ControlState::Running
-        }
-    }
-
     /// Run ticks until the experiment is done, a termination request, an error, or `max_ticks`.
     pub fn run(&mut self, max_ticks: Option<u64>) -> Result<Stop, RuntimeError> {
         loop {
-            if max_ticks.is_some_and(|m| self.stats.ticks >= m) {
+            if max_ticks.is_some_and(|m| self.ctl.stats().ticks >= m) {
                 return Ok(Stop::TickLimit);
             }
             if self.bus.termination_requested() {
-                if self.trial.is_some() {
-                    self.finish_trial(TrialEnd::Terminated);
-                }
+                self.ctl.terminate();
+                self.flush()?;
                 self.stand_then_disable()?;
                 return Ok(Stop::Terminated);
             }
