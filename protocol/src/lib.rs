@@ -28,8 +28,65 @@ pub use link::LinkBudget;
 /// paper's Table 1: h, kp1, kv1, kp2, kv2).
 pub const PARAM_COUNT: usize = 5;
 
-/// The names of the parameters, in order: the one list every file, log and series uses.
-pub const PARAM_NAMES: [&str; PARAM_COUNT] = ["h_mm", "kp1", "kv1", "kp2", "kv2"];
+/// One parameter of Table 1 as every file, log, series and view names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ParamSpec {
+    /// Its name in files, logs and series (`h_mm`, `kp1`, ...).
+    pub name: &'static str,
+    /// Its symbol, as the paper and the views write it (`h`, `kp1`, ...).
+    pub symbol: &'static str,
+    /// Its unit as it is carried (a plan, a file): the hopping height in mm, the gains in
+    /// rad per rad and rad per rad/s.
+    pub unit: &'static str,
+    /// What it is.
+    pub meaning: &'static str,
+}
+
+/// The parameters x0..x4 in order, with their names and units: the one table of them.
+pub const PARAMS: [ParamSpec; PARAM_COUNT] = [
+    ParamSpec {
+        name: "h_mm",
+        symbol: "h",
+        unit: "mm",
+        meaning: "hopping height",
+    },
+    ParamSpec {
+        name: "kp1",
+        symbol: "kp1",
+        unit: "rad/rad",
+        meaning: "pitch position gain",
+    },
+    ParamSpec {
+        name: "kv1",
+        symbol: "kv1",
+        unit: "rad s/rad",
+        meaning: "pitch rate gain",
+    },
+    ParamSpec {
+        name: "kp2",
+        symbol: "kp2",
+        unit: "rad/rad",
+        meaning: "roll position gain",
+    },
+    ParamSpec {
+        name: "kv2",
+        symbol: "kv2",
+        unit: "rad s/rad",
+        meaning: "roll rate gain",
+    },
+];
+
+/// The names of the parameters, in order (from [`PARAMS`]): the one list every file, log and
+/// series uses.
+pub const PARAM_NAMES: [&str; PARAM_COUNT] = {
+    let mut names = [""; PARAM_COUNT];
+    let mut i = 0;
+    while i < PARAM_COUNT {
+        names[i] = PARAMS[i].name;
+        i += 1;
+    }
+    names
+};
 
 /// Exit codes that one slimdog process gives another to act on.
 pub mod exit {

@@ -16,6 +16,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use slimdog_config::{ExperimentConfig, RobotConfig};
+use slimdog_protocol::PARAMS;
 use slimdog_protocol::shm::{
     ControlState, EpisodeSummary, PARAM_COUNT, PlanKind, ServiceKind, StallCause, Telemetry,
     TrialEnd, TrialPhase, TrialPlan, open_service,
@@ -43,15 +44,6 @@ pub struct DriveArgs {
     /// Drive a real robot with the shipped placeholder servo table.
     pub uncalibrated: bool,
 }
-
-/// The names and units of the five parameters, as the view shows them.
-const NAMES: [(&str, &str); PARAM_COUNT] = [
-    ("h", "mm"),
-    ("kp1", "rad/rad"),
-    ("kv1", "rad s/rad"),
-    ("kp2", "rad/rad"),
-    ("kv2", "rad s/rad"),
-];
 
 /// One key press moves the selected parameter by this share of its range.
 const STEP_SHARE: f64 = 0.05;
@@ -174,7 +166,8 @@ fn view(c: &Console, t: Option<&Telemetry>, last: Option<&EpisodeSummary>, sourc
         c.support_m
             .map_or("none".to_string(), |m| format!("{:.1} cm", m * 100.0))
     ));
-    for (i, ((name, unit), [lo, hi])) in NAMES.iter().zip(c.bounds).enumerate() {
+    for (i, (spec, [lo, hi])) in PARAMS.iter().zip(c.bounds).enumerate() {
+        let (name, unit) = (spec.symbol, spec.unit);
         s.push_str(&format!(
             "{} {}  {name:<4} {:9.4} {unit:<10} [{lo}, {hi}]\r\n",
             if i == c.selected { ">" } else { " " },
@@ -456,7 +449,7 @@ impl Session {
                     ports.send(c.plan(PlanKind::Drive))?;
                     c.message = format!(
                         "{} = {:.4} sent to trial {}",
-                        NAMES[c.selected].0, c.x[c.selected], c.trial
+                        PARAMS[c.selected].symbol, c.x[c.selected], c.trial
                     );
                 }
             }
