@@ -2,13 +2,15 @@
 //! that wrap it ([`rope`]), its sensors ([`sensors`]), its ground-truth file ([`truth`]), its wear
 //! meter ([`wear`]), the device side of the serial protocol as a firmware would run it
 //! ([`device`]), the pseudo-terminal link and its two clocks ([`link`]), the files it writes on
-//! threads of their own ([`writer`]), and the self-test ([`selftest`], with where failure
-//! happens in [`selftest::failures`]).
+//! threads of their own ([`writer`]), the self-test ([`selftest`], with where failure
+//! happens in [`selftest::failures`]), and the same robot as an MJCF model for MuJoCo
+//! ([`mjcf`]).
 
 pub mod device;
 #[cfg(feature = "firmware")]
 pub mod firmware;
 pub mod link;
+pub mod mjcf;
 pub mod model;
 pub mod operator;
 pub mod rope;

@@ -5,6 +5,7 @@
 //!             [--truth-csv FILE] [--wear-file FILE] [--carry-over] [--firmware ELF]
 //!             [--usb-cdc-latency-ms 4] [--reset-on-open [--bootloader-s 1.5]]
 //! slimdog-sim selftest [--json] [--seed N] [--robot PATH] [--rig NAME|PATH]
+//! slimdog-sim mjcf [--robot PATH] [--rig NAME|PATH] [--support-cm CM] [--out FILE]
 //! ```
 
 use std::path::PathBuf;
@@ -85,6 +86,20 @@ enum Command {
         #[arg(long)]
         rig: Option<String>,
     },
+    /// Write the robot and its rig as an MJCF model for MuJoCo (its own viewer:
+    /// `python -m mujoco.viewer --mjcf FILE`), standing, the rope at --support-cm.
+    Mjcf {
+        /// The rig: a shipped layout by name or a file with a `[rig]` table.
+        #[arg(long)]
+        rig: Option<String>,
+        /// The support height, cm (the body's bottom at which the lines go taut); without it,
+        /// the lines are slack.
+        #[arg(long)]
+        support_cm: Option<f64>,
+        /// Write to this file instead of standard output.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Time a scripted trot period by period and print where rapier spends it (its stage
     /// counters need the `profiler` feature: `cargo run --release -p slimdog-sim --features
     /// profiler -- profile`).
@@ -133,6 +148,30 @@ fn main() -> anyhow::Result<()> {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
                 println!("{}", serde_json::to_string_pretty(&report)?);
+            }
+        }
+        Some(Command::Mjcf {
+            rig,
+            support_cm,
+            out,
+        }) => {
+            let robot = match rig {
+                Some(rig) => robot.with_rig(&rig)?,
+                None => robot,
+            };
+            if let Some(cm) = support_cm
+                && !(cm.is_finite() && (0.0..=100.0 * robot.robot.extended_height_m).contains(&cm))
+            {
+                anyhow::bail!(
+                    "slimdog-sim mjcf: --support-cm {cm} is not between 0 and the robot's extended height ({:.1} cm)",
+                    100.0 * robot.robot.extended_height_m
+                );
+            }
+            let text = slimdog_sim::mjcf::mjcf(&robot, support_cm.map(|cm| cm / 100.0))?;
+            match out {
+                Some(path) => std::fs::write(&path, text)
+                    .with_context(|| format!("slimdog-sim mjcf: writing {}", path.display()))?,
+                None => print!("{text}"),
             }
         }
         Some(Command::Profile { periods }) => {
