@@ -4,7 +4,8 @@
 //! ([`device`]), the pseudo-terminal link and its two clocks ([`link`]), the files it writes on
 //! threads of their own ([`writer`]), the self-test ([`selftest`], with where failure
 //! happens in [`selftest::failures`]), and the same robot as an MJCF model for MuJoCo
-//! ([`mjcf`]).
+//! ([`mjcf`]), and, with the feature `mujoco`, that model run in MuJoCo by the same servo model
+//! (`mujoco`).
 
 pub mod device;
 #[cfg(feature = "firmware")]
@@ -12,6 +13,8 @@ pub mod firmware;
 pub mod link;
 pub mod mjcf;
 pub mod model;
+#[cfg(feature = "mujoco")]
+pub mod mujoco;
 pub mod operator;
 pub mod rope;
 pub mod selftest;

@@ -167,7 +167,11 @@ fn main() -> anyhow::Result<()> {
                     100.0 * robot.robot.extended_height_m
                 );
             }
-            let text = slimdog_sim::mjcf::mjcf(&robot, support_cm.map(|cm| cm / 100.0))?;
+            let text = slimdog_sim::mjcf::mjcf(
+                &robot,
+                support_cm.map(|cm| cm / 100.0),
+                slimdog_sim::mjcf::Drive::PositionServos,
+            )?;
             match out {
                 Some(path) => std::fs::write(&path, text)
                     .with_context(|| format!("slimdog-sim mjcf: writing {}", path.display()))?,

@@ -14,7 +14,9 @@
 //!   ground, whose friction is the largest);
 //! - a position servo on every joint (`kp` the servo model's gain, its force limited to the
 //!   stall torque), so that the model stands up in MuJoCo's viewer; the dead band, the
-//!   torque-speed line and the 50 Hz latch are the servo model's and not in the file;
+//!   torque-speed line and the 50 Hz latch are the servo model's and not in the file (or, for
+//!   an engine that runs the servo model itself, a torque motor on every joint:
+//!   [`Drive::TorqueMotors`]);
 //! - the rope lines as spatial tendons from the hook to each eyelet that pull only when taut
 //!   (a spring with a dead band: `springlength="0 rest"`, the rest length the line's length
 //!   with the body level, its bottom at the support height), wrapping the body's long sides and
@@ -73,10 +75,25 @@ fn all_legs() -> u32 {
     (0..4).fold(0, |m, l| m | leg_bit(l))
 }
 
+/// What drives the joints in the file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Drive {
+    /// Position servos (`kp` the servo model's gain, force limited to the stall torque; the
+    /// control is the target angle, rad): the model stands in MuJoCo's own viewer.
+    PositionServos,
+    /// Torque motors (the control is the joint torque, N·m, within the stall torque): for an
+    /// engine that runs the servo model itself (`crate::mujoco`).
+    TorqueMotors,
+}
+
 /// The robot and its rig as MJCF, with the rope at `support_m` (the body's bottom height at
-/// which the lines go taut; None: no rope), standing in its configured pose (the keyframe
-/// `stand`, also the initial state).
-pub fn mjcf(robot: &RobotConfig, support_m: Option<f64>) -> Result<String, MjcfError> {
+/// which the lines go taut; None: no rope), its joints driven by `drive`, standing in its
+/// configured pose (the keyframe `stand`).
+pub fn mjcf(
+    robot: &RobotConfig,
+    support_m: Option<f64>,
+    drive: Drive,
+) -> Result<String, MjcfError> {
     let servo_map = ServoMap::new(robot)?;
     let geometry = Geometry::new(robot);
     let stance = robot.controller.stance_height_m;
@@ -123,16 +140,26 @@ pub fn mjcf(robot: &RobotConfig, support_m: Option<f64>) -> Result<String, MjcfE
     for leg in 0..4 {
         for k in 0..3 {
             let cal = &servo_map.joints[joint_at(leg, k)];
-            let _ = writeln!(
-                out,
-                "    <position name=\"{0}\" joint=\"{0}\" kp=\"{1}\" ctrlrange=\"{2} {3}\" forcerange=\"{4} {5}\"/>",
-                joint_name(leg, k),
-                n(model.position_gain_nm_per_rad),
-                n(cal.min_rad),
-                n(cal.max_rad),
-                n(-model.stall_torque_nm),
-                n(model.stall_torque_nm)
-            );
+            let stall = model.stall_torque_nm;
+            let _ = match drive {
+                Drive::PositionServos => writeln!(
+                    out,
+                    "    <position name=\"{0}\" joint=\"{0}\" kp=\"{1}\" ctrlrange=\"{2} {3}\" forcerange=\"{4} {5}\"/>",
+                    joint_name(leg, k),
+                    n(model.position_gain_nm_per_rad),
+                    n(cal.min_rad),
+                    n(cal.max_rad),
+                    n(-stall),
+                    n(stall)
+                ),
+                Drive::TorqueMotors => writeln!(
+                    out,
+                    "    <motor name=\"{0}\" joint=\"{0}\" gear=\"1\" ctrlrange=\"{1} {2}\"/>",
+                    joint_name(leg, k),
+                    n(-stall),
+                    n(stall)
+                ),
+            };
         }
     }
     let _ = writeln!(out, "  </actuator>");
@@ -140,7 +167,11 @@ pub fn mjcf(robot: &RobotConfig, support_m: Option<f64>) -> Result<String, MjcfE
     let mut ctrl = String::new();
     for q in q0 {
         let _ = write!(qpos, " {}", n(q));
-        let _ = write!(ctrl, "{} ", n(q));
+        let c = match drive {
+            Drive::PositionServos => q,
+            Drive::TorqueMotors => 0.0,
+        };
+        let _ = write!(ctrl, "{} ", n(c));
     }
     // What the file's elements cannot say, for an engine that drives the servos as the servo
     // model does: a powered servo's back-EMF as joint damping, N·m·s/rad.
@@ -462,7 +493,7 @@ mod tests {
     #[test]
     fn the_model_has_every_joint_with_its_calibrated_range_and_one_tendon_a_line() {
         let robot = shipped();
-        let text = mjcf(&robot, Some(0.39)).unwrap();
+        let text = mjcf(&robot, Some(0.39), Drive::PositionServos).unwrap();
         let map = ServoMap::new(&robot).unwrap();
         for leg in 0..4 {
             for k in 0..3 {
@@ -479,7 +510,14 @@ mod tests {
         }
         assert_eq!(text.matches("<spatial ").count(), robot.rig.line_count());
         assert_eq!(text.matches("<position ").count(), SERVO_COUNT);
-        assert_eq!(text, mjcf(&robot, Some(0.39)).unwrap(), "deterministic");
+        let motors = mjcf(&robot, Some(0.39), Drive::TorqueMotors).unwrap();
+        assert_eq!(motors.matches("<motor ").count(), SERVO_COUNT);
+        assert_eq!(motors.matches("<position ").count(), 0);
+        assert_eq!(
+            text,
+            mjcf(&robot, Some(0.39), Drive::PositionServos).unwrap(),
+            "deterministic"
+        );
     }
 
     #[test]
@@ -491,14 +529,14 @@ mod tests {
         let high = rest_length_m(&robot, anchor, line.attach_m, 0.40);
         // Raising the support by 10 cm shortens a nearly vertical line by nearly 10 cm.
         assert!((low - high - 0.1).abs() < 0.005, "{low} {high}");
-        let text = mjcf(&robot, None).unwrap();
+        let text = mjcf(&robot, None, Drive::PositionServos).unwrap();
         assert!(text.contains(&format!("springlength=\"0 {}\"", n(NO_SUPPORT_REST_M))));
     }
 
     #[test]
     fn a_sliding_rope_is_one_tendon_through_pulleys_with_its_lines_in_series() {
         let robot = shipped().with_rig("two-sliding-slings").unwrap();
-        let text = mjcf(&robot, Some(0.39)).unwrap();
+        let text = mjcf(&robot, Some(0.39), Drive::PositionServos).unwrap();
         let ropes = robot.rig.ropes.len();
         assert_eq!(text.matches("<spatial ").count(), ropes);
         let pulleys: usize = robot.rig.ropes.iter().map(|r| r.lines.len() - 1).sum();

@@ -47,7 +47,12 @@ fn the_mjcf_model_loads_in_mujoco_and_hangs_stands_and_carries_as_the_rig_must()
         .iter()
         .map(|h| {
             let path = dir.path().join(format!("slimdog-{h}.xml"));
-            std::fs::write(&path, slimdog_sim::mjcf::mjcf(&robot, Some(*h)).unwrap()).unwrap();
+            std::fs::write(
+                &path,
+                slimdog_sim::mjcf::mjcf(&robot, Some(*h), slimdog_sim::mjcf::Drive::PositionServos)
+                    .unwrap(),
+            )
+            .unwrap();
             path.display().to_string()
         })
         .collect();
