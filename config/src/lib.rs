@@ -38,7 +38,7 @@ pub use experiment::{
     Support, SupportParseError, SupportWord, TrialTiming,
 };
 pub use falls::{FallPolicy, FallsConfig};
-pub use mode::Mode;
+pub use mode::{Mode, Physics};
 pub use robot::{
     ChecksConfig, ControllerConfig, GRAVITY_M_S2, GaugeConfig, HX711_MAX_COUNTS, ImuConfig, Joint,
     Leg, LegGeometry, MAX_ROPE_LINES, RigConfig, RobotBody, RobotConfig, RopeConfig, RopeLine,

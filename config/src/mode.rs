@@ -1,6 +1,6 @@
-//! How the controller and the device share time: the one definition that `slimdog`,
-//! `slimdog-sim` and `rt-controller` take on their command lines (`--mode`) and `run.json` and
-//! `summary.json` keep.
+//! How the controller and the device share time ([`Mode`]), and which engine moves the simulated
+//! robot ([`Physics`]): the one definition that `slimdog`, `slimdog-sim` and `rt-controller` take
+//! on their command lines (`--mode`, `--physics`) and `run.json` and `summary.json` keep.
 
 use serde::{Deserialize, Serialize};
 
@@ -21,6 +21,29 @@ impl Mode {
         match self {
             Mode::Lockstep => "lockstep",
             Mode::Realtime => "realtime",
+        }
+    }
+}
+
+/// Which physics engine moves the simulated robot (`slimdog-sim --physics`, `slimdog run
+/// --physics`): rapier3d, always built, or MuJoCo (slimdog-sim's feature `mujoco`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum Physics {
+    /// rapier3d's multibody (`sim/src/model/`).
+    #[default]
+    Rapier,
+    /// MuJoCo 3.17.0, the same robot file as MJCF (`sim/src/mjcf.rs`, `sim/src/mujoco.rs`).
+    Mujoco,
+}
+
+impl Physics {
+    /// The name on a command line and in files (`rapier`, `mujoco`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Physics::Rapier => "rapier",
+            Physics::Mujoco => "mujoco",
         }
     }
 }

@@ -237,6 +237,7 @@ fn the_controller_drives_the_simulator_over_its_pseudo_terminal() {
     let link_file = dir.path().join("link");
     let stop = Arc::new(AtomicBool::new(false));
     let options = slimdog_sim::link::ServeOptions {
+        physics: slimdog_config::Physics::Rapier,
         operator_stdin: false,
         clocking: Clocking::Lockstep,
         seed: 1,

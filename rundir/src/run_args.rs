@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-pub use slimdog_config::Mode;
+pub use slimdog_config::{Mode, Physics};
 
 use crate::{FileError, RunDir};
 
@@ -55,6 +55,10 @@ pub struct RunArgs {
     /// Run a real robot with the shipped placeholder servo table.
     #[serde(default)]
     pub uncalibrated: bool,
+    /// The simulator's physics engine (`slimdog-sim --physics`); kept for a resume (runs
+    /// before it was kept ran on rapier).
+    #[serde(default)]
+    pub physics: Physics,
 }
 
 /// How the simulator's serial link behaves: as a pseudo-terminal (the default), or like a

@@ -41,7 +41,8 @@ fn engines(c: &mut Criterion) {
         b.iter(|| rapier_period(std::hint::black_box(&mut w)))
     });
 
-    let mut m = MjWorld::new(&robot, Some(0.39)).unwrap();
+    let mut m = MjWorld::new(&robot).unwrap();
+    m.set_support(Some(0.39));
     let mut k = 0usize;
     let mut mujoco_period = |m: &mut MjWorld| {
         k += 1;

@@ -17,6 +17,7 @@ use slimdog_protocol::wire::{
 use slimdog_robot::{Geometry, ServoMap, ServoMapError};
 
 use crate::model::World;
+use crate::physics::Physics;
 use crate::sensors::Sensors;
 use set_support::{answer_set_support, stand_again};
 
@@ -52,6 +53,10 @@ pub enum DeviceError {
     #[cfg(feature = "firmware")]
     #[error("slimdog-sim: {0}")]
     Avr(#[from] slimdog_sim_avr::AvrError),
+    /// The MuJoCo world could not be built.
+    #[cfg(feature = "mujoco")]
+    #[error(transparent)]
+    Mujoco(#[from] crate::mujoco::MujocoError),
 }
 
 /// Counts of what the device has seen.
@@ -81,8 +86,8 @@ pub struct DeviceStats {
 
 /// The simulated microcontroller with its robot.
 #[derive(Debug)]
-pub struct Device {
-    world: World,
+pub struct Device<P = World> {
+    world: P,
     sensors: Sensors,
     servo_map: ServoMap,
     clocking: Clocking,
@@ -120,14 +125,26 @@ pub struct Device {
 }
 
 impl Device {
-    /// The device for `robot`, standing in its configured pose with the servos disabled and no
-    /// rope; `seed` fixes the sensor noise.
+    /// The device for `robot` on rapier's world, standing in its configured pose with the
+    /// servos disabled and no rope; `seed` fixes the sensor noise.
     pub fn new(robot: &RobotConfig, clocking: Clocking, seed: u64) -> Result<Self, DeviceError> {
+        Self::with_physics(robot, clocking, seed)
+    }
+}
+
+impl<P: Physics> Device<P> {
+    /// The device for `robot` on the engine `P`, standing in its configured pose with the
+    /// servos disabled and no rope; `seed` fixes the sensor noise.
+    pub fn with_physics(
+        robot: &RobotConfig,
+        clocking: Clocking,
+        seed: u64,
+    ) -> Result<Self, DeviceError> {
         let servo_map = ServoMap::new(robot)?;
         let geometry = Geometry::new(robot);
         let stance = robot.controller.stance_height_m;
         let q0 = geometry.standing_pose(stance);
-        let world = World::new(robot, servo_map.clone(), &q0, stance)?;
+        let world = P::build(robot, servo_map.clone(), &q0, stance)?;
         let sensors = Sensors::new(&robot.imu, &robot.gauge, seed);
         let steps = robot.physics_steps_per_period();
         Ok(Self {
@@ -201,12 +218,12 @@ impl Device {
     }
 
     /// The world.
-    pub fn world(&self) -> &World {
+    pub fn world(&self) -> &P {
         &self.world
     }
 
     /// The world, to act on it from outside the protocol (a push in the self-test).
-    pub fn world_mut(&mut self) -> &mut World {
+    pub fn world_mut(&mut self) -> &mut P {
         &mut self.world
     }
 
@@ -444,7 +461,7 @@ impl Device {
         &mut self,
         bytes: &[u8],
         out: &mut Vec<u8>,
-        on_period: &mut dyn FnMut(&Device),
+        on_period: &mut dyn FnMut(&Self),
     ) -> Result<u64, DeviceError> {
         let before = self.control_periods;
         if self.in_bootloader() {
@@ -486,7 +503,7 @@ impl Device {
 }
 
 /// The ground truth of `world`, whose servos are `enabled` or not.
-pub(crate) fn ground_truth(w: &World, enabled: bool) -> GroundTruth {
+pub(crate) fn ground_truth(w: &impl Physics, enabled: bool) -> GroundTruth {
     {
         let b = w.body_state();
         let (angles, _) = w.joint_states();

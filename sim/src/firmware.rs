@@ -344,6 +344,7 @@ impl FirmwareDevice {
 
 impl SupportRig for FirmwareDevice {
     type Error = DeviceError;
+    type World = World;
 
     fn platform_height_m(&self) -> f64 {
         self.platform_height_m

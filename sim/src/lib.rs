@@ -16,6 +16,7 @@ pub mod model;
 #[cfg(feature = "mujoco")]
 pub mod mujoco;
 pub mod operator;
+pub mod physics;
 pub mod rope;
 pub mod selftest;
 pub mod sensors;

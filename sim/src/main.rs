@@ -1,10 +1,11 @@
 //! `slimdog-sim`: the simulated Slimdog behind the serial protocol on a pseudo-terminal.
 //!
 //! ```text
-//! slimdog-sim [--mode lockstep|realtime] [--seed N] [--instance NAME] [--link-file PATH] [--robot PATH]
+//! slimdog-sim [--mode lockstep|realtime] [--physics rapier|mujoco] [--seed N] [--instance NAME] [--link-file PATH] [--robot PATH]
 //!             [--truth-csv FILE] [--wear-file FILE] [--carry-over] [--firmware ELF]
 //!             [--usb-cdc-latency-ms 4] [--reset-on-open [--bootloader-s 1.5]]
 //! slimdog-sim selftest [--json] [--seed N] [--robot PATH] [--rig NAME|PATH]
+//! slimdog-sim engines
 //! slimdog-sim mjcf [--robot PATH] [--rig NAME|PATH] [--support-cm CM] [--out FILE]
 //! ```
 
@@ -12,7 +13,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use slimdog_config::{Mode, RobotConfig};
+use slimdog_config::{Mode, Physics, RobotConfig};
 use slimdog_sim::device::Clocking;
 use slimdog_sim::link::{ServeOptions, serve};
 
@@ -31,6 +32,11 @@ struct Cli {
     /// the CPU allows); realtime: physics paced by the monotonic clock.
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     mode: Mode,
+    /// The physics engine: rapier (always built) or mujoco (built with the `mujoco` feature:
+    /// the same robot file as an MJCF model in MuJoCo 3.17.0, the same servo model and
+    /// sensors).
+    #[arg(long, value_enum, default_value_t = Physics::Rapier)]
+    physics: Physics,
     /// Publish ground truth on slimdog/<INSTANCE>/ground-truth.
     #[arg(long)]
     instance: Option<String>,
@@ -100,6 +106,9 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Print the physics engines this build has, one a line (`rapier`, and `mujoco` when built
+    /// with the `mujoco` feature).
+    Engines,
     /// Time a scripted trot period by period and print where rapier spends it (its stage
     /// counters need the `profiler` feature: `cargo run --release -p slimdog-sim --features
     /// profiler -- profile`).
@@ -178,12 +187,24 @@ fn main() -> anyhow::Result<()> {
                 None => print!("{text}"),
             }
         }
+        Some(Command::Engines) => {
+            println!("{}", Physics::Rapier.name());
+            if cfg!(feature = "mujoco") {
+                println!("{}", Physics::Mujoco.name());
+            }
+        }
         Some(Command::Profile { periods }) => {
             let report = slimdog_sim::selftest::profile(&robot, cli.seed, periods)?;
             println!("{}", serde_json::to_string_pretty(&report)?);
         }
         None => {
+            if cli.physics == Physics::Mujoco && (cli.firmware.is_some() || cli.operator_stdin) {
+                anyhow::bail!(
+                    "slimdog-sim: --physics mujoco runs the Rust device model on MuJoCo; the emulated firmware (--firmware) and the operator's bench (--operator-stdin) run on rapier only"
+                );
+            }
             let options = ServeOptions {
+                physics: cli.physics,
                 clocking: match cli.mode {
                     Mode::Lockstep => Clocking::Lockstep,
                     Mode::Realtime => Clocking::Realtime,

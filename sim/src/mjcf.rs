@@ -44,7 +44,7 @@ pub enum MjcfError {
 
 /// The support height written into the file when none is asked for: no rope (the lines'
 /// dead band longer than any line can be).
-const NO_SUPPORT_REST_M: f64 = 1.0e3;
+pub(crate) const NO_SUPPORT_REST_M: f64 = 1.0e3;
 
 /// A number as MJCF takes it (fixed digits: the same robot file gives the same text).
 fn n(x: f64) -> String {
@@ -410,7 +410,12 @@ fn wrap_side(robot: &RobotConfig, attach: [f64; 3]) -> Option<&'static str> {
 /// The length of a line from its anchor to its eyelet with the body level at the rig's centre,
 /// its bottom at `support_m`: its rest length (straight: the shipped rigs' lines clear the
 /// level frame).
-fn rest_length_m(robot: &RobotConfig, anchor: [f64; 3], attach: [f64; 3], support_m: f64) -> f64 {
+pub(crate) fn rest_length_m(
+    robot: &RobotConfig,
+    anchor: [f64; 3],
+    attach: [f64; 3],
+    support_m: f64,
+) -> f64 {
     let centre_z = support_m + robot.robot.body_thickness_m / 2.0;
     let eyelet = [attach[0], attach[1], centre_z + attach[2]];
     (0..3)

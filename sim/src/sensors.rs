@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use slimdog_config::{GaugeConfig, ImuConfig};
 
-use crate::model::World;
+use crate::physics::Physics;
 
 /// The HX711's output range: 24-bit two's complement.
 const HX711_MAX: f64 = slimdog_config::HX711_MAX_COUNTS;
@@ -134,13 +134,13 @@ impl Sensors {
     }
 
     /// Take the samples that fell due during the world's last physics step.
-    pub fn sample(&mut self, world: &World) {
+    pub fn sample(&mut self, world: &impl Physics) {
         self.sample_with(world, &mut |_| {});
     }
 
     /// [`Sensors::sample`], calling `each` with every sample taken and its device time (for a
     /// device that hands them to emulated chips at those times).
-    pub fn sample_with(&mut self, world: &World, each: &mut dyn FnMut(Sample)) {
+    pub fn sample_with(&mut self, world: &impl Physics, each: &mut dyn FnMut(Sample)) {
         let t = world.time_s();
         let t0 = t - world.dt();
         while self.next_imu_s <= t + 1e-12 {
@@ -170,7 +170,7 @@ impl Sensors {
         }
     }
 
-    fn sample_imu(&mut self, world: &World, frac: f64) {
+    fn sample_imu(&mut self, world: &impl Physics, frac: f64) {
         // An accelerometer measures specific force: acceleration minus gravity.
         let (specific, omega) = world.imu_at(frac);
         let (accel, gyro) = match self.filtered {

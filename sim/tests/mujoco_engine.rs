@@ -85,7 +85,8 @@ mod with_mujoco {
     fn mujoco(robot: &RobotConfig) -> Trot {
         let geometry = Geometry::new(robot);
         let map = ServoMap::new(robot).unwrap();
-        let mut w = MjWorld::new(robot, Some(SUPPORT_M)).unwrap();
+        let mut w = MjWorld::new(robot).unwrap();
+        w.set_support(Some(SUPPORT_M));
         let steps = robot.physics_steps_per_period();
         let mut t = Trot {
             min_body_height_m: f64::INFINITY,

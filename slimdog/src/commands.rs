@@ -154,6 +154,7 @@ fn new_run_args(c: RunCmd, firmware: Option<PathBuf>) -> anyhow::Result<run::Run
             reset_on_open: c.sim_reset_on_open,
         },
         uncalibrated: c.uncalibrated,
+        physics: c.physics.unwrap_or_default(),
     })
 }
 
@@ -196,6 +197,7 @@ pub(crate) fn cmd_replay(c: ReplayCmd) -> anyhow::Result<()> {
         robot_cfg: &robot_cfg,
         seed: c.seed,
         no_viewer: c.no_viewer,
+        physics: c.physics,
     })?;
     std::process::exit(run::run(&args)?);
 }

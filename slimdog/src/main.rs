@@ -78,7 +78,7 @@ struct RunCmd {
     #[arg(required_unless_present = "resume")]
     experiment: Option<String>,
     /// Continue an interrupted run directory with the arguments it was started with.
-    #[arg(long, conflicts_with_all = ["experiment", "out", "seed", "trials", "trot_seconds", "no_viewer", "robot", "serial", "mode", "pin"])]
+    #[arg(long, conflicts_with_all = ["experiment", "out", "seed", "trials", "trot_seconds", "no_viewer", "robot", "serial", "mode", "pin", "physics"])]
     resume: Option<PathBuf>,
     /// The run directory (default runs/<experiment>-<unix time>).
     #[arg(long)]
@@ -127,6 +127,10 @@ struct RunCmd {
     /// placeholder (not calibrated for any real robot).
     #[arg(long)]
     uncalibrated: bool,
+    /// The simulator's physics engine: rapier, or mujoco (a slimdog-sim built with the
+    /// `mujoco` feature).
+    #[arg(long, value_enum, conflicts_with = "serial")]
+    physics: Option<slimdog_config::Physics>,
 }
 
 /// The arguments of `slimdog replay`.
@@ -158,6 +162,10 @@ struct ReplayCmd {
     /// No Rerun recording.
     #[arg(long)]
     no_viewer: bool,
+    /// The simulator's physics engine: rapier, or mujoco (a slimdog-sim built with the
+    /// `mujoco` feature): a gait learnt in one engine replayed in the other.
+    #[arg(long, value_enum, default_value_t = slimdog_config::Physics::Rapier)]
+    physics: slimdog_config::Physics,
 }
 
 /// The arguments of `slimdog report`.

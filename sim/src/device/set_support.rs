@@ -8,7 +8,7 @@ use slimdog_protocol::wire::{NO_SUPPORT_MM, SetSupport};
 use slimdog_robot::ServoMap;
 
 use super::{Device, DeviceError};
-use crate::model::World;
+use crate::physics::Physics;
 
 /// A device the rig's answer to SetSupport acts on: the Rust device model ([`Device`]) or the
 /// rig around the emulated firmware (`crate::firmware`), each with its own world and its own
@@ -16,6 +16,8 @@ use crate::model::World;
 pub(crate) trait SupportRig {
     /// Why standing the robot up again failed.
     type Error;
+    /// The engine the rope hangs in.
+    type World: Physics;
     /// The rig's platform height, m: a support height must be under it.
     fn platform_height_m(&self) -> f64;
     /// Whether the robot is stood up again at each trial's start.
@@ -23,7 +25,7 @@ pub(crate) trait SupportRig {
     /// Stand the robot up again (a new world that goes on from the old one).
     fn stand_up_again(&mut self) -> Result<(), Self::Error>;
     /// The world the rope hangs in.
-    fn rig_world(&mut self) -> &mut World;
+    fn rig_world(&mut self) -> &mut Self::World;
     /// A trial starts at this instant: what samples or refreshes in phase with it restarts.
     fn trial_starts(&mut self);
 }
@@ -51,8 +53,9 @@ pub(crate) fn answer_set_support<R: SupportRig>(
     Ok(ok)
 }
 
-impl SupportRig for Device {
+impl<P: Physics> SupportRig for Device<P> {
     type Error = std::convert::Infallible;
+    type World = P;
 
     fn platform_height_m(&self) -> f64 {
         self.platform_height_m
@@ -71,7 +74,7 @@ impl SupportRig for Device {
         Ok(())
     }
 
-    fn rig_world(&mut self) -> &mut World {
+    fn rig_world(&mut self) -> &mut P {
         &mut self.world
     }
 
@@ -83,14 +86,14 @@ impl SupportRig for Device {
 /// The robot of `robot` built again, standing at joint angles `standing_q` with the hips
 /// `stance_height_m` up, at rest at the rig's centre, going on from `old` (its clock, its wear
 /// counters, the operator's hands).
-pub(crate) fn stand_again(
+pub(crate) fn stand_again<P: Physics>(
     robot: &RobotConfig,
     servo_map: &ServoMap,
     standing_q: &[f64; SERVO_COUNT],
     stance_height_m: f64,
-    old: &World,
-) -> Result<World, DeviceError> {
-    let mut world = World::new(robot, servo_map.clone(), standing_q, stance_height_m)?;
+    old: &P,
+) -> Result<P, DeviceError> {
+    let mut world = P::build(robot, servo_map.clone(), standing_q, stance_height_m)?;
     world.continue_from(old);
     Ok(world)
 }

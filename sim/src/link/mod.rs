@@ -99,6 +99,8 @@ pub enum LinkError {
 pub struct ServeOptions {
     /// Lockstep or real time.
     pub clocking: Clocking,
+    /// The engine that moves the robot.
+    pub physics: slimdog_config::Physics,
     /// Seed of the sensor noise.
     pub seed: u64,
     /// Write the pty path here (atomically) once the link is up.
@@ -149,7 +151,23 @@ pub struct ServeReport {
 /// Open the pty, publish its path, and serve the device until a termination signal
 /// (SIGINT/SIGTERM, through iceoryx2's handler).
 pub fn serve(robot: &RobotConfig, options: &ServeOptions) -> Result<ServeReport, LinkError> {
-    let mut device = Device::new(robot, options.clocking, options.seed)?;
+    match options.physics {
+        slimdog_config::Physics::Rapier => serve_on::<crate::model::World>(robot, options),
+        #[cfg(feature = "mujoco")]
+        slimdog_config::Physics::Mujoco => serve_on::<crate::mujoco::MjWorld>(robot, options),
+        #[cfg(not(feature = "mujoco"))]
+        slimdog_config::Physics::Mujoco => Err(LinkError::Unsupported(
+            "--physics mujoco: this slimdog-sim was built without the `mujoco` feature (pip install mujoco==3.17.0; scripts/mujoco-lib.sh; cargo build --release -p slimdog-sim --features mujoco)",
+        )),
+    }
+}
+
+/// [`serve`] with the Rust device model on the engine `P`.
+fn serve_on<P: crate::physics::Physics>(
+    robot: &RobotConfig,
+    options: &ServeOptions,
+) -> Result<ServeReport, LinkError> {
+    let mut device = Device::<P>::with_physics(robot, options.clocking, options.seed)?;
     device.set_re_stand_each_trial(options.re_stand_each_trial);
     serve_loop::serve_with(&mut device, robot, options)
 }

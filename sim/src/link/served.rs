@@ -5,6 +5,7 @@ use super::LinkError;
 use super::records::{Truth, TruthSink};
 use crate::device::{Clocking, Device, DeviceStats};
 use crate::operator::OperatorAction;
+use crate::physics::Physics;
 
 /// What the serve loop serves: the Rust device model or the emulated firmware.
 pub(super) trait Served {
@@ -35,7 +36,7 @@ pub(super) trait Served {
     fn operate(&mut self, action: OperatorAction);
 }
 
-impl Served for Device {
+impl<P: Physics> Served for Device<P> {
     fn answer_bytes(
         &mut self,
         bytes: &[u8],

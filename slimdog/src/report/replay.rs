@@ -37,6 +37,8 @@ pub struct ReplayRequest<'a> {
     pub seed: Option<u64>,
     /// No recording.
     pub no_viewer: bool,
+    /// The simulator's engine.
+    pub physics: slimdog_config::Physics,
 }
 
 /// The experiment a run directory ran (its copy; older runs kept it under its own name).
@@ -135,6 +137,7 @@ pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
         firmware: None,
         sim_link: Default::default(),
         uncalibrated: false,
+        physics: r.physics,
     })
 }
 

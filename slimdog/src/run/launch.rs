@@ -201,6 +201,9 @@ fn sim_args(inv: &Invocation) -> Vec<String> {
     if let Some(elf) = &args.firmware {
         sim_args.extend(["--firmware".into(), elf.display().to_string()]);
     }
+    if args.physics != slimdog_config::Physics::Rapier {
+        sim_args.extend(["--physics".into(), args.physics.name().into()]);
+    }
     sim_args.extend(sim_link_args(&args.sim_link));
     sim_args
 }
