@@ -8,7 +8,7 @@
 //! It reads back what the device, its sensors, the ground truth and the wear meter read from
 //! the rapier world — the body's state and what an IMU on it feels, the joints, the feet's
 //! contacts, the centre of gravity, the rope lines' tensions and the gauge's pull, each step's
-//! loads — so that [`crate::engine::Engine`] can stand it behind the serial link
+//! loads — so that the device ([`crate::physics::Physics`]) stands it behind the serial link
 //! (`slimdog-sim --physics mujoco`). What it does not model: the operator's calibration bench
 //! (`--operator-stdin` is refused with MuJoCo) and a rope line's penetration of the robot (its
 //! tendons wrap the body's rounded sides and never pass through it; the legs' brackets are not
