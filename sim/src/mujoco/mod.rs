@@ -13,17 +13,18 @@
 //! (`--operator-stdin` is refused with MuJoCo) and a rope line's penetration of the robot (its
 //! tendons wrap the body's rounded sides and never pass through it; the legs' brackets are not
 //! wrapped).
+//!
+//! The parts: this file builds the world and steps it with the servo model; `probes` reads the
+//! body, the IMU, the contacts and each step's loads; `rig` the support height and the lines;
+//! `physics` is the device's view of it.
 
 use mujoco_rs::prelude::*;
 use slimdog_config::{MAX_ROPE_LINES, RobotConfig, SERVO_COUNT};
 use slimdog_robot::{ServoMap, ServoMapError};
 
-use crate::device::DeviceError;
 use crate::mjcf::{Drive, MjcfError, mjcf};
-use crate::model::{BodyState, Rope};
-use crate::operator::OperatorAction;
-use crate::physics::Physics;
-use crate::wear::{StepLoads, WearMeter};
+use crate::model::Rope;
+use crate::wear::WearMeter;
 
 /// Why the MuJoCo world could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -104,47 +105,9 @@ impl std::fmt::Debug for MjWorld {
     }
 }
 
-/// `q` (w, x, y, z) applied to `v`.
-fn rotate(q: [f64; 4], v: [f64; 3]) -> [f64; 3] {
-    let [w, x, y, z] = q;
-    // v + 2 w (u × v) + 2 u × (u × v), u = (x, y, z).
-    let u = [x, y, z];
-    let cross = |a: [f64; 3], b: [f64; 3]| {
-        [
-            a[1] * b[2] - a[2] * b[1],
-            a[2] * b[0] - a[0] * b[2],
-            a[0] * b[1] - a[1] * b[0],
-        ]
-    };
-    let t = cross(u, v).map(|c| 2.0 * c);
-    let ut = cross(u, t);
-    [0, 1, 2].map(|i| v[i] + w * t[i] + ut[i])
-}
-
-/// The inverse of a unit quaternion (w, x, y, z).
-fn conjugate(q: [f64; 4]) -> [f64; 4] {
-    [q[0], -q[1], -q[2], -q[3]]
-}
-
-/// Spherical interpolation from `a` to `b` (unit quaternions, w x y z) at `f` in 0..=1.
-fn slerp(a: [f64; 4], b: [f64; 4], f: f64) -> [f64; 4] {
-    let mut dot: f64 = (0..4).map(|i| a[i] * b[i]).sum();
-    let b = if dot < 0.0 {
-        dot = -dot;
-        b.map(|c| -c)
-    } else {
-        b
-    };
-    if dot > 0.9995 {
-        let q = [0, 1, 2, 3].map(|i| a[i] + f * (b[i] - a[i]));
-        let n = q.iter().map(|c| c * c).sum::<f64>().sqrt();
-        return q.map(|c| c / n);
-    }
-    let theta = dot.clamp(-1.0, 1.0).acos();
-    let s = theta.sin();
-    let (wa, wb) = (((1.0 - f) * theta).sin() / s, (f * theta).sin() / s);
-    [0, 1, 2, 3].map(|i| wa * a[i] + wb * b[i])
-}
+mod physics;
+mod probes;
+mod rig;
 
 impl MjWorld {
     /// The world of `robot`, standing in its configured pose (the file's keyframe), no rope,
@@ -343,232 +306,6 @@ impl MjWorld {
         self.wear.counters()
     }
 
-    fn orientation_wxyz(&self) -> [f64; 4] {
-        self.data.xquat()[self.body]
-    }
-
-    /// The body's linear velocity, world, m/s (the free joint's).
-    fn velocity(&self) -> [f64; 3] {
-        let v = self.data.qvel();
-        [v[0], v[1], v[2]]
-    }
-
-    /// The body's angular velocity, world, rad/s (the free joint's is in the body frame).
-    fn angular_velocity(&self) -> [f64; 3] {
-        let v = self.data.qvel();
-        rotate(self.orientation_wxyz(), [v[3], v[4], v[5]])
-    }
-
-    /// The body's state.
-    pub fn body_state(&self) -> BodyState {
-        let p = self.data.xpos()[self.body];
-        let [w, x, y, z] = self.orientation_wxyz();
-        BodyState {
-            position: p,
-            orientation_xyzw: [x, y, z, w],
-            velocity: self.velocity(),
-            angular_velocity: self.angular_velocity(),
-            acceleration: self.last_acceleration,
-        }
-    }
-
-    /// What a body-mounted IMU measures at a fraction `frac` (0..=1) of the last step (as the
-    /// rapier world's `imu_at`): specific force and angular velocity in the body frame, m/s²
-    /// and rad/s.
-    pub fn imu_at(&self, frac: f64) -> ([f64; 3], [f64; 3]) {
-        let f = frac.clamp(0.0, 1.0);
-        let q = conjugate(slerp(
-            self.prev_orientation_wxyz,
-            self.orientation_wxyz(),
-            f,
-        ));
-        let w1 = self.angular_velocity();
-        let w0 = self.prev_angular_velocity;
-        let omega = [0, 1, 2].map(|i| w0[i] + (w1[i] - w0[i]) * f);
-        let a = self.last_acceleration;
-        let specific = [a[0], a[1], a[2] + slimdog_config::GRAVITY_M_S2];
-        (rotate(q, specific), rotate(q, omega))
-    }
-
-    /// The whole robot's centre of gravity above the ground, m.
-    pub fn cog_height_m(&self) -> f64 {
-        self.data.subtree_com()[self.body][2]
-    }
-
-    /// The ground's force on `geom` in the last step, world, N (summed over its contacts).
-    fn ground_force_on(&self, geom: usize) -> Option<[f64; 3]> {
-        let mut total = None;
-        for (i, c) in self.data.contact().iter().enumerate() {
-            let pair = [c.geom[0] as usize, c.geom[1] as usize];
-            if !(pair.contains(&self.ground) && pair.contains(&geom)) {
-                continue;
-            }
-            let f = self.data.contact_force(i);
-            // The contact frame's rows (normal, then the tangents) in world coordinates.
-            let world: [f64; 3] =
-                [0, 1, 2].map(|axis| (0..3).map(|k| f[k] * c.frame[3 * k + axis]).sum());
-            let t = total.get_or_insert([0.0; 3]);
-            for k in 0..3 {
-                t[k] += world[k];
-            }
-        }
-        total
-    }
-
-    /// Whether each foot touches the ground.
-    pub fn foot_contacts(&self) -> [bool; 4] {
-        self.feet.map(|f| self.ground_force_on(f).is_some())
-    }
-
-    /// The ground's vertical push on the feet in the last step, N.
-    pub fn foot_vertical_force_n(&self) -> f64 {
-        self.feet
-            .iter()
-            .filter_map(|f| self.ground_force_on(*f))
-            .map(|v| v[2].abs())
-            .sum()
-    }
-
-    /// Whether any part but the feet touched the ground in the last step, and the ground's
-    /// impulse on those parts, N·s.
-    fn link_ground_impulse(&self) -> (bool, f64) {
-        let mut on_ground = false;
-        let mut impulse = 0.0;
-        for g in &self.robot_geoms {
-            if self.feet.contains(g) {
-                continue;
-            }
-            if let Some(f) = self.ground_force_on(*g) {
-                let n = f.iter().map(|c| c * c).sum::<f64>().sqrt();
-                if n > 1e-9 {
-                    on_ground = true;
-                    impulse += n * self.dt;
-                }
-            }
-        }
-        (on_ground, impulse)
-    }
-
-    /// Whether any part of the robot but the feet touches the ground (a fall).
-    pub fn body_or_link_on_ground(&self) -> bool {
-        self.link_ground_impulse().0
-    }
-
-    /// Set the support height (the body's bottom at which the lines go taut, body level at the
-    /// rig's centre), or remove the rope (None): each tendon's dead band ends at its rest
-    /// length there.
-    pub fn set_support(&mut self, height_m: Option<f64>) {
-        self.rope.support_height_m = height_m;
-        let rest: Vec<(usize, f64)> = self
-            .ropes
-            .tendons
-            .iter()
-            .map(|&(t, first, n)| {
-                let length: f64 = self.ropes.lines[first..first + n]
-                    .iter()
-                    .map(|&(anchor, attach)| match height_m {
-                        Some(h) => crate::mjcf::rest_length_m(&self.robot, anchor, attach, h),
-                        None => crate::mjcf::NO_SUPPORT_REST_M,
-                    })
-                    .sum();
-                (t, length)
-            })
-            .collect();
-        // SAFETY: only the tendons' spring rest lengths change; no size, index or address of
-        // the model does, so the data stays valid for it.
-        let model = unsafe { self.data.model_mut() };
-        let springs = model.tendon_lengthspring_mut();
-        for (t, length) in rest {
-            springs[t] = [0.0, length];
-        }
-    }
-
-    /// The rig.
-    pub fn rope(&self) -> Rope {
-        self.rope
-    }
-
-    /// Each line's tension and the gauge's pull after a step: a tendon pulls with its spring
-    /// past its rest length and its damping (MuJoCo's passive force), never pushes; the hook
-    /// feels each line along its path's first segment.
-    fn read_rope(&mut self) {
-        let model = self.data.model();
-        let lengths = self.data.ten_length();
-        let rates = self.data.ten_velocity();
-        let adr = self.data.ten_wrapadr();
-        let num = self.data.ten_wrapnum();
-        let points = self.data.wrap_xpos();
-        let objects = self.data.wrap_obj();
-        let point = |p: usize| {
-            let pair = points[p / 2];
-            let o = (p % 2) * 3;
-            [pair[o], pair[o + 1], pair[o + 2]]
-        };
-        let mut tensions = [0.0; MAX_ROPE_LINES];
-        let mut hook = 0.0;
-        for &(t, first, n) in &self.ropes.tendons {
-            let rest = model.tendon_lengthspring()[t][1];
-            let k = model.tendon_stiffness()[t];
-            let c = model.tendon_damping()[t];
-            let stretch = lengths[t] - rest;
-            let tension = if stretch > 0.0 {
-                (k * stretch + c * rates[t]).max(0.0)
-            } else {
-                0.0
-            };
-            tensions[first..first + n].fill(tension);
-            // The path's points; a pulley (its marker in the path) starts a new branch, each
-            // from its anchor on the hook: the hook feels each branch along its first segment.
-            let (start, end) = (adr[t] as usize, adr[t] as usize + num[t] as usize);
-            let mut branch_start = true;
-            for p in start..end {
-                if objects[p][0] == PULLEY {
-                    branch_start = true;
-                    continue;
-                }
-                if branch_start && p + 1 < end && objects[p + 1][0] != PULLEY {
-                    let (a, b) = (point(p), point(p + 1));
-                    let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
-                    let len = d.iter().map(|x| x * x).sum::<f64>().sqrt();
-                    if len > 1e-12 {
-                        hook += tension * (-d[2] / len);
-                    }
-                }
-                branch_start = false;
-            }
-        }
-        self.rope.line_tension_n = tensions;
-        self.rope.tension_n = hook;
-    }
-
-    /// What the last step did to the robot, for the wear meter (as the rapier world's).
-    fn step_loads(&self) -> StepLoads {
-        let (angles, rates) = self.joint_states();
-        let foot: f64 = self.foot_vertical_force_n() * self.dt;
-        let (on_ground, link) = self.link_ground_impulse();
-        StepLoads {
-            dt_s: self.dt,
-            foot_vertical_impulse_n_s: foot,
-            static_load_n: (self.weight_n - self.rope.tension_n).max(0.0),
-            link_impulse_n_s: link,
-            link_on_ground: on_ground,
-            motor_torque_nm: std::array::from_fn(|j| {
-                if self.targets[j].is_some() {
-                    self.drive_nm[j] - self.back_emf_damping * rates[j]
-                } else {
-                    0.0
-                }
-            }),
-            rate_rad_s: rates,
-            saturated: self.drive_saturated,
-            angle_rad: angles,
-            target_rad: std::array::from_fn(|j| {
-                self.targets[j].map(|t| self.servo_map.clamp_angle(j, t))
-            }),
-            rope_force_n: self.rope.tension_n,
-        }
-    }
-
     /// The world z of the body's up axis (1 upright).
     pub fn up_z(&self) -> f64 {
         self.data.xmat()[self.body][8]
@@ -577,70 +314,5 @@ impl MjWorld {
     /// The body's centre, world, m.
     pub fn body_position_m(&self) -> [f64; 3] {
         self.data.xpos()[self.body]
-    }
-}
-
-impl Physics for MjWorld {
-    fn build(
-        robot: &RobotConfig,
-        _servo_map: ServoMap,
-        q0: &[f64; SERVO_COUNT],
-        hip_height_m: f64,
-    ) -> Result<Self, DeviceError> {
-        let mut world = MjWorld::new(robot)?;
-        world.pose(q0, hip_height_m);
-        Ok(world)
-    }
-    fn continue_from(&mut self, old: &Self) {
-        MjWorld::continue_from(self, old);
-    }
-    fn time_s(&self) -> f64 {
-        MjWorld::time_s(self)
-    }
-    fn steps(&self) -> u64 {
-        MjWorld::steps(self)
-    }
-    fn dt(&self) -> f64 {
-        MjWorld::dt(self)
-    }
-    fn step(&mut self) {
-        MjWorld::step(self);
-    }
-    fn set_servo_targets(&mut self, targets: &[Option<f64>; SERVO_COUNT]) {
-        MjWorld::set_servo_targets(self, targets);
-    }
-    fn mark_wear_segment(&mut self) {
-        MjWorld::mark_wear_segment(self);
-    }
-    fn wear(&self) -> slimdog_protocol::shm::WearCounters {
-        MjWorld::wear(self)
-    }
-    fn set_support(&mut self, height_m: Option<f64>) {
-        MjWorld::set_support(self, height_m);
-    }
-    fn rope(&self) -> Rope {
-        MjWorld::rope(self)
-    }
-    fn body_state(&self) -> BodyState {
-        MjWorld::body_state(self)
-    }
-    fn imu_at(&self, frac: f64) -> ([f64; 3], [f64; 3]) {
-        MjWorld::imu_at(self, frac)
-    }
-    fn cog_height_m(&self) -> f64 {
-        MjWorld::cog_height_m(self)
-    }
-    fn foot_contacts(&self) -> [bool; 4] {
-        MjWorld::foot_contacts(self)
-    }
-    fn joint_states(&self) -> ([f64; SERVO_COUNT], [f64; SERVO_COUNT]) {
-        MjWorld::joint_states(self)
-    }
-    fn operate(&mut self, action: OperatorAction) {
-        // The calibration bench is the rapier world's (slimdog-sim refuses --operator-stdin
-        // with --physics mujoco): told, not acted on.
-        tracing::warn!(
-            "slimdog-sim (mujoco): the operator's bench is not modelled in MuJoCo; {action:?} ignored"
-        );
     }
 }

@@ -1,0 +1,75 @@
+//! The MuJoCo world as the device's engine ([`Physics`]).
+
+use slimdog_config::{RobotConfig, SERVO_COUNT};
+use slimdog_robot::ServoMap;
+
+use super::MjWorld;
+use crate::device::DeviceError;
+use crate::model::{BodyState, Rope};
+use crate::operator::OperatorAction;
+use crate::physics::Physics;
+
+impl Physics for MjWorld {
+    fn build(
+        robot: &RobotConfig,
+        _servo_map: ServoMap,
+        q0: &[f64; SERVO_COUNT],
+        hip_height_m: f64,
+    ) -> Result<Self, DeviceError> {
+        let mut world = MjWorld::new(robot)?;
+        world.pose(q0, hip_height_m);
+        Ok(world)
+    }
+    fn continue_from(&mut self, old: &Self) {
+        MjWorld::continue_from(self, old);
+    }
+    fn time_s(&self) -> f64 {
+        MjWorld::time_s(self)
+    }
+    fn steps(&self) -> u64 {
+        MjWorld::steps(self)
+    }
+    fn dt(&self) -> f64 {
+        MjWorld::dt(self)
+    }
+    fn step(&mut self) {
+        MjWorld::step(self);
+    }
+    fn set_servo_targets(&mut self, targets: &[Option<f64>; SERVO_COUNT]) {
+        MjWorld::set_servo_targets(self, targets);
+    }
+    fn mark_wear_segment(&mut self) {
+        MjWorld::mark_wear_segment(self);
+    }
+    fn wear(&self) -> slimdog_protocol::shm::WearCounters {
+        MjWorld::wear(self)
+    }
+    fn set_support(&mut self, height_m: Option<f64>) {
+        MjWorld::set_support(self, height_m);
+    }
+    fn rope(&self) -> Rope {
+        MjWorld::rope(self)
+    }
+    fn body_state(&self) -> BodyState {
+        MjWorld::body_state(self)
+    }
+    fn imu_at(&self, frac: f64) -> ([f64; 3], [f64; 3]) {
+        MjWorld::imu_at(self, frac)
+    }
+    fn cog_height_m(&self) -> f64 {
+        MjWorld::cog_height_m(self)
+    }
+    fn foot_contacts(&self) -> [bool; 4] {
+        MjWorld::foot_contacts(self)
+    }
+    fn joint_states(&self) -> ([f64; SERVO_COUNT], [f64; SERVO_COUNT]) {
+        MjWorld::joint_states(self)
+    }
+    fn operate(&mut self, action: OperatorAction) {
+        // The calibration bench is the rapier world's (slimdog-sim refuses --operator-stdin
+        // with --physics mujoco): told, not acted on.
+        tracing::warn!(
+            "slimdog-sim (mujoco): the operator's bench is not modelled in MuJoCo; {action:?} ignored"
+        );
+    }
+}
