@@ -53,10 +53,9 @@ pub enum DeviceError {
     #[cfg(feature = "firmware")]
     #[error("slimdog-sim: {0}")]
     Avr(#[from] slimdog_sim_avr::AvrError),
-    /// The MuJoCo world could not be built.
-    #[cfg(feature = "mujoco")]
+    /// The engine's world could not be built (`Physics::build`).
     #[error(transparent)]
-    Mujoco(#[from] crate::mujoco::MujocoError),
+    Physics(Box<dyn std::error::Error + Send + Sync>),
 }
 
 /// Counts of what the device has seen.
@@ -144,7 +143,8 @@ impl<P: Physics> Device<P> {
         let geometry = Geometry::new(robot);
         let stance = robot.controller.stance_height_m;
         let q0 = geometry.standing_pose(stance);
-        let world = P::build(robot, servo_map.clone(), &q0, stance)?;
+        let world = P::build(robot, servo_map.clone(), &q0, stance)
+            .map_err(|e| DeviceError::Physics(Box::new(e)))?;
         let sensors = Sensors::new(&robot.imu, &robot.gauge, seed);
         let steps = robot.physics_steps_per_period();
         Ok(Self {

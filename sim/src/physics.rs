@@ -8,12 +8,13 @@ use slimdog_config::{RobotConfig, SERVO_COUNT};
 use slimdog_protocol::shm::WearCounters;
 use slimdog_robot::ServoMap;
 
-use crate::device::DeviceError;
-use crate::model::{BodyState, Rope, World};
+use crate::model::{BodyState, ModelError, Rope, World};
 use crate::operator::OperatorAction;
 
 /// The robot and its rig in one engine, as the device drives and reads it.
 pub trait Physics: Sized + std::fmt::Debug {
+    /// Why the world could not be built.
+    type Error: std::error::Error + Send + Sync + 'static;
     /// The robot of `robot` standing at joint angles `q0`, rad, the hips `hip_height_m` above
     /// the ground at the rig's centre, at rest, servos limp, no rope.
     fn build(
@@ -21,7 +22,7 @@ pub trait Physics: Sized + std::fmt::Debug {
         servo_map: ServoMap,
         q0: &[f64; SERVO_COUNT],
         hip_height_m: f64,
-    ) -> Result<Self, DeviceError>;
+    ) -> Result<Self, Self::Error>;
     /// Go on from `old` (a re-stand builds a new world): its clock and wear counters.
     fn continue_from(&mut self, old: &Self);
     /// Simulated time, s.
@@ -58,13 +59,14 @@ pub trait Physics: Sized + std::fmt::Debug {
 }
 
 impl Physics for World {
+    type Error = ModelError;
     fn build(
         robot: &RobotConfig,
         servo_map: ServoMap,
         q0: &[f64; SERVO_COUNT],
         hip_height_m: f64,
-    ) -> Result<Self, DeviceError> {
-        Ok(World::new(robot, servo_map, q0, hip_height_m)?)
+    ) -> Result<Self, ModelError> {
+        World::new(robot, servo_map, q0, hip_height_m)
     }
     fn continue_from(&mut self, old: &Self) {
         World::continue_from(self, old);

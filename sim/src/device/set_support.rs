@@ -93,7 +93,8 @@ pub(crate) fn stand_again<P: Physics>(
     stance_height_m: f64,
     old: &P,
 ) -> Result<P, DeviceError> {
-    let mut world = P::build(robot, servo_map.clone(), standing_q, stance_height_m)?;
+    let mut world = P::build(robot, servo_map.clone(), standing_q, stance_height_m)
+        .map_err(|e| DeviceError::Physics(Box::new(e)))?;
     world.continue_from(old);
     Ok(world)
 }

@@ -3,19 +3,19 @@
 use slimdog_config::{RobotConfig, SERVO_COUNT};
 use slimdog_robot::ServoMap;
 
-use super::MjWorld;
-use crate::device::DeviceError;
+use super::{MjWorld, MujocoError};
 use crate::model::{BodyState, Rope};
 use crate::operator::OperatorAction;
 use crate::physics::Physics;
 
 impl Physics for MjWorld {
+    type Error = MujocoError;
     fn build(
         robot: &RobotConfig,
         _servo_map: ServoMap,
         q0: &[f64; SERVO_COUNT],
         hip_height_m: f64,
-    ) -> Result<Self, DeviceError> {
+    ) -> Result<Self, MujocoError> {
         let mut world = MjWorld::new(robot)?;
         world.pose(q0, hip_height_m);
         Ok(world)
