@@ -163,9 +163,10 @@ struct ReplayCmd {
     #[arg(long)]
     no_viewer: bool,
     /// The simulator's physics engine: rapier, or mujoco (a slimdog-sim built with the
-    /// `mujoco` feature): a gait learnt in one engine replayed in the other.
-    #[arg(long, value_enum, default_value_t = slimdog_config::Physics::Rapier)]
-    physics: slimdog_config::Physics,
+    /// `mujoco` feature): a gait learnt in one engine replayed in the other (default: the
+    /// engine the run ran on, from its run.json).
+    #[arg(long, value_enum)]
+    physics: Option<slimdog_config::Physics>,
 }
 
 /// The arguments of `slimdog report`.

@@ -37,8 +37,9 @@ pub struct ReplayRequest<'a> {
     pub seed: Option<u64>,
     /// No recording.
     pub no_viewer: bool,
-    /// The simulator's engine.
-    pub physics: slimdog_config::Physics,
+    /// The simulator's engine (None: the run's own, from its run.json; rapier if it has
+    /// none).
+    pub physics: Option<slimdog_config::Physics>,
 }
 
 /// The experiment a run directory ran (its copy; older runs kept it under its own name).
@@ -137,7 +138,10 @@ pub fn replay_args(r: &ReplayRequest<'_>) -> anyhow::Result<RunArgs> {
         firmware: None,
         sim_link: Default::default(),
         uncalibrated: false,
-        physics: r.physics,
+        physics: r
+            .physics
+            .or_else(|| RunArgs::load(run_dir).ok().map(|a| a.physics))
+            .unwrap_or_default(),
     })
 }
 
