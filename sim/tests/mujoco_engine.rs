@@ -29,6 +29,7 @@ mod with_mujoco {
     use slimdog_robot::{Geometry, ServoMap};
     use slimdog_sim::model::World;
     use slimdog_sim::mujoco::MjWorld;
+    use slimdog_sim::physics::Physics;
     use slimdog_sim::selftest::scripted_trot_pose;
 
     const SUPPORT_M: f64 = 0.39;
@@ -47,12 +48,12 @@ mod with_mujoco {
             .fold(0.0, f64::max)
     }
 
-    fn rapier(robot: &RobotConfig) -> Trot {
+    /// The trot on the engine `P`; `feet` reads the ground's vertical push on the feet, N.
+    fn trot<P: Physics>(robot: &RobotConfig, feet: impl Fn(&P) -> f64) -> Trot {
         let geometry = Geometry::new(robot);
         let map = ServoMap::new(robot).unwrap();
         let stance = robot.controller.stance_height_m;
-        let mut w =
-            World::new(robot, map.clone(), &geometry.standing_pose(stance), stance).unwrap();
+        let mut w = P::build(robot, map.clone(), &geometry.standing_pose(stance), stance).unwrap();
         w.set_support(Some(SUPPORT_M));
         let steps = robot.physics_steps_per_period();
         let mut t = Trot {
@@ -69,44 +70,14 @@ mod with_mujoco {
             }
             if f64::from(k) * robot.controller.period_s() > 1.0 {
                 let b = w.body_state();
+                let [x, y, _, _] = b.orientation_xyzw;
                 t.min_body_height_m = t.min_body_height_m.min(b.position[2]);
-                t.robot_share += w.foot_vertical_force_n();
+                t.robot_share += feet(&w);
                 t.max_limit_excess_rad = t
                     .max_limit_excess_rad
                     .max(excess(&map, &w.joint_states().0));
-                t.min_up_z = t.min_up_z.min(slimdog_sim::selftest::up_z(&w));
-                n += 1.0;
-            }
-        }
-        t.robot_share /= n * robot.weight_n();
-        t
-    }
-
-    fn mujoco(robot: &RobotConfig) -> Trot {
-        let geometry = Geometry::new(robot);
-        let map = ServoMap::new(robot).unwrap();
-        let mut w = MjWorld::new(robot).unwrap();
-        w.set_support(Some(SUPPORT_M));
-        let steps = robot.physics_steps_per_period();
-        let mut t = Trot {
-            min_body_height_m: f64::INFINITY,
-            robot_share: 0.0,
-            max_limit_excess_rad: 0.0,
-            min_up_z: 1.0,
-        };
-        let mut n = 0.0;
-        for k in 0..PERIODS {
-            w.set_servo_targets(&targets(robot, &geometry, k));
-            for _ in 0..steps {
-                w.step();
-            }
-            if f64::from(k) * robot.controller.period_s() > 1.0 {
-                t.min_body_height_m = t.min_body_height_m.min(w.body_position_m()[2]);
-                t.robot_share += w.foot_vertical_force_n();
-                t.max_limit_excess_rad = t
-                    .max_limit_excess_rad
-                    .max(excess(&map, &w.joint_states().0));
-                t.min_up_z = t.min_up_z.min(w.up_z());
+                // The world z of the body's up axis.
+                t.min_up_z = t.min_up_z.min(1.0 - 2.0 * (x * x + y * y));
                 n += 1.0;
             }
         }
@@ -116,7 +87,10 @@ mod with_mujoco {
 
     pub fn both() -> (Trot, Trot) {
         let robot = RobotConfig::embedded_default().unwrap();
-        (rapier(&robot), mujoco(&robot))
+        (
+            trot::<World>(&robot, World::foot_vertical_force_n),
+            trot::<MjWorld>(&robot, MjWorld::foot_vertical_force_n),
+        )
     }
 }
 
