@@ -5,6 +5,26 @@
 
 use std::path::{Path, PathBuf};
 
+/// `slimdog run reducing-support ARGS --out OUT`, the shipped experiment cut by `args`.
+///
+/// # Panics
+/// When it cannot be started or does not succeed (naming its logs).
+pub fn slimdog_run(args: &[&str], out: &Path) {
+    let status = std::process::Command::new(bin("slimdog"))
+        .args(["run", "reducing-support"])
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .status()
+        .expect("slimdog starts");
+    assert!(
+        status.success(),
+        "slimdog run {} failed; logs in {}",
+        args.join(" "),
+        out.join("logs").display()
+    );
+}
+
 /// The path of the workspace binary `name` (`slimdog`, `slimdog-sim`, `rt-controller`, ...).
 ///
 /// # Panics

@@ -5,7 +5,6 @@
 #![allow(clippy::unwrap_used)] // test helpers panic on failure by design
 
 use std::path::Path;
-use std::process::Command;
 
 fn elf(test: &str) -> Option<&'static Path> {
     match (
@@ -24,26 +23,18 @@ fn elf(test: &str) -> Option<&'static Path> {
 }
 
 fn run(out: &Path, elf: &Path) {
-    let status = Command::new(slimdog_tests::bin("slimdog"))
-        .args([
-            "run",
-            "reducing-support",
+    let elf = elf.display().to_string();
+    slimdog_tests::slimdog_run(
+        &[
             "--trials",
             "2",
             "--trot-seconds",
             "2",
             "--no-viewer",
             "--firmware",
-        ])
-        .arg(elf)
-        .arg("--out")
-        .arg(out)
-        .status()
-        .unwrap();
-    assert!(
-        status.success(),
-        "slimdog run --firmware failed; logs in {}",
-        out.join("logs").display()
+            &elf,
+        ],
+        out,
     );
 }
 

@@ -20,10 +20,8 @@ fn has_mujoco() -> bool {
 }
 
 fn run(out: &Path) {
-    let status = Command::new(slimdog_tests::bin("slimdog"))
-        .args([
-            "run",
-            "reducing-support",
+    slimdog_tests::slimdog_run(
+        &[
             "--trials",
             "2",
             "--trot-seconds",
@@ -31,15 +29,8 @@ fn run(out: &Path) {
             "--no-viewer",
             "--physics",
             "mujoco",
-            "--out",
-        ])
-        .arg(out)
-        .status()
-        .unwrap();
-    assert!(
-        status.success(),
-        "slimdog run --physics mujoco failed; logs in {}",
-        out.join("logs").display()
+        ],
+        out,
     );
 }
 

@@ -7,24 +7,7 @@ use std::path::Path;
 use std::process::Command;
 
 fn run(out: &Path) {
-    let status = Command::new(slimdog_tests::bin("slimdog"))
-        .args([
-            "run",
-            "reducing-support",
-            "--trials",
-            "3",
-            "--trot-seconds",
-            "2",
-            "--out",
-        ])
-        .arg(out)
-        .status()
-        .unwrap();
-    assert!(
-        status.success(),
-        "slimdog run failed; logs in {}",
-        out.join("logs").display()
-    );
+    slimdog_tests::slimdog_run(&["--trials", "3", "--trot-seconds", "2"], out);
 }
 
 #[test]
