@@ -34,11 +34,19 @@ pub enum Physics {
     /// rapier3d's multibody (`sim/src/model/`).
     #[default]
     Rapier,
-    /// MuJoCo 3.17.0, the same robot file as MJCF (`sim/src/mjcf.rs`, `sim/src/mujoco.rs`).
+    /// MuJoCo 3.17.0, the same robot file as MJCF (`sim/src/mjcf.rs`, `sim/src/mujoco/`).
     Mujoco,
 }
 
 impl Physics {
+    /// Every engine, the default first.
+    pub const ALL: [Physics; 2] = [Physics::Rapier, Physics::Mujoco];
+
+    /// The engine of a name (`rapier`, `mujoco`), as `slimdog-sim engines` prints it.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|p| p.name() == name)
+    }
+
     /// The name on a command line and in files (`rapier`, `mujoco`).
     pub fn name(self) -> &'static str {
         match self {

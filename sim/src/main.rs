@@ -4,7 +4,7 @@
 //! slimdog-sim [--mode lockstep|realtime] [--physics rapier|mujoco] [--seed N] [--instance NAME] [--link-file PATH] [--robot PATH]
 //!             [--truth-csv FILE] [--wear-file FILE] [--carry-over] [--firmware ELF]
 //!             [--usb-cdc-latency-ms 4] [--reset-on-open [--bootloader-s 1.5]]
-//! slimdog-sim selftest [--json] [--seed N] [--robot PATH] [--rig NAME|PATH]
+//! slimdog-sim selftest [--json] [--physics rapier|mujoco] [--seed N] [--robot PATH] [--rig NAME|PATH]
 //! slimdog-sim engines
 //! slimdog-sim mjcf [--robot PATH] [--rig NAME|PATH] [--support-cm CM] [--out FILE]
 //! ```
@@ -34,8 +34,8 @@ struct Cli {
     mode: Mode,
     /// The physics engine: rapier (always built) or mujoco (built with the `mujoco` feature:
     /// the same robot file as an MJCF model in MuJoCo 3.17.0, the same servo model and
-    /// sensors).
-    #[arg(long, value_enum, default_value_t = Physics::Rapier)]
+    /// sensors). The self-test tests this engine.
+    #[arg(long, value_enum, default_value_t = Physics::Rapier, global = true)]
     physics: Physics,
     /// Publish ground truth on slimdog/<INSTANCE>/ground-truth.
     #[arg(long)]
@@ -142,6 +142,24 @@ fn serve_firmware(
     )
 }
 
+/// The self-test on `physics`.
+fn selftest(
+    robot: &RobotConfig,
+    seed: u64,
+    physics: Physics,
+) -> anyhow::Result<slimdog_sim::selftest::SelfTest> {
+    use slimdog_sim::selftest::run_on;
+    Ok(match physics {
+        Physics::Rapier => run_on::<slimdog_sim::model::World>(robot, seed, physics.name())?,
+        #[cfg(feature = "mujoco")]
+        Physics::Mujoco => run_on::<slimdog_sim::mujoco::MjWorld>(robot, seed, physics.name())?,
+        #[cfg(not(feature = "mujoco"))]
+        Physics::Mujoco => anyhow::bail!(
+            "slimdog-sim selftest --physics mujoco: this slimdog-sim was built without the `mujoco` feature (pip install mujoco==3.17.0; scripts/mujoco-lib.sh; cargo build --release -p slimdog-sim --features mujoco)"
+        ),
+    })
+}
+
 fn main() -> anyhow::Result<()> {
     slimdog_config::logging::init();
     let cli = Cli::parse();
@@ -152,7 +170,7 @@ fn main() -> anyhow::Result<()> {
                 Some(rig) => robot.with_rig(&rig)?,
                 None => robot,
             };
-            let report = slimdog_sim::selftest::run(&robot, cli.seed).context("self-test")?;
+            let report = selftest(&robot, cli.seed, cli.physics).context("self-test")?;
             if json {
                 println!("{}", serde_json::to_string(&report)?);
             } else {

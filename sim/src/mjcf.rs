@@ -114,6 +114,12 @@ pub fn mjcf(
         n(sim.physics_dt_s),
         n(-slimdog_config::GRAVITY_M_S2)
     );
+    // Every contact as stiff as the time step allows (config: sim.mujoco_contact_time_s).
+    let _ = writeln!(
+        out,
+        "  <default>\n    <geom solref=\"{} 1\"/>\n  </default>",
+        n(sim.mujoco_contact_time_s)
+    );
     let _ = writeln!(out, "  <worldbody>");
     let _ = writeln!(
         out,
@@ -386,7 +392,7 @@ fn write_leg(
 
 /// The wrapping side of the frame a line from `attach` (body frame) runs past, if it is outside
 /// the frame's plan; None for an eyelet under the plan (a line through a hole in the frame).
-fn wrap_side(robot: &RobotConfig, attach: [f64; 3]) -> Option<&'static str> {
+pub(crate) fn wrap_side(robot: &RobotConfig, attach: [f64; 3]) -> Option<&'static str> {
     let half_x = robot.robot.body_length_m / 2.0;
     let half_y = robot.geometry.hip_y_m;
     let out_x = attach[0].abs() - half_x;

@@ -117,3 +117,46 @@ impl Physics for World {
         World::operate(self, action);
     }
 }
+
+/// What the self-test (`crate::selftest`) reads of an engine beyond the device's needs, and the
+/// hands it puts on the robot, so that the same checks run on each engine.
+pub trait Probes: Physics {
+    /// Push the body: an impulse (world, N·s) at a point (body frame, m) over the next step.
+    fn push_body(&mut self, impulse_world_n_s: [f64; 3], point_body_m: [f64; 3]);
+    /// Turn the body: a torque (world, N·m) over the next step.
+    fn twist_body(&mut self, torque_world_nm: [f64; 3]);
+    /// The ground's vertical push on the feet in the last step, N.
+    fn foot_vertical_force_n(&self) -> f64;
+    /// How deep each foot is in the ground, m (0 when above it).
+    fn foot_penetrations_m(&self) -> [f64; 4];
+    /// The deepest penetration of any contact of the robot's colliders in the last step, m.
+    fn max_penetration_m(&self) -> f64;
+    /// How deep any rope line's path ran inside a part of the robot in the last step, m.
+    fn rope_line_penetration_m(&self) -> f64;
+    /// Whether any part of the robot but the feet touches the ground (a fall).
+    fn body_or_link_on_ground(&self) -> bool;
+}
+
+impl Probes for World {
+    fn push_body(&mut self, impulse_world_n_s: [f64; 3], point_body_m: [f64; 3]) {
+        World::push_body(self, impulse_world_n_s, point_body_m);
+    }
+    fn twist_body(&mut self, torque_world_nm: [f64; 3]) {
+        World::twist_body(self, torque_world_nm);
+    }
+    fn foot_vertical_force_n(&self) -> f64 {
+        World::foot_vertical_force_n(self)
+    }
+    fn foot_penetrations_m(&self) -> [f64; 4] {
+        World::foot_penetrations_m(self)
+    }
+    fn max_penetration_m(&self) -> f64 {
+        World::max_penetration_m(self)
+    }
+    fn rope_line_penetration_m(&self) -> f64 {
+        World::rope_line_penetration_m(self)
+    }
+    fn body_or_link_on_ground(&self) -> bool {
+        World::body_or_link_on_ground(self)
+    }
+}

@@ -13,6 +13,7 @@ use slimdog_robot::{Geometry, ServoMap, joint_at};
 
 use crate::device::{Clocking, Device, DeviceError};
 use crate::model::World;
+use crate::physics::{Physics, Probes};
 
 pub mod failures;
 
@@ -23,6 +24,8 @@ pub const KNOCK_IMPULSE_N_S: f64 = 1.0;
 /// The figures of the self-test.
 #[derive(Debug, Clone, Serialize)]
 pub struct SelfTest {
+    /// The physics engine tested (`rapier`, `mujoco`).
+    pub physics: &'static str,
     /// Number of rope lines of the rig tested.
     pub rig_lines: usize,
     /// Servos disabled, hung at each schedule height for 10 s from the standing pose: the lowest
@@ -79,22 +82,30 @@ pub struct SelfTest {
     pub failures: failures::FailureTests,
 }
 
-/// Drives a device through its wire protocol, as a controller would, in process.
+/// Drives a device (on the engine `P`) through its wire protocol, as a controller would, in
+/// process.
 #[derive(Debug)]
-pub struct Driver {
+pub struct Driver<P = World> {
     /// The device under test.
-    pub device: Device,
+    pub device: Device<P>,
     decoder: Decoder,
     seq: u16,
     out: Vec<u8>,
     weight_n: f64,
 }
 
-impl Driver {
-    /// A driver for a fresh lockstep device.
+impl Driver<World> {
+    /// A driver for a fresh lockstep device on rapier.
     pub fn new(robot: &RobotConfig, seed: u64) -> Result<Self, DeviceError> {
+        Self::on(robot, seed)
+    }
+}
+
+impl<P: Probes> Driver<P> {
+    /// A driver for a fresh lockstep device on the engine `P`.
+    pub fn on(robot: &RobotConfig, seed: u64) -> Result<Self, DeviceError> {
         Ok(Self {
-            device: Device::new(robot, Clocking::Lockstep, seed)?,
+            device: Device::with_physics(robot, Clocking::Lockstep, seed)?,
             decoder: Decoder::new(),
             seq: 0,
             out: Vec::with_capacity(256),
@@ -167,7 +178,7 @@ impl Driver {
         pulses: [u16; SERVO_COUNT],
         seconds: f64,
         period_s: f64,
-        each: &mut dyn FnMut(&World, u64),
+        each: &mut dyn FnMut(&P, u64),
     ) -> Result<(), DeviceError> {
         let periods = (seconds / period_s).round() as u64;
         for k in 0..periods {
@@ -208,7 +219,7 @@ impl Driver {
 }
 
 /// The world z of the body's up axis: 1 upright, 0 on its side, -1 upside down.
-pub fn up_z(world: &World) -> f64 {
+pub fn up_z<P: Physics>(world: &P) -> f64 {
     let [x, y, _, _] = world.body_state().orientation_xyzw;
     1.0 - 2.0 * (x * x + y * y)
 }
@@ -272,7 +283,7 @@ struct Depths {
 }
 
 impl Depths {
-    fn see(&mut self, w: &World) {
+    fn see<P: Probes>(&mut self, w: &P) {
         self.link_m = self.link_m.max(w.max_penetration_m());
         self.line_m = self.line_m.max(w.rope_line_penetration_m());
     }
@@ -287,7 +298,7 @@ struct Limp {
 }
 
 /// Limp on the rope at every schedule height, 10 s each.
-fn limp_hangs(
+fn limp_hangs<P: Probes>(
     robot: &RobotConfig,
     seed: u64,
     heights: &Heights,
@@ -301,7 +312,7 @@ fn limp_hangs(
         body_height_minimum_m: 0.0,
     };
     for &height in &heights.reducing_m {
-        let mut d = Driver::new(robot, seed)?;
+        let mut d = Driver::<P>::on(robot, seed)?;
         d.setup(Some(height), false)?;
         let periods = (10.0 / period).round() as u64;
         let last_second = (1.0 / period).round() as u64;
@@ -326,7 +337,7 @@ fn limp_hangs(
 
 /// A knock: standing at the minimum schedule's height, pushed sideways at the top of the body,
 /// then limp; the up-axis z 5 s later.
-fn knock(
+fn knock<P: Probes>(
     robot: &RobotConfig,
     seed: u64,
     heights: &Heights,
@@ -334,7 +345,7 @@ fn knock(
     depths: &mut Depths,
 ) -> Result<f64, DeviceError> {
     let period = robot.controller.period_s();
-    let mut d = Driver::new(robot, seed)?;
+    let mut d = Driver::<P>::on(robot, seed)?;
     d.setup(Some(heights.minimum_m), true)?;
     d.hold(stand, 1.0, 0.1, period)?;
     let top = robot.robot.body_thickness_m / 2.0;
@@ -357,7 +368,7 @@ struct ScriptedTrot {
 
 /// A scripted trot at the minimum schedule's height: the diagonal pairs lift in turn, no
 /// attitude control, 1000 periods, each timed.
-fn scripted_trot(
+fn scripted_trot<P: Probes>(
     robot: &RobotConfig,
     seed: u64,
     heights: &Heights,
@@ -366,7 +377,7 @@ fn scripted_trot(
     let period = robot.controller.period_s();
     let geometry = Geometry::new(robot);
     let map = ServoMap::new(robot)?;
-    let mut d = Driver::new(robot, seed)?;
+    let mut d = Driver::<P>::on(robot, seed)?;
     d.setup(Some(heights.minimum_m), true)?;
     let (mut min_height, mut excess, mut feet, mut n) = (f64::INFINITY, 0.0f64, 0.0, 0.0);
     let trot_periods = 1000u32;
@@ -403,13 +414,13 @@ fn scripted_trot(
 
 /// Speed standing at the minimum schedule's height, lockstep, one period per command: the
 /// median period, µs.
-fn standing_speed(
+fn standing_speed<P: Probes>(
     robot: &RobotConfig,
     seed: u64,
     heights: &Heights,
     stand: [u16; SERVO_COUNT],
 ) -> Result<f64, DeviceError> {
-    let mut d = Driver::new(robot, seed)?;
+    let mut d = Driver::<P>::on(robot, seed)?;
     d.setup(Some(heights.minimum_m), true)?;
     let periods = 2000;
     let mut samples = Vec::with_capacity(periods);
@@ -421,8 +432,18 @@ fn standing_speed(
     Ok(median(&mut samples) * 1e6)
 }
 
-/// Run the self-test for `robot` with `seed`, at the shipped schedules' heights.
+/// Run the self-test for `robot` with `seed` on rapier, at the shipped schedules' heights.
 pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
+    run_on::<World>(robot, seed, "rapier")
+}
+
+/// Run the self-test for `robot` with `seed` on the engine `P` (named `physics`), at the
+/// shipped schedules' heights.
+pub fn run_on<P: Probes>(
+    robot: &RobotConfig,
+    seed: u64,
+    physics: &'static str,
+) -> Result<SelfTest, DeviceError> {
     let period = robot.controller.period_s();
     let heights = Heights::shipped(robot)?;
     let geometry = Geometry::new(robot);
@@ -430,27 +451,28 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
     let stand = map.pulses_for(&geometry.standing_pose(robot.controller.stance_height_m));
     let mut depths = Depths::default();
 
-    let limp = limp_hangs(robot, seed, &heights, stand, &mut depths)?;
+    let limp = limp_hangs::<P>(robot, seed, &heights, stand, &mut depths)?;
 
     // Standing at the final support: the rope slack unless the robot sags.
-    let mut d = Driver::new(robot, seed)?;
+    let mut d = Driver::<P>::on(robot, seed)?;
     d.setup(Some(heights.final_m()), true)?;
     let (_, stand_robot_share, pen1) = d.hold(stand, 3.0, 1.0, period)?;
     let stand_body_height_m = d.device.world().body_state().position[2];
     depths.link_m = depths.link_m.max(d.device.world().max_penetration_m());
 
     // Standing at the reducing schedule's first height.
-    let mut d = Driver::new(robot, seed)?;
+    let mut d = Driver::<P>::on(robot, seed)?;
     d.setup(Some(heights.first_m()), true)?;
     let (high_support_rope_share, _, pen2) = d.hold(stand, 3.0, 1.0, period)?;
     depths.link_m = depths.link_m.max(d.device.world().max_penetration_m());
 
-    let knock_recovery_up_z = knock(robot, seed, &heights, stand, &mut depths)?;
-    let trot = scripted_trot(robot, seed, &heights, &mut depths)?;
-    let period_median_us = standing_speed(robot, seed, &heights, stand)?;
+    let knock_recovery_up_z = knock::<P>(robot, seed, &heights, stand, &mut depths)?;
+    let trot = scripted_trot::<P>(robot, seed, &heights, &mut depths)?;
+    let period_median_us = standing_speed::<P>(robot, seed, &heights, stand)?;
     let half_body = robot.robot.body_thickness_m / 2.0;
 
     Ok(SelfTest {
+        physics,
         rig_lines: robot.rig.line_count(),
         limp_up_z_min: limp.up_z_min,
         limp_rope_share: limp.rope_share,
@@ -471,7 +493,7 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<SelfTest, DeviceError> {
         lockstep_realtime_factor: trot.realtime_factor,
         period_median_us,
         optimized_build: !cfg!(debug_assertions),
-        failures: failures::run(robot, seed)?,
+        failures: failures::run::<P>(robot, seed)?,
     })
 }
 

@@ -115,3 +115,67 @@ fn the_scripted_trot_on_the_rope_stays_up_and_shares_its_weight_in_both_engines(
         }
     }
 }
+
+/// The self-test (`slimdog-sim selftest --physics mujoco`) on MuJoCo: what holds in both
+/// engines is asserted with rapier's bounds (sim/tests/device.rs); where MuJoCo differs, the
+/// figure measured here is asserted and said (docs/MEASUREMENTS.md, "The self-test in both
+/// engines").
+#[test]
+fn the_self_test_on_mujoco_holds_what_rapier_holds_and_shows_where_it_differs() {
+    #[cfg(not(feature = "mujoco"))]
+    eprintln!(
+        "the_self_test_on_mujoco_holds_what_rapier_holds_and_shows_where_it_differs: skipped: built without the `mujoco` feature (pip install mujoco==3.17.0; scripts/mujoco-lib.sh; cargo test -p slimdog-sim --features mujoco)"
+    );
+    #[cfg(feature = "mujoco")]
+    {
+        use slimdog_config::RobotConfig;
+        use slimdog_sim::mujoco::MjWorld;
+        let robot = RobotConfig::embedded_default().unwrap();
+        let r = slimdog_sim::selftest::run_on::<MjWorld>(&robot, 1, "mujoco").unwrap();
+        println!("{r:?}");
+        assert_eq!(r.physics, "mujoco");
+        // As in rapier: the rig holds a limp robot upright at every height and after a knock,
+        // the rope carries the limp weight, the feet the standing weight, 47.5 cm a part.
+        assert!(r.limp_up_z_min >= 0.95, "{r:?}");
+        assert!(r.knock_recovery_up_z >= 0.9, "{r:?}");
+        assert!(r.limp_rope_share >= 0.9, "{r:?}");
+        assert!(r.stand_robot_share >= 0.95, "{r:?}");
+        assert!(
+            r.high_support_rope_share > 0.2 && r.high_support_rope_share < 1.0,
+            "{r:?}"
+        );
+        assert!(r.max_foot_penetration_mm <= 5.0, "{r:?}");
+        assert_eq!(r.rope_line_penetration_mm, 0.0, "{r:?}");
+        assert!(
+            r.scripted_trot_min_body_height_m > r.limp_body_height_39_m + 0.03,
+            "{r:?}"
+        );
+        assert!(r.scripted_trot_robot_share >= 0.5, "{r:?}");
+        assert!((0.39..0.41).contains(&r.stand_body_bottom_m), "{r:?}");
+        assert!((0.08..0.09).contains(&r.full_weight_drop_m), "{r:?}");
+        assert!(r.scripted_trot_max_limit_excess_rad <= 0.01, "{r:?}");
+        let f = &r.failures;
+        assert!(f.nose_dive_line_penetration_mm <= 0.25, "{f:?}");
+        assert!(f.nose_dive_truth_fall_s.is_some_and(|t| t < 2.0), "{f:?}");
+        assert!(f.roll_reached_deg >= 88.0, "{f:?}");
+        assert!(f.turned_over_reached_deg >= 170.0, "{f:?}");
+        // Where MuJoCo differs (measured, seed 1; rapier's bound in brackets):
+        // - its contacts are soft: the scripted trot's feet land 8.9 mm deep at the stiffest
+        //   stable contact (sim.mujoco_contact_time_s = 2 steps) [5 mm];
+        assert!(r.max_link_penetration_mm <= 10.0, "{r:?}");
+        // - a spatial tendon wraps one geom between two sites, so each line wraps one rounded
+        //   side of the frame: rolled onto its side the line that rapier wraps over two edges
+        //   cuts through the frame (30 mm, its half thickness) [0.25 mm], and its pull turns
+        //   the robot on over: upside down after the roll, and a limp robot turned over stays
+        //   inverted [rights itself]. When a better wrap fixes this, this fails: then assert
+        //   rapier's bounds here and update the docs' table.
+        for pen in [
+            f.roll_line_penetration_mm,
+            f.turned_over_line_penetration_mm,
+        ] {
+            assert!(pen > 25.0, "{f:?}");
+        }
+        assert!(f.inverted_equilibrium, "{f:?}");
+        assert!(f.roll_up_z_after < 0.0, "{f:?}");
+    }
+}

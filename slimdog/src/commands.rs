@@ -207,7 +207,7 @@ pub(crate) fn cmd_report(c: ReportCmd) -> anyhow::Result<()> {
     if c.replays == Some(0) {
         anyhow::bail!("slimdog report: --replays 0: at least one replay is needed");
     }
-    report::report(&c.runs, &c.out, c.replays)?;
+    report::report(&c.runs, &c.out, c.replays, !c.no_across_engines)?;
     Ok(())
 }
 

@@ -182,6 +182,11 @@ struct ReportCmd {
     /// experiment's `evaluation.replays`, 3).
     #[arg(long)]
     replays: Option<u32>,
+    /// Do not replay P1, P2 and P3 on the engine each run did not learn on (made by default
+    /// when slimdog-sim has both engines: the "Across engines" table; replays already made are
+    /// shown in any case).
+    #[arg(long)]
+    no_across_engines: bool,
 }
 
 /// The arguments of `slimdog drive`.

@@ -1,6 +1,7 @@
 //! `slimdog run --physics mujoco`: the paper's experiment, cut to two trials, with MuJoCo moving
 //! the robot behind the same serial link, controller, optimizer and bridge: it completes, scores
-//! its trials, and repeats exactly. Skips, saying why, where slimdog-sim was built without the
+//! its trials, and repeats exactly; `slimdog report` on it replays its P1, P2 and P3 on both
+//! engines and sets them side by side. Skips, saying why, where slimdog-sim was built without the
 //! `mujoco` feature (`.ci/run` builds it: `cargo build --workspace --features slimdog-sim/mujoco`).
 
 #![allow(clippy::unwrap_used)] // test helpers panic on failure by design
@@ -67,4 +68,45 @@ fn a_two_trial_run_on_mujoco_completes_scores_and_repeats_exactly() {
         std::fs::read_to_string(b.join("trials.csv")).unwrap(),
         "the same seed on MuJoCo gives the same trials"
     );
+
+    // The report replays P1 (P2, P3) on MuJoCo, the run's engine, and on rapier, the same
+    // seed, and sets them side by side with their difference.
+    let report = dir.path().join("report");
+    let output = Command::new(slimdog_tests::bin("slimdog"))
+        .arg("report")
+        .arg(&a)
+        .args(["--replays", "1", "--out"])
+        .arg(&report)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    for engine in ["mujoco", "rapier"] {
+        assert!(
+            stderr.contains(&format!("(15 s trot, sensor seed 1001, {engine})")),
+            "a replay on {engine}: {stderr}"
+        );
+    }
+    let md = std::fs::read_to_string(report.join("report.md")).unwrap();
+    let rows: Vec<&str> = md
+        .lines()
+        .filter(|l| l.starts_with(&format!("| {} | mujoco | P", a.display())))
+        .collect();
+    assert!(rows.len() >= 2, "P1 and P2 at least:\n{md}");
+    for row in rows {
+        let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+        let pct = |c: &str| -> f64 { c.trim_end_matches('%').parse().unwrap() };
+        let (rapier, mujoco, diff) = (pct(cells[4]), pct(cells[5]), pct(cells[6]));
+        assert!(
+            (0.0..=100.0).contains(&rapier) && (0.0..=100.0).contains(&mujoco),
+            "{row}"
+        );
+        assert!((mujoco - rapier - diff).abs() < 0.011, "{row}");
+        for upright in [cells[7], cells[8]] {
+            assert!(
+                (0.0..=1.0).contains(&upright.parse::<f64>().unwrap()),
+                "{row}"
+            );
+        }
+    }
 }

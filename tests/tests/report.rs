@@ -269,6 +269,17 @@ fn the_report_claims_what_the_fixture_shows_and_no_more() {
             dirs.push(d);
         }
     }
+    // A replay of one run's P1 on MuJoCo (its first seed): the report sets it beside the run's
+    // own (rapier) replay; it fell there.
+    let red1 = tmp.path().join("reducing-support-1");
+    let mj = red1.join("replays").join("fixture-p1-mujoco");
+    let mut red1_x = [90.0, 0.2, 0.1, -0.3, 0.4];
+    red1_x[1] += 0.01; // reducing support's parameters, as above
+    write_replay(&mj, red1_x, 1001, 75.5, 12.0, 0.2);
+    let mut run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(mj.join("run.json")).unwrap()).unwrap();
+    run["physics"] = json!("mujoco");
+    std::fs::write(mj.join("run.json"), run.to_string()).unwrap();
     // A damaged run: no best.toml.
     let damaged = tmp.path().join("damaged");
     std::fs::create_dir_all(&damaged).unwrap();
@@ -279,7 +290,12 @@ fn the_report_claims_what_the_fixture_shows_and_no_more() {
     let output = Command::new(slimdog_tests::bin("slimdog"))
         .arg("report")
         .args(&dirs)
-        .args(["--replays", &REPLAYS.to_string(), "--out"])
+        .args([
+            "--replays",
+            &REPLAYS.to_string(),
+            "--no-across-engines",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();
@@ -329,6 +345,25 @@ fn the_report_claims_what_the_fixture_shows_and_no_more() {
         .find(|l| l.starts_with("| reducing-support | 5 |"))
         .unwrap();
     assert!(red_row.contains("| 0 of 10 |"), "{red_row}");
+    // Across engines: the MuJoCo replay beside the rapier one (seed 1's first replay: 70 %,
+    // up_z 0.97 throughout) with their difference; the others were not made, and say why.
+    let across = md
+        .lines()
+        .find(|l| l.contains("reducing-support-1 | rapier | P1 |"))
+        .unwrap_or_else(|| panic!("no across-engines row:\n{md}"));
+    assert!(
+        across.ends_with("| 70.00% | 75.50% | +5.50 | 1.000 | 0.000 |"),
+        "{across}"
+    );
+    let p2 = md
+        .lines()
+        .find(|l| l.contains("reducing-support-1 | rapier | P2 |"))
+        .unwrap();
+    assert!(p2.contains("| - | - |"), "{p2}");
+    assert!(
+        md.contains("P2 on MuJoCo: not made (--no-across-engines)"),
+        "{md}"
+    );
     // The damaged run is named and skipped, not fatal.
     assert!(md.contains("15 read, 1 skipped"), "{md}");
     assert!(

@@ -19,6 +19,10 @@ pub struct SimConfig {
     pub link_friction: f64,
     /// Restitution of every contact (0: no bounce).
     pub restitution: f64,
+    /// MuJoCo's contact time constant (the first number of every geom's `solref`, critically
+    /// damped), s: how soft its contacts are; at least two physics steps (MuJoCo's stability
+    /// rule). rapier's contacts are rigid and do not read it.
+    pub mujoco_contact_time_s: f64,
     /// The device goes limp when no command has arrived for this long, ms.
     pub watchdog_ms: f64,
 }

@@ -413,6 +413,12 @@ impl RobotConfig {
         check.within("sim.ground_friction", sim.ground_friction, 0.0, 5.0)?;
         check.within("sim.link_friction", sim.link_friction, 0.0, 5.0)?;
         check.within("sim.restitution", sim.restitution, 0.0, 1.0)?;
+        check.within(
+            "sim.mujoco_contact_time_s",
+            sim.mujoco_contact_time_s,
+            2.0 * sim.physics_dt_s,
+            1.0,
+        )?;
         check.positive("sim.watchdog_ms", sim.watchdog_ms)?;
         Ok(())
     }

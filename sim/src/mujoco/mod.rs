@@ -10,13 +10,14 @@
 //! contacts, the centre of gravity, the rope lines' tensions and the gauge's pull, each step's
 //! loads — so that the device ([`crate::physics::Physics`]) stands it behind the serial link
 //! (`slimdog-sim --physics mujoco`). What it does not model: the operator's calibration bench
-//! (`--operator-stdin` is refused with MuJoCo) and a rope line's penetration of the robot (its
-//! tendons wrap the body's rounded sides and never pass through it; the legs' brackets are not
-//! wrapped).
+//! (`--operator-stdin` is refused with MuJoCo). Its tendons wrap the body's rounded sides, not the
+//! legs: how deep a line's path runs into the frame or a leg is measured (`hands`), not
+//! prevented.
 //!
 //! The parts: this file builds the world and steps it with the servo model; `probes` reads the
 //! body, the IMU, the contacts and each step's loads; `rig` the support height and the lines;
-//! `physics` is the device's view of it.
+//! `hands` the self-test's pushes and its penetration probes; `physics` is the device's view of
+//! it.
 
 use mujoco_rs::prelude::*;
 use slimdog_config::{MAX_ROPE_LINES, RobotConfig, SERVO_COUNT};
@@ -94,6 +95,14 @@ pub struct MjWorld {
     drive_saturated: [bool; SERVO_COUNT],
     wear: WearMeter,
     robot: RobotConfig,
+    /// The self-test's push (force, world, N; point, body frame, m) and twist (world, N·m) for
+    /// the next step.
+    pending_push: Option<([f64; 3], [f64; 3])>,
+    pending_twist: Option<[f64; 3]>,
+    /// The frame's box geom, and for each line whether it runs through a hole in the frame
+    /// (its eyelet under the plan: it does not wrap the frame, as in the rapier world).
+    frame_geom: usize,
+    through_frame: Vec<bool>,
 }
 
 impl std::fmt::Debug for MjWorld {
@@ -105,6 +114,7 @@ impl std::fmt::Debug for MjWorld {
     }
 }
 
+mod hands;
 mod physics;
 mod probes;
 mod rig;
@@ -122,6 +132,7 @@ impl MjWorld {
                 .ok_or(MujocoError::Missing(what))
         };
         let ground = id(MjtObjBase::mjOBJ_GEOM, "ground", "ground geom")?;
+        let frame_geom = id(MjtObjBase::mjOBJ_GEOM, "frame", "frame geom")?;
         let body = id(MjtObjBase::mjOBJ_BODY, "body", "body named body")?;
         let mut feet = [0; 4];
         for (leg, f) in feet.iter_mut().enumerate() {
@@ -202,6 +213,14 @@ impl MjWorld {
             drive_saturated: [false; SERVO_COUNT],
             wear: WearMeter::new(&robot.wear, limits),
             robot: robot.clone(),
+            pending_push: None,
+            pending_twist: None,
+            frame_geom,
+            through_frame: robot
+                .rig
+                .lines()
+                .map(|(_, l)| crate::mjcf::wrap_side(robot, l.attach_m).is_none())
+                .collect(),
             data,
         };
         world.prev_orientation_wxyz = world.orientation_wxyz();
@@ -263,7 +282,11 @@ impl MjWorld {
         }
         self.data.ctrl_mut().copy_from_slice(&ctrl);
         self.data.qfrc_applied_mut()[QVEL_JOINTS..].copy_from_slice(&damping);
+        let handled = self.apply_hands();
         self.data.step();
+        if handled {
+            self.data.xfrc_applied_mut()[self.body] = [0.0; 6];
+        }
         self.steps += 1;
         self.time_s = self.steps as f64 * self.dt;
         let v = self.velocity();

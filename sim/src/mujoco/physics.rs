@@ -6,7 +6,7 @@ use slimdog_robot::ServoMap;
 use super::{MjWorld, MujocoError};
 use crate::model::{BodyState, Rope};
 use crate::operator::OperatorAction;
-use crate::physics::Physics;
+use crate::physics::{Physics, Probes};
 
 impl Physics for MjWorld {
     type Error = MujocoError;
@@ -71,5 +71,29 @@ impl Physics for MjWorld {
         tracing::warn!(
             "slimdog-sim (mujoco): the operator's bench is not modelled in MuJoCo; {action:?} ignored"
         );
+    }
+}
+
+impl Probes for MjWorld {
+    fn push_body(&mut self, impulse_world_n_s: [f64; 3], point_body_m: [f64; 3]) {
+        MjWorld::push_body(self, impulse_world_n_s, point_body_m);
+    }
+    fn twist_body(&mut self, torque_world_nm: [f64; 3]) {
+        MjWorld::twist_body(self, torque_world_nm);
+    }
+    fn foot_vertical_force_n(&self) -> f64 {
+        MjWorld::foot_vertical_force_n(self)
+    }
+    fn foot_penetrations_m(&self) -> [f64; 4] {
+        MjWorld::foot_penetrations_m(self)
+    }
+    fn max_penetration_m(&self) -> f64 {
+        MjWorld::max_penetration_m(self)
+    }
+    fn rope_line_penetration_m(&self) -> f64 {
+        MjWorld::rope_line_penetration_m(self)
+    }
+    fn body_or_link_on_ground(&self) -> bool {
+        MjWorld::body_or_link_on_ground(self)
     }
 }

@@ -52,11 +52,13 @@ impl MjWorld {
         let num = self.data.ten_wrapnum();
         let points = self.data.wrap_xpos();
         let objects = self.data.wrap_obj();
+        // MuJoCo's path arrays hold two points (and their objects) a row.
         let point = |p: usize| {
             let pair = points[p / 2];
             let o = (p % 2) * 3;
             [pair[o], pair[o + 1], pair[o + 2]]
         };
+        let object = |p: usize| objects[p / 2][p % 2];
         let mut tensions = [0.0; MAX_ROPE_LINES];
         let mut hook = 0.0;
         for &(t, first, n) in &self.ropes.tendons {
@@ -75,11 +77,11 @@ impl MjWorld {
             let (start, end) = (adr[t] as usize, adr[t] as usize + num[t] as usize);
             let mut branch_start = true;
             for p in start..end {
-                if objects[p][0] == PULLEY {
+                if object(p) == PULLEY {
                     branch_start = true;
                     continue;
                 }
-                if branch_start && p + 1 < end && objects[p + 1][0] != PULLEY {
+                if branch_start && p + 1 < end && object(p + 1) != PULLEY {
                     let (a, b) = (point(p), point(p + 1));
                     let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
                     let len = d.iter().map(|x| x * x).sum::<f64>().sqrt();

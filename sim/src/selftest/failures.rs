@@ -18,6 +18,7 @@ use slimdog_robot::{Geometry, ServoMap, joint_at};
 use super::{Driver, Heights};
 use crate::device::DeviceError;
 use crate::model::World;
+use crate::physics::{Physics, Probes};
 
 /// How fast the hands turn the body, rad/s (a quarter turn in a second: a deliberate push
 /// over, not a throw).
@@ -79,11 +80,11 @@ impl Script {
 
 /// One control period of a script, as its observers see it.
 #[derive(Debug)]
-pub struct Period<'a> {
+pub struct Period<'a, P = World> {
     /// Seconds since the failure began (the fold commanded, the hands took hold).
     pub t_s: f64,
     /// The world after the period.
-    pub world: &'a World,
+    pub world: &'a P,
     /// The device's answer to the period's command (its sensor frame).
     pub answer: Option<Frame>,
     /// Whether the hands were on the body.
@@ -92,7 +93,7 @@ pub struct Period<'a> {
 
 /// The body's roll about its own long axis, rad, over the full circle: the angle of its y axis
 /// above the horizon against its z axis' (`atan2`).
-pub fn roll_rad(world: &World) -> f64 {
+pub fn roll_rad<P: Physics>(world: &P) -> f64 {
     let [x, y, z, w] = world.body_state().orientation_xyzw;
     // World z of the body's y and z axes.
     let yz = 2.0 * (y * z + w * x);
@@ -100,13 +101,24 @@ pub fn roll_rad(world: &World) -> f64 {
     yz.atan2(zz)
 }
 
-/// Run `script` on `robot` at the final support, calling `each` after every control period
-/// from the failure's start.
+/// Run `script` on `robot` at the final support on rapier, calling `each` after every control
+/// period from the failure's start.
 pub fn run_script(
     robot: &RobotConfig,
     seed: u64,
     script: Script,
     each: &mut dyn FnMut(&Period<'_>),
+) -> Result<(), DeviceError> {
+    run_script_on::<World>(robot, seed, script, each)
+}
+
+/// Run `script` on `robot` at the final support on the engine `P`, calling `each` after every
+/// control period from the failure's start.
+pub fn run_script_on<P: Probes>(
+    robot: &RobotConfig,
+    seed: u64,
+    script: Script,
+    each: &mut dyn FnMut(&Period<'_, P>),
 ) -> Result<(), DeviceError> {
     let period = robot.controller.period_s();
     let geometry = Geometry::new(robot);
@@ -115,7 +127,7 @@ pub fn run_script(
     let stand = map.pulses_for(&stand_q);
     let final_support = Heights::shipped(robot)?.final_m();
     let powered = script != Script::TurnedOver;
-    let mut d = Driver::new(robot, seed)?;
+    let mut d = Driver::<P>::on(robot, seed)?;
     d.setup(Some(final_support), powered)?;
     d.run(stand, SETTLE_S, period, &mut |_, _| {})?;
 
@@ -212,8 +224,8 @@ pub struct FailureTests {
     pub inverted_equilibrium: bool,
 }
 
-/// Run the three scripts.
-pub fn run(robot: &RobotConfig, seed: u64) -> Result<FailureTests, DeviceError> {
+/// Run the three scripts on the engine `P`.
+pub fn run<P: Probes>(robot: &RobotConfig, seed: u64) -> Result<FailureTests, DeviceError> {
     let fall_up_z = robot.wear.fall_up_z();
     let mut pen = [0.0f64; 3];
     let mut reached = [f64::NEG_INFINITY; 3];
@@ -221,7 +233,7 @@ pub fn run(robot: &RobotConfig, seed: u64) -> Result<FailureTests, DeviceError> 
     let mut truth_fall: Option<f64> = None;
     let mut last = [(0.0f64, 0.0f64); 3];
     for (i, script) in Script::ALL.into_iter().enumerate() {
-        run_script(robot, seed, script, &mut |p| {
+        run_script_on::<P>(robot, seed, script, &mut |p| {
             let w = p.world;
             pen[i] = pen[i].max(w.rope_line_penetration_m());
             reached[i] = reached[i].max(roll_rad(w).to_degrees());

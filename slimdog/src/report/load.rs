@@ -4,14 +4,14 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use slimdog_config::{ExperimentConfig, RobotConfig, Support};
+use slimdog_config::{ExperimentConfig, Physics, RobotConfig, Support};
 use slimdog_rundir::summary::Summary;
 use slimdog_rundir::sweep_entry::SweepEntryRecord;
 use slimdog_rundir::trials::TrialRow;
 use slimdog_rundir::{BestFile, Merit, RunDir};
 
-use super::replay::{ensure_replay, read_replay, replay_seeds, run_experiment};
-use super::{Replayed, RunData};
+use super::replay::{Want, ensure_replay, find_replay, read_replay, replay_seeds, run_experiment};
+use super::{AcrossEngines, Replay, Replayed, RunData};
 use crate::run::RunArgs;
 use crate::wear::WearRow;
 
@@ -19,15 +19,17 @@ use crate::wear::WearRow;
 pub(super) type Skipped = Vec<(PathBuf, String)>;
 
 /// The runs in `runs` that could be read, and the others with why not (said on stderr too).
-/// An error when none could be read.
+/// An error when none could be read. Replays on the other engine are made where it is in
+/// `engines`.
 pub(super) fn load_runs(
     runs: &[PathBuf],
     replays: Option<u32>,
+    engines: &[Physics],
 ) -> anyhow::Result<(Vec<RunData>, Skipped)> {
     let mut data: Vec<RunData> = Vec::new();
     let mut skipped: Skipped = Vec::new();
     for d in runs {
-        match load_run(d, replays) {
+        match load_run(d, replays, engines) {
             Ok(r) => data.push(r),
             Err(e) => {
                 eprintln!("slimdog report: skipping {}: {e:#}", d.display());
@@ -84,21 +86,34 @@ fn load_wear(dir: &Path) -> Vec<WearRow> {
     }
 }
 
-/// How a run's replays are made: at its final support for its trot time, with its robot.
+/// How a run's replays are made: at its final support for its trot time, with its robot, on
+/// the engine it learnt on.
 struct Replayer<'a> {
     dir: &'a Path,
     seconds: f64,
     fall_up_z: f64,
     robot: Option<&'a Path>,
+    physics: Physics,
 }
 
 impl Replayer<'_> {
+    fn want<'m>(&self, which: &'m str, merit: &'m Merit, seed: u64, physics: Physics) -> Want<'m> {
+        Want {
+            which,
+            merit,
+            seconds: self.seconds,
+            seed,
+            physics,
+        }
+    }
+
     /// `which` with parameters `merit`, replayed once per seed of `seeds`.
     fn replay_set(&self, which: &str, merit: &Merit, seeds: &[u64]) -> anyhow::Result<Replayed> {
         let replays = seeds
             .iter()
             .map(|&s| {
-                let out = ensure_replay(self.dir, which, merit, self.seconds, s, self.robot)?;
+                let want = self.want(which, merit, s, self.physics);
+                let out = ensure_replay(self.dir, &want, self.robot)?;
                 read_replay(&out, s, self.fall_up_z)
             })
             .collect::<anyhow::Result<Vec<_>>>()?;
@@ -107,9 +122,46 @@ impl Replayer<'_> {
             replays,
         })
     }
+
+    /// `own` (the set's replay on the run's engine with `seed`) and the same on the other
+    /// engine: found, or made when `engines` has it, or why not.
+    fn across(
+        &self,
+        which: &'static str,
+        merit: &Merit,
+        own: &Replay,
+        engines: &[Physics],
+    ) -> AcrossEngines {
+        let other = match self.physics {
+            Physics::Rapier => Physics::Mujoco,
+            Physics::Mujoco => Physics::Rapier,
+        };
+        let want = self.want(which, merit, own.seed, other);
+        let replay = match find_replay(self.dir, &want) {
+            Some(out) => read_replay(&out, own.seed, self.fall_up_z).map_err(|e| format!("{e:#}")),
+            None if engines.contains(&other) => ensure_replay(self.dir, &want, self.robot)
+                .and_then(|out| read_replay(&out, own.seed, self.fall_up_z))
+                .map_err(|e| format!("{e:#}")),
+            None if engines.is_empty() => Err("not made (--no-across-engines)".to_string()),
+            None => Err(format!(
+                "not made: this slimdog-sim has no {} (build it with `--features slimdog-sim/mujoco`, after `pip install mujoco==3.17.0` and scripts/mujoco-lib.sh)",
+                other.name()
+            )),
+        };
+        let own = Ok(own.clone());
+        let (rapier, mujoco) = match self.physics {
+            Physics::Rapier => (own, replay),
+            Physics::Mujoco => (replay, own),
+        };
+        AcrossEngines {
+            which,
+            rapier,
+            mujoco,
+        }
+    }
 }
 
-fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
+fn load_run(dir: &Path, replays: Option<u32>, engines: &[Physics]) -> anyhow::Result<RunData> {
     let robot_path = run_robot_path(dir);
     let robot = &RobotConfig::load_or_default(robot_path.as_deref())?;
     let best = BestFile::load(&RunDir::new(dir).best())
@@ -133,6 +185,7 @@ fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
         seconds,
         fall_up_z: experiment.evaluation.fall_up_z,
         robot: robot_path.as_deref(),
+        physics: RunArgs::load(dir).map(|a| a.physics).unwrap_or_default(),
     };
     let p1 = replayer.replay_set("p1", &best.p1, &seeds)?;
     // P2 is replayed once, for report.rrd only (no claim is judged on it).
@@ -142,9 +195,21 @@ fn load_run(dir: &Path, replays: Option<u32>) -> anyhow::Result<RunData> {
         .as_ref()
         .map(|m| replayer.replay_set("p3", m, &seeds))
         .transpose()?;
+    // Each set on both engines, with the first seed (its own-engine replay is the one above).
+    let mut across = Vec::with_capacity(3);
+    for (which, merit, set) in [("p1", &best.p1, Some(&p1)), ("p2", &best.p2, Some(&p2))]
+        .into_iter()
+        .chain(best.p3.as_ref().map(|m| ("p3", m, p3.as_ref())))
+    {
+        if let Some(own) = set.and_then(|s| s.replays.first()) {
+            across.push(replayer.across(which, merit, own, engines));
+        }
+    }
     let b = &experiment.bounds;
     Ok(RunData {
         dir: dir.to_path_buf(),
+        physics: replayer.physics,
+        across,
         name: best.experiment.clone(),
         variant: SweepEntryRecord::load(dir).map(|e| e.variant),
         seed,

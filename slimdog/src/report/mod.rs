@@ -40,12 +40,17 @@ pub use replay::{ReplayRequest, replay_args};
 struct Replay {
     /// Its directory.
     dir: PathBuf,
+    /// The engine it ran on.
+    physics: slimdog_config::Physics,
     /// The simulator's seed (sensor noise).
     seed: u64,
     /// Its fitness, %.
     fitness_pct: f64,
     /// The lowest world z of the body's up axis in the trot.
     min_up_z: f64,
+    /// The share of the trot's ground-truth samples whose up axis is within the evaluation's
+    /// fall angle of vertical (`evaluation.fall_up_z`).
+    upright_share: f64,
     /// Whether it fell (min_up_z below `evaluation.fall_up_z`).
     fell: bool,
     /// Time since the trot began, s.
@@ -113,10 +118,25 @@ impl Replayed {
     }
 }
 
+/// One parameter set of a run replayed on both engines (the run's first replay seed): the
+/// project's stand-in for the reality gap.
+#[derive(Debug)]
+struct AcrossEngines {
+    /// p1, p2 or p3.
+    which: &'static str,
+    /// On rapier and on MuJoCo (None: not made, with why).
+    rapier: Result<Replay, String>,
+    mujoco: Result<Replay, String>,
+}
+
 /// One run directory, read.
 #[derive(Debug)]
 struct RunData {
     dir: PathBuf,
+    /// The engine the run learnt on (its run.json).
+    physics: slimdog_config::Physics,
+    /// Its P1, P2 and P3 on both engines.
+    across: Vec<AcrossEngines>,
     name: String,
     /// The robot variant of a sweep's entry (its sweep-entry.json), None outside a sweep.
     variant: Option<String>,
@@ -253,10 +273,22 @@ fn variant_title(variant: &Option<String>, variants: usize) -> String {
 
 /// Write the report of `runs` into `out`; `replays` overrides each experiment's
 /// `evaluation.replays`. A run that cannot be read (or replayed) is reported and skipped.
-pub fn report(runs: &[PathBuf], out: &Path, replays: Option<u32>) -> anyhow::Result<()> {
+/// With `across`, each run's P1, P2 and P3 are also replayed on the engine it did not learn on
+/// where slimdog-sim has it (replays already there are shown in any case).
+pub fn report(
+    runs: &[PathBuf],
+    out: &Path,
+    replays: Option<u32>,
+    across: bool,
+) -> anyhow::Result<()> {
     figures::register_font()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let (data, skipped) = load::load_runs(runs, replays)?;
+    let engines = if across {
+        replay::sim_engines()?
+    } else {
+        Vec::new()
+    };
+    let (data, skipped) = load::load_runs(runs, replays, &engines)?;
     let by_variant = by_variant(&data);
     let groups = by_schedule(&data, by_variant.len() > 1);
 
@@ -286,6 +318,7 @@ fn write_markdown(
     tables::write_intro(&mut md, data, skipped)?;
     tables::write_runs(&mut md, data)?;
     tables::write_replays(&mut md, data)?;
+    tables::write_across_engines(&mut md, data)?;
     tables::write_skipped(&mut md, skipped)?;
     tables::write_per_schedule(&mut md, groups)?;
     for (variant, by_experiment) in by_variant {

@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use slimdog_config::{ExperimentConfig, RobotConfig};
+use slimdog_config::{ExperimentConfig, Physics, RobotConfig};
 use slimdog_rundir::truth::read_truth_csv;
 use slimdog_rundir::{BestFile, Merit, RunDir};
 
@@ -167,9 +167,11 @@ pub(super) fn read_replay(dir: &Path, seed: u64, fall_up_z: f64) -> anyhow::Resu
     let rows = read_truth_csv(&RunDir::new(dir).ground_truth())?;
     let mut rep = Replay {
         dir: dir.to_path_buf(),
+        physics: RunArgs::load(dir).map(|a| a.physics).unwrap_or_default(),
         seed,
         fitness_pct: r.y,
         min_up_z: f64::INFINITY,
+        upright_share: 0.0,
         fell: false,
         t_s: Vec::new(),
         hip_deg: Vec::new(),
@@ -188,10 +190,14 @@ pub(super) fn read_replay(dir: &Path, seed: u64, fall_up_z: f64) -> anyhow::Resu
         rep.knee_deg
             .push(row.joint_angles_rad[FL_KNEE].to_degrees());
         rep.min_up_z = rep.min_up_z.min(row.up_z);
+        if row.up_z >= fall_up_z {
+            rep.upright_share += 1.0;
+        }
     }
     if rep.t_s.len() < 2 {
         bail!("{}: no ground truth inside the trot", dir.display());
     }
+    rep.upright_share /= rep.t_s.len() as f64;
     rep.fell = rep.min_up_z < fall_up_z;
     let dt_s = (rep.t_s[rep.t_s.len() - 1] - rep.t_s[0]) / (rep.t_s.len() - 1) as f64;
     rep.hip_period_s = stats::dominant_period_s(&rep.hip_deg, dt_s, MAX_GAIT_HZ);
@@ -199,60 +205,112 @@ pub(super) fn read_replay(dir: &Path, seed: u64, fall_up_z: f64) -> anyhow::Resu
     Ok(rep)
 }
 
-/// Where replay `k` of `which` lives: its name carries the parameters, the trot time and the
-/// seed, so a replay is reused only for the same request.
-fn replay_dir(dir: &Path, which: &str, merit: &Merit, seconds: f64, seed: u64) -> PathBuf {
-    let key = format!(
+/// What the report asks of one replay: parameter set `which` (p1, p2, p3) with `merit`'s
+/// parameters, a trot of `seconds` at the run's final support, sensor seed `seed`, on
+/// `physics`.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Want<'a> {
+    pub which: &'a str,
+    pub merit: &'a Merit,
+    pub seconds: f64,
+    pub seed: u64,
+    pub physics: Physics,
+}
+
+/// Where replay `want` lives: its name carries the parameters, the trot time, the seed and
+/// (off rapier) the engine, so a replay is reused only for the same request.
+fn replay_dir(dir: &Path, want: &Want<'_>) -> PathBuf {
+    let mut key = format!(
         "{:?}|{}|{}",
-        merit.x().map(f64::to_bits),
-        seconds.to_bits(),
-        seed
+        want.merit.x().map(f64::to_bits),
+        want.seconds.to_bits(),
+        want.seed
     );
+    // Rapier's replays keep the names they had before there was a second engine.
+    if want.physics != Physics::Rapier {
+        key.push('|');
+        key.push_str(want.physics.name());
+    }
     let hash = slimdog_rundir::identity::fnv1a_hex(&key);
-    RunDir::new(dir)
-        .replays()
-        .join(format!("{which}-{}-seed{seed}", &hash[..8]))
+    let engine = match want.physics {
+        Physics::Rapier => String::new(),
+        other => format!("-{}", other.name()),
+    };
+    RunDir::new(dir).replays().join(format!(
+        "{}-{}-seed{}{engine}",
+        want.which,
+        &hash[..8],
+        want.seed
+    ))
 }
 
 /// Whether `out` holds a finished replay of exactly this request.
-fn replay_matches(out: &Path, merit: &Merit, seconds: f64, seed: u64) -> bool {
+fn replay_matches(out: &Path, want: &Want<'_>) -> bool {
     let Ok(args) = RunArgs::load(out) else {
         return false;
     };
     crate::run::finished(out)
         && RunDir::new(out).ground_truth().exists()
-        && args.fixed.as_ref().is_some_and(|f| f.x == merit.x())
-        && args.trot_seconds == Some(seconds)
-        && args.seed == Some(seed)
+        && args.fixed.as_ref().is_some_and(|f| f.x == want.merit.x())
+        && args.trot_seconds == Some(want.seconds)
+        && args.seed == Some(want.seed)
+        && args.physics == want.physics
 }
 
-/// Replay `which` of the run in `dir` at its final support for `seconds` with `seed` (unless a
-/// matching replay is there).
+/// A finished replay of `want` in the run `dir`, if one is there (under its own name, or
+/// made by hand or by an older slimdog: what it ran is in its own run.json).
+pub(super) fn find_replay(dir: &Path, want: &Want<'_>) -> Option<PathBuf> {
+    let out = replay_dir(dir, want);
+    if replay_matches(&out, want) {
+        return Some(out);
+    }
+    let entries = std::fs::read_dir(RunDir::new(dir).replays()).ok()?;
+    let mut found: Vec<PathBuf> = entries
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| replay_matches(p, want))
+        .collect();
+    found.sort();
+    found.into_iter().next()
+}
+
+/// The engines this slimdog-sim has (`slimdog-sim engines`): rapier, and mujoco when it was
+/// built with the feature.
+pub(super) fn sim_engines() -> anyhow::Result<Vec<Physics>> {
+    let out = ChildCommand::of("slimdog-sim")?
+        .command()
+        .arg("engines")
+        .output()
+        .context("slimdog report: cannot run `slimdog-sim engines` (build the workspace)")?;
+    if !out.status.success() {
+        bail!(
+            "slimdog report: `slimdog-sim engines` failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    Ok(String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| Physics::from_name(l.trim()))
+        .collect())
+}
+
+/// Replay `want` of the run in `dir` (unless a matching replay is there).
 pub(super) fn ensure_replay(
     dir: &Path,
-    which: &str,
-    merit: &Merit,
-    seconds: f64,
-    seed: u64,
+    want: &Want<'_>,
     robot: Option<&Path>,
 ) -> anyhow::Result<PathBuf> {
-    let out = replay_dir(dir, which, merit, seconds, seed);
-    if replay_matches(&out, merit, seconds, seed) {
-        return Ok(out);
+    if let Some(found) = find_replay(dir, want) {
+        return Ok(found);
     }
-    // A matching replay under another name (made by hand, or by an older slimdog) counts too:
-    // what it ran is in its own run.json.
-    if let Ok(entries) = std::fs::read_dir(RunDir::new(dir).replays()) {
-        let mut found: Vec<PathBuf> = entries
-            .filter_map(Result::ok)
-            .map(|e| e.path())
-            .filter(|p| replay_matches(p, merit, seconds, seed))
-            .collect();
-        found.sort();
-        if let Some(p) = found.into_iter().next() {
-            return Ok(p);
-        }
-    }
+    let out = replay_dir(dir, want);
+    let Want {
+        which,
+        seconds,
+        seed,
+        ..
+    } = *want;
     // A replay directory of this request that did not finish (interrupted) is a cache entry:
     // it is made again from the start, not resumed (its ground truth would be cut).
     if out.exists() {
@@ -260,9 +318,10 @@ pub(super) fn ensure_replay(
             .with_context(|| format!("removing the unfinished replay {}", out.display()))?;
     }
     eprintln!(
-        "slimdog report: replaying {} of {} ({seconds} s trot, sensor seed {seed})",
+        "slimdog report: replaying {} of {} ({seconds} s trot, sensor seed {seed}, {})",
         which.to_uppercase(),
-        dir.display()
+        dir.display(),
+        want.physics.name()
     );
     // The replay (and its simulator and controller) stops when the report is stopped.
     let mut cmd = ChildCommand::slimdog()?.dies_with_parent().command();
@@ -272,6 +331,7 @@ pub(super) fn ensure_replay(
         .arg(seconds.to_string())
         .arg("--seed")
         .arg(seed.to_string())
+        .args(["--physics", want.physics.name()])
         .arg("--out")
         .arg(&out);
     if let Some(robot) = robot {
@@ -281,7 +341,7 @@ pub(super) fn ensure_replay(
     let status = cmd
         .status()
         .context("slimdog report: cannot start slimdog replay")?;
-    if !status.success() || !replay_matches(&out, merit, seconds, seed) {
+    if !status.success() || !replay_matches(&out, want) {
         bail!(
             "the replay of {} in {} failed ({status}); its logs are in {}",
             which.to_uppercase(),

@@ -94,9 +94,9 @@ pub(super) fn write_replays(md: &mut String, data: &[RunData]) -> anyhow::Result
     writeln!(md, "\nThe replays:\n")?;
     writeln!(
         md,
-        "| replay | sensor seed | fitness | lowest up_z | fell | Delta, mm |"
+        "| replay | engine | sensor seed | fitness | lowest up_z | fell | Delta, mm |"
     )?;
-    writeln!(md, "|---|---|---|---|---|---|")?;
+    writeln!(md, "|---|---|---|---|---|---|---|")?;
     let mut listed: Vec<&Path> = Vec::new();
     for r in data {
         for rep in
@@ -111,8 +111,9 @@ pub(super) fn write_replays(md: &mut String, data: &[RunData]) -> anyhow::Result
             listed.push(&rep.dir);
             writeln!(
                 md,
-                "| {} | {} | {:.2}% | {:.3} | {} | {} |",
+                "| {} | {} | {} | {:.2}% | {:.3} | {} | {} |",
                 rep.dir.display(),
+                rep.physics.name(),
                 rep.seed,
                 rep.fitness_pct,
                 rep.min_up_z,
@@ -123,6 +124,62 @@ pub(super) fn write_replays(md: &mut String, data: &[RunData]) -> anyhow::Result
                     format!("{:.1}", rep.delta_mm())
                 }
             )?;
+        }
+    }
+    Ok(())
+}
+
+/// Each run's P1, P2 and P3 replayed on both engines (its first replay seed), side by side:
+/// fitness and upright share on rapier and on MuJoCo and their difference, the project's
+/// stand-in for the reality gap. A replay not made says why, below the table.
+pub(super) fn write_across_engines(md: &mut String, data: &[RunData]) -> anyhow::Result<()> {
+    writeln!(md, "\n## Across engines\n")?;
+    writeln!(
+        md,
+        "Each run's P1, P2 and P3 replayed at its final support on the engine it learnt on and on the other (rapier3d, MuJoCo), with the same sensor seed (`replays/`; the MuJoCo replays' names end in `-mujoco`). Upright: the share of the trot's ground-truth samples whose up axis is within the evaluation's fall angle of vertical. MuJoCo − rapier is how much of the score is the engine's.\n"
+    )?;
+    writeln!(
+        md,
+        "| run | learnt on | set | fitness rapier | fitness MuJoCo | MuJoCo − rapier, points | upright rapier | upright MuJoCo |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|")?;
+    let mut missing: Vec<String> = Vec::new();
+    for r in data {
+        for a in &r.across {
+            let cell = |rep: &Result<super::Replay, String>,
+                        f: &dyn Fn(&super::Replay) -> String| {
+                rep.as_ref().map_or("-".to_string(), f)
+            };
+            let diff = match (&a.rapier, &a.mujoco) {
+                (Ok(rp), Ok(mj)) => format!("{:+.2}", mj.fitness_pct - rp.fitness_pct),
+                _ => "-".to_string(),
+            };
+            writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {diff} | {} | {} |",
+                r.dir.display(),
+                r.physics.name(),
+                a.which.to_uppercase(),
+                cell(&a.rapier, &|x| format!("{:.2}%", x.fitness_pct)),
+                cell(&a.mujoco, &|x| format!("{:.2}%", x.fitness_pct)),
+                cell(&a.rapier, &|x| format!("{:.3}", x.upright_share)),
+                cell(&a.mujoco, &|x| format!("{:.3}", x.upright_share)),
+            )?;
+            for (engine, rep) in [("rapier", &a.rapier), ("MuJoCo", &a.mujoco)] {
+                if let Err(why) = rep {
+                    let line = format!("{} on {engine}: {why}", a.which.to_uppercase());
+                    let line = format!("{}: {line}", r.dir.display());
+                    if !missing.contains(&line) {
+                        missing.push(line);
+                    }
+                }
+            }
+        }
+    }
+    if !missing.is_empty() {
+        writeln!(md, "\nNot shown:\n")?;
+        for m in missing {
+            writeln!(md, "- {}", m.replace('\n', " "))?;
         }
     }
     Ok(())

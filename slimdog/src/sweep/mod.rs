@@ -162,7 +162,9 @@ fn report_all(sweep: &Sweep, layout: &Layout) -> anyhow::Result<PathBuf> {
     }
     let dirs: Vec<PathBuf> = entries.iter().map(|e| layout.run_dir(e)).collect();
     let out = layout.out.join("report");
-    crate::report::report(&dirs, &out, None)?;
+    // The sweep's report shows the replays on the other engine already made, and makes none
+    // (three more replays a run): `slimdog report` over the run directories makes them.
+    crate::report::report(&dirs, &out, None, false)?;
     Ok(out)
 }
 
