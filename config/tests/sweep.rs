@@ -169,6 +169,22 @@ fn set_takes_dotted_keys_nested_or_quoted_and_indices() {
 }
 
 #[test]
+fn a_variant_may_name_its_physics_engine() {
+    let s = load(&format!(
+        "{BASE}\n[[variants]]\nname = \"shipped-mujoco\"\nphysics = \"mujoco\"\n"
+    ));
+    assert_eq!(s.variants[0].physics, slimdog_config::Physics::Rapier);
+    assert_eq!(s.variants[2].physics, slimdog_config::Physics::Mujoco);
+    // The same robot: no override.
+    assert!(s.variants[2].overrides.is_empty());
+    assert_eq!(s.variants[2].robot, s.variants[0].robot);
+    let bad = error(&format!(
+        "{BASE}\n[[variants]]\nname = \"x\"\nphysics = \"bullet\"\n"
+    ));
+    assert_has(&bad, &[FILE, "bullet"]);
+}
+
+#[test]
 fn malformed_sweeps_get_one_clear_line() {
     // (what is changed, what the message must name)
     let cases: Vec<(String, Vec<&str>)> = vec![

@@ -26,6 +26,9 @@ pub struct SweepEntryRecord {
     /// The variant's overrides of the robot description (the resolved description is the run
     /// directory's robot.toml).
     pub overrides: Vec<RobotOverride>,
+    /// The variant's physics engine (records written before there were two: rapier).
+    #[serde(default)]
+    pub physics: slimdog_config::Physics,
 }
 
 impl SweepEntryRecord {

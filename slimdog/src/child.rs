@@ -4,6 +4,7 @@
 //! callers share — stderr and stdout to log files, dying with this process, a process group of
 //! its own, a CPU — and gives a [`std::process::Command`] for the arguments and the start.
 //! External tools (avrdude, stress-ng, `--version` probes) are started with a plain `Command`.
+//! [`sim_engines`] asks slimdog-sim which physics engines it was built with.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -152,4 +153,25 @@ impl ChildCommand {
         }
         cmd
     }
+}
+
+/// The engines this slimdog-sim has (`slimdog-sim engines`): rapier, and mujoco when it was
+/// built with the feature.
+pub fn sim_engines() -> anyhow::Result<Vec<slimdog_config::Physics>> {
+    let out = ChildCommand::of("slimdog-sim")?
+        .command()
+        .arg("engines")
+        .output()
+        .context("cannot run `slimdog-sim engines` (build the workspace)")?;
+    if !out.status.success() {
+        bail!(
+            "`slimdog-sim engines` failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    Ok(String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| slimdog_config::Physics::from_name(l.trim()))
+        .collect())
 }

@@ -110,3 +110,55 @@ fn a_two_trial_run_on_mujoco_completes_scores_and_repeats_exactly() {
         }
     }
 }
+
+/// A sweep whose one variant names MuJoCo: one entry, 2 trials of 2 s, one replay.
+const MUJOCO_SWEEP: &str = r#"
+[sweep]
+name = "engines"
+experiments = ["reducing-support"]
+seeds = [1]
+
+[run]
+trials = 2
+trot_seconds = 2.0
+replays = 1
+
+[[variants]]
+name = "mujoco"
+physics = "mujoco"
+"#;
+
+#[test]
+fn a_sweep_entry_runs_on_the_engine_its_variant_names_or_is_refused_without_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("sweep.toml");
+    std::fs::write(&file, MUJOCO_SWEEP).unwrap();
+    let out = dir.path().join("out");
+    let output = Command::new(slimdog_tests::bin("slimdog"))
+        .arg("sweep")
+        .arg(&file)
+        .args(["--entry", "0", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    if !has_mujoco() {
+        // Without the engine the sweep says which variant asks for it, before any run.
+        assert!(!output.status.success(), "{stderr}");
+        assert!(
+            stderr.contains("variant \"mujoco\" has physics = \"mujoco\"")
+                && stderr.contains("this slimdog-sim has no mujoco"),
+            "{stderr}"
+        );
+        assert!(!out.join("runs").exists(), "nothing was run");
+        return;
+    }
+    assert!(output.status.success(), "{stderr}");
+    let run_dir = out.join("runs").join("000-reducing-support-mujoco-seed1");
+    let read = |name: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join(name)).unwrap()).unwrap()
+    };
+    assert_eq!(read("run.json")["physics"], "mujoco");
+    assert_eq!(read("sweep-entry.json")["physics"], "mujoco");
+    assert_eq!(read("summary.json")["complete"], true);
+}

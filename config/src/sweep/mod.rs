@@ -12,6 +12,7 @@
 //! re_stand = true        # stand the robot up before each trial
 //! replays = 3            # replays of each run's P1 and P3 the report compares on
 //! recording = false      # a Rerun recording of each run
+//! across_engines = false # each run's P1, P2 and P3 also replayed on the other engine
 //!
 //! [[variants]]
 //! name = "shipped"       # no overrides: the robot as described
@@ -23,9 +24,15 @@
 //! [[variants]]
 //! name = "stiff-rope"
 //! set = { "rig.ropes[*].stiffness_n_per_m" = 125.0 }
+//!
+//! [[variants]]
+//! name = "mujoco"
+//! physics = "mujoco"     # the same robot moved by MuJoCo (slimdog-sim's feature `mujoco`)
 //! ```
 //!
-//! A variant's keys are those of the robot description, dotted as in its error messages
+//! A variant may name its physics engine (`physics = "mujoco"`: its runs are `slimdog run
+//! --physics mujoco`), so one sweep compares the engines as it compares robots, and the report
+//! checks the claims per variant. A variant's keys are those of the robot description, dotted as in its error messages
 //! (`rig.ropes[0].stiffness_n_per_m`; `[*]` is every element). A key must already be in the
 //! description and keep its type. Masses stay consistent: the body and segment masses must sum to
 //! `robot.total_mass_kg`, so a variant that changes only the total scales every part by the same
@@ -67,6 +74,10 @@ pub struct RunOptions {
     /// A Rerun recording of each run (default false: a sweep's runs are read from their files).
     #[serde(default)]
     pub recording: bool,
+    /// Each entry's report also replays its P1, P2 and P3 on the engine it did not learn on
+    /// (the report's "Across engines"; needs a slimdog-sim with both). Default false.
+    #[serde(default)]
+    pub across_engines: bool,
 }
 
 /// What a cluster's scheduler is asked for each entry (`slimdog sweep --emit`).
@@ -127,6 +138,8 @@ pub struct RobotVariant {
     pub robot_toml: String,
     /// The same, parsed and validated.
     pub robot: RobotConfig,
+    /// The engine that moves it (`slimdog run --physics`; default rapier).
+    pub physics: crate::Physics,
 }
 
 /// An experiment of the sweep, with the sweep's run options applied to its text.

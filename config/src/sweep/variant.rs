@@ -34,6 +34,9 @@ pub(super) struct VariantFile {
     /// key -> factor.
     #[serde(default)]
     scale: toml::Table,
+    /// The engine that moves this variant's simulated robot (default rapier).
+    #[serde(default)]
+    physics: crate::Physics,
 }
 
 /// The variants of a sweep, in file order, from its `[[variants]]` (none: the base robot alone,
@@ -50,6 +53,7 @@ pub(super) fn variants(
             description: "the robot as described".into(),
             set: toml::Table::new(),
             scale: toml::Table::new(),
+            physics: crate::Physics::default(),
         }]
     } else {
         written.to_vec()
@@ -126,6 +130,7 @@ fn apply_variant(
         overrides,
         robot_toml,
         robot: parsed,
+        physics: v.physics,
     })
 }
 

@@ -284,7 +284,7 @@ pub fn report(
     figures::register_font()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let engines = if across {
-        replay::sim_engines()?
+        crate::child::sim_engines().context("slimdog report")?
     } else {
         Vec::new()
     };

@@ -274,27 +274,6 @@ pub(super) fn find_replay(dir: &Path, want: &Want<'_>) -> Option<PathBuf> {
     found.into_iter().next()
 }
 
-/// The engines this slimdog-sim has (`slimdog-sim engines`): rapier, and mujoco when it was
-/// built with the feature.
-pub(super) fn sim_engines() -> anyhow::Result<Vec<Physics>> {
-    let out = ChildCommand::of("slimdog-sim")?
-        .command()
-        .arg("engines")
-        .output()
-        .context("slimdog report: cannot run `slimdog-sim engines` (build the workspace)")?;
-    if !out.status.success() {
-        bail!(
-            "slimdog report: `slimdog-sim engines` failed ({}): {}",
-            out.status,
-            String::from_utf8_lossy(&out.stderr).trim()
-        );
-    }
-    Ok(String::from_utf8_lossy(&out.stdout)
-        .lines()
-        .filter_map(|l| Physics::from_name(l.trim()))
-        .collect())
-}
-
 /// Replay `want` of the run in `dir` (unless a matching replay is there).
 pub(super) fn ensure_replay(
     dir: &Path,

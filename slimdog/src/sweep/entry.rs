@@ -21,6 +21,7 @@ fn record_of(sweep: &Sweep, e: &SweepEntry) -> SweepEntryRecord {
         variant: sweep.variants[e.variant].name.clone(),
         seed: e.seed,
         overrides: sweep.variants[e.variant].overrides.clone(),
+        physics: sweep.variants[e.variant].physics,
     }
 }
 
@@ -176,6 +177,10 @@ impl EntryJob<'_> {
         if !self.sweep.run.recording {
             a.push("--no-viewer".into());
         }
+        let physics = self.sweep.variants[self.e.variant].physics;
+        if physics != slimdog_config::Physics::Rapier {
+            a.extend(["--physics".into(), physics.name().into()]);
+        }
         Ok(a)
     }
 
@@ -206,7 +211,7 @@ impl EntryJob<'_> {
     /// seeds: it reuses them), made here on the entry's CPUs by a report of this run; the
     /// exit code.
     fn replay(&self) -> anyhow::Result<i32> {
-        let args = vec![
+        let mut args = vec![
             "report".to_string(),
             self.run_dir.display().to_string(),
             "--out".into(),
@@ -215,6 +220,9 @@ impl EntryJob<'_> {
                 .display()
                 .to_string(),
         ];
+        if !self.sweep.run.across_engines {
+            args.push("--no-across-engines".into());
+        }
         let c = supervise("replay", &args, &self.work)?;
         if c != 0 {
             eprintln!(

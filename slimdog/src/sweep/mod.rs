@@ -168,16 +168,18 @@ fn report_all(sweep: &Sweep, layout: &Layout) -> anyhow::Result<PathBuf> {
     Ok(out)
 }
 
-/// Print the entries, one a line.
+/// Print the entries, one a line: index, directory, experiment, variant, seed, engine.
 fn list(sweep: &Sweep, entries: &[SweepEntry]) {
     for e in entries {
+        let v = &sweep.variants[e.variant];
         println!(
-            "{}\t{}\t{}\t{}\tseed {}",
+            "{}\t{}\t{}\t{}\tseed {}\t{}",
             e.index,
             e.dir_name,
             sweep.experiments[e.experiment].name,
-            sweep.variants[e.variant].name,
-            e.seed
+            v.name,
+            e.seed,
+            v.physics.name()
         );
     }
 }
@@ -254,6 +256,9 @@ pub fn sweep(r: &SweepRequest) -> anyhow::Result<i32> {
         emit(which, &sweep, &file, &layout)?;
         return Ok(0);
     }
+    if !r.report_only {
+        check_engines(&sweep)?;
+    }
     if let Some(i) = r.entry {
         let e = entries.get(i).with_context(|| {
             format!(
@@ -276,6 +281,33 @@ pub fn sweep(r: &SweepRequest) -> anyhow::Result<i32> {
         out.display()
     );
     Ok(0)
+}
+
+/// The engines the sweep's runs need (its variants' and, with `[run] across_engines`, both)
+/// are in this slimdog-sim, or an error naming what asks for which.
+fn check_engines(sweep: &Sweep) -> anyhow::Result<()> {
+    use slimdog_config::Physics;
+    let needs = |p: Physics| {
+        sweep.run.across_engines || sweep.variants.iter().any(|v| v.physics == p)
+    };
+    if !Physics::ALL.into_iter().any(|p| p != Physics::Rapier && needs(p)) {
+        return Ok(());
+    }
+    let have = crate::child::sim_engines().context("slimdog sweep")?;
+    for p in Physics::ALL {
+        if needs(p) && !have.contains(&p) {
+            let why = match sweep.variants.iter().find(|v| v.physics == p) {
+                Some(v) => format!("variant {:?} has physics = {:?}", v.name, p.name()),
+                None => "[run] across_engines = true".to_string(),
+            };
+            bail!(
+                "slimdog sweep: {}: {why}, but this slimdog-sim has no {} (pip install mujoco==3.17.0; scripts/mujoco-lib.sh; cargo build --release --workspace --features slimdog-sim/mujoco)",
+                sweep.file.display(),
+                p.name()
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The wall time of this invocation of the pool, appended to OUT/sweep-times.jsonl.
