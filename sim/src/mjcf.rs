@@ -26,8 +26,12 @@
 //!
 //! Where it differs from the rapier world (said here, not hidden): MuJoCo's tendon damping
 //! acts slack too (rapier's only while taut; 1.25 N·s/m, a few tenths of a newton at a
-//! trot's speeds), the lines wrap the body's rounded sides but not the legs' brackets, and
-//! contacts are MuJoCo's soft ones.
+//! trot's speeds); the lines wrap the body's rounded sides but not the legs' brackets, and each
+//! line one side only (a spatial tendon wraps one geom between two sites), so a robot rolled
+//! onto its side has a line through the frame where rapier's wraps two edges (measured by the
+//! self-test: 30 mm); contacts are MuJoCo's soft ones, every geom's `solref` time constant
+//! `sim.mujoco_contact_time_s` (its feet sink up to 9 mm landing in the scripted trot, rapier's
+//! under 1 mm).
 
 use std::fmt::Write;
 

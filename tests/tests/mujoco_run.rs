@@ -162,3 +162,44 @@ fn a_sweep_entry_runs_on_the_engine_its_variant_names_or_is_refused_without_it()
     assert_eq!(read("sweep-entry.json")["physics"], "mujoco");
     assert_eq!(read("summary.json")["complete"], true);
 }
+
+#[test]
+fn the_engines_bench_runs_the_job_on_both_and_splits_a_tick_by_process() {
+    if !has_mujoco() {
+        eprintln!(
+            "the_engines_bench_runs_the_job_on_both_and_splits_a_tick_by_process: skipped: slimdog-sim was built without the `mujoco` feature"
+        );
+        return;
+    }
+    let output = Command::new(slimdog_tests::bin("slimdog"))
+        .args([
+            "bench",
+            "engines",
+            "--",
+            "--trials",
+            "2",
+            "--trot-seconds",
+            "2",
+        ])
+        .arg("--no-viewer")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    let j: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    for engine in ["rapier", "mujoco"] {
+        let e = &j["engines"][engine];
+        assert!(e["wall_median_s"].as_f64().unwrap() > 0.0, "{e}");
+        assert!(e["ticks"].as_f64().unwrap() > 1000.0, "{e}");
+        let t = &e["per_tick_us"];
+        // Each process's CPU time per tick was read (a wall-clock figure: only its presence
+        // and sign are checked, never its size).
+        for k in ["sim_cpu", "controller_cpu", "round_trip_p50", "wall"] {
+            assert!(t[k].as_f64().unwrap() > 0.0, "{engine} {k}: {t}");
+        }
+    }
+    assert!(
+        j["wall_ratio_rapier_over_mujoco"].as_f64().unwrap() > 0.0,
+        "{j}"
+    );
+}

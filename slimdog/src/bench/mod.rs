@@ -1,8 +1,10 @@
 //! `slimdog bench jitter`: the controller in real time against the real-time simulator over the
 //! pseudo-terminal, standing (no trials), for a number of seconds; one JSON object of the
 //! wake-up lateness, tick compute time, overruns and stale ticks, from the controller's report.
-//! `slimdog bench load` ([`load`]): the main job beside stress-ng.
+//! `slimdog bench load` ([`load`]): the main job beside stress-ng. `slimdog bench engines`
+//! ([`engines`]): the main job on each physics engine, and where a tick's time goes.
 
+mod engines;
 mod load;
 
 use slimdog_rundir::RunDir;
@@ -33,6 +35,10 @@ pub enum Which {
     /// The main job beside stress-ng loading every core, the memory and the disk: whether
     /// every run completes with the quiet run's trials, and how much slower.
     Load(load::LoadArgs),
+    /// The main job on rapier and on MuJoCo, the same seed, one invocation: wall times, and
+    /// each process's CPU time per tick (simulator, controller, bridge, optimizer), the
+    /// controller's compute and round trip, the link's share.
+    Engines(engines::EnginesArgs),
 }
 
 /// Run a benchmark.
@@ -44,6 +50,7 @@ pub fn run(which: &Which) -> anyhow::Result<()> {
             robot,
         } => jitter(*seconds, *controller_cpu, robot.as_ref()),
         Which::Load(args) => load::load(args),
+        Which::Engines(args) => engines::engines(args),
     }
 }
 

@@ -287,10 +287,12 @@ pub fn sweep(r: &SweepRequest) -> anyhow::Result<i32> {
 /// are in this slimdog-sim, or an error naming what asks for which.
 fn check_engines(sweep: &Sweep) -> anyhow::Result<()> {
     use slimdog_config::Physics;
-    let needs = |p: Physics| {
-        sweep.run.across_engines || sweep.variants.iter().any(|v| v.physics == p)
-    };
-    if !Physics::ALL.into_iter().any(|p| p != Physics::Rapier && needs(p)) {
+    let needs =
+        |p: Physics| sweep.run.across_engines || sweep.variants.iter().any(|v| v.physics == p);
+    if !Physics::ALL
+        .into_iter()
+        .any(|p| p != Physics::Rapier && needs(p))
+    {
         return Ok(());
     }
     let have = crate::child::sim_engines().context("slimdog sweep")?;
