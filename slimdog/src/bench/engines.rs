@@ -8,7 +8,7 @@
 //! and the wake-ups). Then the ratio of the medians, and the target (≤ 15 s).
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
@@ -19,6 +19,7 @@ use slimdog_rundir::controller_report::ControllerReport;
 use slimdog_rundir::summary::Summary;
 
 use crate::child::ChildCommand;
+use crate::stats::median;
 
 /// The chain's processes, as `slimdog run` names their pid files (`logs/<name>.pid`).
 const PROCESSES: [&str; 4] = ["sim", "controller", "bridge", "optimizer"];
@@ -38,17 +39,9 @@ pub struct EnginesArgs {
     /// Runs on each engine (alternating: rapier, MuJoCo, rapier, ...).
     #[arg(long, default_value_t = 1)]
     pub repeats: u32,
-    /// Where the runs go (default: a new directory under the system's temporary directory,
-    /// removed at the end unless --keep).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Keep the runs' directories.
-    #[arg(long)]
-    pub keep: bool,
-    /// Options passed to every `slimdog run` as they are (none: the main job itself, with its
-    /// recording).
-    #[arg(last = true)]
-    pub run_args: Vec<String>,
+    /// Where the runs go, and what each is given.
+    #[command(flatten)]
+    pub runs_out: super::RunsArgs,
 }
 
 /// One run's figures.
@@ -90,7 +83,7 @@ fn one_run(args: &EnginesArgs, physics: Physics, out: &Path) -> anyhow::Result<R
         .command()
         .arg("run")
         .arg(&args.experiment)
-        .args(&args.run_args)
+        .args(&args.runs_out.run_args)
         .args(["--physics", physics.name(), "--out"])
         .arg(out)
         .stdin(Stdio::null())
@@ -137,19 +130,9 @@ fn one_run(args: &EnginesArgs, physics: Physics, out: &Path) -> anyhow::Result<R
     })
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    match n {
-        0 => f64::NAN,
-        _ if n % 2 == 1 => v[n / 2],
-        _ => (v[n / 2 - 1] + v[n / 2]) / 2.0,
-    }
-}
-
 /// One engine's figures over its runs (medians).
 fn engine_json(runs: &[RunFigures]) -> serde_json::Value {
-    let med = |f: &dyn Fn(&RunFigures) -> f64| median(runs.iter().map(f).collect());
+    let med = |f: &dyn Fn(&RunFigures) -> f64| median(&runs.iter().map(f).collect::<Vec<_>>());
     let wall_s = med(&|r| r.wall_s);
     let ticks = med(&|r| r.ticks as f64);
     let per_tick_us = |name: &str| {
@@ -189,14 +172,8 @@ pub fn engines(args: &EnginesArgs) -> anyhow::Result<()> {
             missing.name()
         );
     }
-    let (dir, temporary) = match &args.out {
-        Some(d) => (d.clone(), false),
-        None => (
-            std::env::temp_dir().join(format!("slimdog-engines-{}", std::process::id())),
-            true,
-        ),
-    };
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let runs_dir = args.runs_out.dir("engines")?;
+    let dir = runs_dir.path.clone();
     let mut runs: BTreeMap<&'static str, Vec<RunFigures>> = BTreeMap::new();
     for k in 0..args.repeats {
         for physics in Physics::ALL {
@@ -216,12 +193,12 @@ pub fn engines(args: &EnginesArgs) -> anyhow::Result<()> {
             runs.entry(physics.name()).or_default().push(r);
         }
     }
-    let wall = |name: &str| median(runs[name].iter().map(|r| r.wall_s).collect());
+    let wall = |name: &str| median(&runs[name].iter().map(|r| r.wall_s).collect::<Vec<_>>());
     let (rapier, mujoco) = (wall("rapier"), wall("mujoco"));
     let json = serde_json::json!({
         "bench": "engines",
         "experiment": args.experiment,
-        "run_args": args.run_args,
+        "run_args": args.runs_out.run_args,
         "repeats": args.repeats,
         "engines": runs
             .iter()
@@ -232,8 +209,6 @@ pub fn engines(args: &EnginesArgs) -> anyhow::Result<()> {
         "mujoco_meets_target": mujoco <= TARGET_WALL_S,
     });
     println!("{}", serde_json::to_string_pretty(&json)?);
-    if temporary && !args.keep {
-        let _ = std::fs::remove_dir_all(&dir);
-    }
+    runs_dir.finish();
     Ok(())
 }

@@ -30,17 +30,9 @@ pub struct LoadArgs {
         allow_hyphen_values = true
     )]
     pub stress: String,
-    /// Where the runs go (default: a new directory under the system's temporary directory,
-    /// removed at the end unless --keep).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Keep the runs' directories.
-    #[arg(long)]
-    pub keep: bool,
-    /// Options passed to every `slimdog run` as they are (e.g. `--trials 6 --trot-seconds 3
-    /// --no-viewer` for a short look; none: the main job itself).
-    #[arg(last = true)]
-    pub run_args: Vec<String>,
+    /// Where the runs go, and what each is given.
+    #[command(flatten)]
+    pub runs_out: super::RunsArgs,
 }
 
 /// One `slimdog run`'s outcome.
@@ -81,7 +73,7 @@ fn one_run(args: &LoadArgs, out: &Path, quiet: Option<&str>) -> anyhow::Result<R
         .command()
         .arg("run")
         .arg(&args.experiment)
-        .args(&args.run_args)
+        .args(&args.runs_out.run_args)
         .arg("--out")
         .arg(out)
         .stdin(Stdio::null())
@@ -109,14 +101,8 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
     let stress_ng = which("stress-ng").context(
         "slimdog bench load: stress-ng is not installed (Debian: apt-get install stress-ng)",
     )?;
-    let (dir, temporary) = match &args.out {
-        Some(d) => (d.clone(), false),
-        None => (
-            std::env::temp_dir().join(format!("slimdog-load-{}", std::process::id())),
-            true,
-        ),
-    };
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let runs_dir = args.runs_out.dir("load")?;
+    let dir = runs_dir.path.clone();
     let (quiet, reference) = quiet_run(args, &dir)?;
     let scratch = dir.join("stress-scratch");
     let stressor = start_stressor(&stress_ng, args, &dir, &scratch)?;
@@ -125,16 +111,13 @@ pub fn load(args: &LoadArgs) -> anyhow::Result<()> {
 
     let completed = runs.iter().filter(|r| r.complete).count();
     let identical = runs.iter().filter(|r| r.identical_trials).count();
-    let kept = (args.keep || !temporary).then(|| dir.display().to_string());
+    let kept = runs_dir.kept();
     println!(
         "{}",
         load_json(args, &quiet, &runs, (completed, identical), kept)
     );
-    if temporary && !args.keep {
-        let _ = std::fs::remove_dir_all(&dir);
-    } else {
-        let _ = std::fs::remove_dir_all(&scratch);
-    }
+    let _ = std::fs::remove_dir_all(&scratch);
+    runs_dir.finish();
     if completed as u32 != args.runs || identical as u32 != args.runs {
         bail!(
             "slimdog bench load: {completed} of {} loaded runs completed, {identical} with the quiet run's trials",
@@ -231,7 +214,7 @@ fn load_json(
     serde_json::json!({
         "bench": "load",
         "experiment": args.experiment,
-        "run_args": args.run_args,
+        "run_args": args.runs_out.run_args,
         "stress": args.stress,
         "cores": std::thread::available_parallelism().map_or(0, |n| n.get()),
         "quiet_wall_s": quiet.wall_s,

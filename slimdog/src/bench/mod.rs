@@ -41,6 +41,62 @@ pub enum Which {
     Engines(engines::EnginesArgs),
 }
 
+/// Where a benchmark's runs of the main job go, and what each is given (`bench load`,
+/// `bench engines`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunsArgs {
+    /// Where the runs go (default: a new directory under the system's temporary directory,
+    /// removed at the end unless --keep).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Keep the runs' directories.
+    #[arg(long)]
+    pub keep: bool,
+    /// Options passed to every `slimdog run` as they are (e.g. `--trials 6 --trot-seconds 3
+    /// --no-viewer` for a short look; none: the main job itself, with its recording).
+    #[arg(last = true)]
+    pub run_args: Vec<String>,
+}
+
+/// A benchmark's runs' directory, created; removed by [`RunsDir::finish`] when it was a
+/// temporary one and --keep was not given.
+struct RunsDir {
+    path: PathBuf,
+    remove: bool,
+}
+
+impl RunsArgs {
+    /// The runs' directory: --out, or `slimdog-BENCH-PID` under the temporary directory.
+    fn dir(&self, bench: &str) -> anyhow::Result<RunsDir> {
+        let (path, temporary) = match &self.out {
+            Some(d) => (d.clone(), false),
+            None => (
+                std::env::temp_dir().join(format!("slimdog-{bench}-{}", std::process::id())),
+                true,
+            ),
+        };
+        std::fs::create_dir_all(&path).with_context(|| format!("creating {}", path.display()))?;
+        Ok(RunsDir {
+            path,
+            remove: temporary && !self.keep,
+        })
+    }
+}
+
+impl RunsDir {
+    /// The directory's path, when it stays after the benchmark.
+    fn kept(&self) -> Option<String> {
+        (!self.remove).then(|| self.path.display().to_string())
+    }
+
+    /// Remove the directory if it is not kept.
+    fn finish(&self) {
+        if self.remove {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
 /// Run a benchmark.
 pub fn run(which: &Which) -> anyhow::Result<()> {
     match which {
