@@ -118,15 +118,15 @@ fn sweep_lists_the_shipped_sweeps_entries_and_refuses_a_malformed_file_in_one_li
     assert_eq!(lines.len(), 240, "{out}");
     assert_eq!(
         lines[0],
-        "0\t000-minimum-support-shipped-seed1\tminimum-support\tshipped\tseed 1"
+        "0\t000-minimum-support-shipped-seed1\tminimum-support\tshipped\tseed 1\trapier"
     );
     assert_eq!(
         lines[21],
-        "21\t021-reducing-support-shipped-seed2\treducing-support\tshipped\tseed 2"
+        "21\t021-reducing-support-shipped-seed2\treducing-support\tshipped\tseed 2\trapier"
     );
     assert_eq!(
         lines[61],
-        "61\t061-minimum-support-mass-x1.2-seed2\tminimum-support\tmass-x1.2\tseed 2"
+        "61\t061-minimum-support-mass-x1.2-seed2\tminimum-support\tmass-x1.2\tseed 2\trapier"
     );
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.toml");
