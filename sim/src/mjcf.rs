@@ -30,8 +30,8 @@
 //! line one side only (a spatial tendon wraps one geom between two sites), so a robot rolled
 //! onto its side has a line through the frame where rapier's wraps two edges (measured by the
 //! self-test: 30 mm); contacts are MuJoCo's soft ones, every geom's `solref` time constant
-//! `sim.mujoco_contact_time_s` (its feet sink up to 9 mm landing in the scripted trot, rapier's
-//! under 1 mm).
+//! `sim.mujoco_contact_time_s` (in the self-test's trot its deepest link sinks 8.9 mm into the
+//! floor and its deepest foot 0.4 mm; rapier's under 1 mm).
 
 use std::fmt::Write;
 

@@ -9,7 +9,6 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
@@ -18,7 +17,6 @@ use slimdog_rundir::RunDir;
 use slimdog_rundir::controller_report::ControllerReport;
 use slimdog_rundir::summary::Summary;
 
-use crate::child::ChildCommand;
 use crate::stats::median;
 
 /// The chain's processes, as `slimdog run` names their pid files (`logs/<name>.pid`).
@@ -74,19 +72,10 @@ fn cpu_time_s(pid: u32) -> Option<f64> {
 /// `slimdog run` on `physics` into `out`, its processes' CPU times sampled as it goes.
 fn one_run(args: &EnginesArgs, physics: Physics, out: &Path) -> anyhow::Result<RunFigures> {
     let logs = RunDir::new(out).logs();
-    let child = ChildCommand::slimdog()?
-        .stdout_to(&out.with_extension("out"))?
-        .stderr_to(&out.with_extension("log"))?
-        .dies_with_parent();
     let start = Instant::now();
-    let mut run = child
-        .command()
-        .arg("run")
-        .arg(&args.experiment)
-        .args(&args.runs_out.run_args)
-        .args(["--physics", physics.name(), "--out"])
-        .arg(out)
-        .stdin(Stdio::null())
+    let mut run = args
+        .runs_out
+        .slimdog_run(&args.experiment, &["--physics", physics.name()], out)?
         .spawn()
         .context("slimdog bench engines: cannot start slimdog run")?;
     let mut pids: BTreeMap<&'static str, u32> = BTreeMap::new();

@@ -12,8 +12,6 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 
-use crate::child::ChildCommand;
-
 /// What `bench load` is asked.
 #[derive(Debug, Clone, clap::Args)]
 pub struct LoadArgs {
@@ -63,20 +61,10 @@ impl Drop for Stressor {
 }
 
 fn one_run(args: &LoadArgs, out: &Path, quiet: Option<&str>) -> anyhow::Result<RunOutcome> {
-    // `slimdog run` now dies with `slimdog bench load` (it was left running when it was killed).
-    let child = ChildCommand::slimdog()?
-        .stdout_to(&out.with_extension("out"))?
-        .stderr_to(&out.with_extension("log"))?
-        .dies_with_parent();
     let start = Instant::now();
-    let status = child
-        .command()
-        .arg("run")
-        .arg(&args.experiment)
-        .args(&args.runs_out.run_args)
-        .arg("--out")
-        .arg(out)
-        .stdin(Stdio::null())
+    let status = args
+        .runs_out
+        .slimdog_run(&args.experiment, &[], out)?
         .status()
         .context("slimdog bench load: cannot start slimdog run")?;
     let wall_s = start.elapsed().as_secs_f64();

@@ -66,6 +66,31 @@ struct RunsDir {
 }
 
 impl RunsArgs {
+    /// `slimdog run EXPERIMENT [the run's options] [extra] --out OUT`, its output to `OUT.out`
+    /// and `OUT.log`, no input, ended with the benchmark (it was left running when one was
+    /// killed).
+    fn slimdog_run(
+        &self,
+        experiment: &str,
+        extra: &[&str],
+        out: &Path,
+    ) -> anyhow::Result<std::process::Command> {
+        let mut command = ChildCommand::slimdog()?
+            .stdout_to(&out.with_extension("out"))?
+            .stderr_to(&out.with_extension("log"))?
+            .dies_with_parent()
+            .command();
+        command
+            .arg("run")
+            .arg(experiment)
+            .args(&self.run_args)
+            .args(extra)
+            .arg("--out")
+            .arg(out)
+            .stdin(Stdio::null());
+        Ok(command)
+    }
+
     /// The runs' directory: --out, or `slimdog-BENCH-PID` under the temporary directory.
     fn dir(&self, bench: &str) -> anyhow::Result<RunsDir> {
         let (path, temporary) = match &self.out {
